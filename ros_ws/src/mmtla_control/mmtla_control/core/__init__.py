@@ -1,0 +1,28 @@
+"""The ROS-free numerical core of MMTLA: importable with numpy and scipy only."""
+
+from .bank import EstimatorBank, NonlinearEstimatorBank
+from .linearizing import LinearizingController, NonlinearLinearizingController, virtual_input
+from .loop import Scheme, SimResult, ThetaSchedule, simulate
+from .lyapunov import is_hurwitz, lyapunov_P
+from .projection import project_box, project_rate, project_simplex
+from .switching import SwitchingSelector
+from .weights import SecondLevelWeights
+
+__all__ = [
+    "EstimatorBank",
+    "NonlinearEstimatorBank",
+    "SecondLevelWeights",
+    "SwitchingSelector",
+    "LinearizingController",
+    "NonlinearLinearizingController",
+    "virtual_input",
+    "Scheme",
+    "SimResult",
+    "ThetaSchedule",
+    "simulate",
+    "lyapunov_P",
+    "is_hurwitz",
+    "project_box",
+    "project_rate",
+    "project_simplex",
+]

@@ -1,0 +1,171 @@
+"""Certainty-equivalence feedback-linearizing controllers for SISO plants.
+
+Linear parameterization (eq. 3.6, 3.11, 3.12, 3.60)::
+
+    y^(gamma) = P(theta)^T (F(x) + G(x) u)          (3.5, multilinear P)
+    u = (v_hat - P(theta_s)^T F(x)) / (P(theta_s)^T G(x))
+
+Nonlinear parameterization, full relative degree n (eq. 4.15, 4.34)::
+
+    u = (-f0(x) - w_f(x).theta_s + d(x, theta_s) v_hat) / g(x)
+
+Both use the virtual input (3.7)/(3.11)/(4.5)::
+
+    v_hat = y_d^(gamma) + c_gamma (y_d^(gamma-1) - yhat^(gamma-1)) + ... + c_1 (y_d - y)
+
+whose output derivatives come from the model at the current estimate
+(certainty equivalence), never from differentiating a measurement.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from typing import Protocol
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .lyapunov import hurwitz_poly_check
+
+__all__ = [
+    "virtual_input",
+    "LinearParamModel",
+    "NonlinearParamModel",
+    "LinearizingController",
+    "NonlinearLinearizingController",
+    "ControlInfo",
+]
+
+FloatArray = NDArray[np.float64]
+
+
+def virtual_input(c: FloatArray, yd: FloatArray, y: FloatArray) -> float:
+    """Virtual input (3.11): ``yd`` has gamma + 1 entries, ``y`` has gamma."""
+    g = c.size
+    return float(yd[g] + np.dot(c, yd[:g] - y[:g]))
+
+
+class LinearParamModel(Protocol):
+    n: int
+    p: int
+    gamma: int
+
+    def multilinear(self, theta: FloatArray) -> FloatArray: ...
+    def lie_terms(self, x: FloatArray) -> tuple[FloatArray, FloatArray]: ...
+    def output_derivatives(self, x: FloatArray, theta: FloatArray) -> FloatArray: ...
+
+
+class NonlinearParamModel(Protocol):
+    n: int
+    p: int
+
+    def np_terms(self, x: FloatArray) -> tuple[float, FloatArray, FloatArray, float]: ...
+
+
+@dataclass
+class ControlInfo:
+    """Counters a controller keeps about its guards (for diagnostics)."""
+
+    saturated: int = 0
+    denominator_guarded: int = 0
+    non_finite: int = 0
+    min_denominator: float = field(default=float("inf"))
+
+
+def _finish(u: float, u_limit: float | None, info: ControlInfo, last: float) -> float:
+    if not np.isfinite(u):
+        info.non_finite += 1
+        return last if np.isfinite(last) else 0.0
+    if u_limit is not None and abs(u) > u_limit:
+        info.saturated += 1
+        return float(np.copysign(u_limit, u))
+    return u
+
+
+class LinearizingController:
+    """Feedback linearization for the linear parameterization (eq. 3.12, 3.60).
+
+    Parameters
+    ----------
+    model : LinearParamModel
+        Supplies ``P(theta)``, ``F(x)``, ``G(x)`` and ``yhat^(k)(x, theta)``.
+    c : (gamma,) array_like
+        Gains ``[c1, ..., c_gamma]``; ``s^gamma + c_gamma s^(gamma-1) + ... + c1``
+        must be Hurwitz (checked).
+    u_limit : float, optional
+        Symmetric actuator limit.
+    den_min : float
+        ``|P^T G|`` is kept above this (sign preserved) so the inverse stays bounded.
+    """
+
+    def __init__(self, model: LinearParamModel, c: ArrayLike,
+                 u_limit: float | None = None, den_min: float = 1e-6) -> None:
+        cc = np.asarray(c, dtype=float).reshape(-1)
+        if cc.size != model.gamma:
+            raise ValueError(f"need {model.gamma} virtual-input gains, got {cc.size}")
+        hurwitz_poly_check(cc)
+        if u_limit is not None and not u_limit > 0:
+            raise ValueError("u_limit must be > 0")
+        self.model = model
+        self.c = cc
+        self.u_limit = u_limit
+        self.den_min = float(den_min)
+        self.info = ControlInfo()
+        self.last_u = 0.0
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:
+        """Control input at state ``x`` and estimate ``theta``; ``yd`` = (gamma+1,) derivatives."""
+        m = self.model
+        P = m.multilinear(theta)
+        F, G = m.lie_terms(x)
+        v = virtual_input(self.c, yd, m.output_derivatives(x, theta))
+        den = float(P @ G)
+        self.info.min_denominator = min(self.info.min_denominator, abs(den))
+        if abs(den) < self.den_min:
+            self.info.denominator_guarded += 1
+            den = self.den_min if den >= 0 else -self.den_min
+        u = _finish((v - float(P @ F)) / den, self.u_limit, self.info, self.last_u)
+        self.last_u = u
+        return u
+
+
+class NonlinearLinearizingController:
+    """Feedback linearization for the nonlinear parameterization (eq. 4.15, 4.34).
+
+    ``d(x, theta) = w_d.theta`` is floored at ``d_min ||w_d(x)||_1`` (assumption
+    d > 0 of Section 4.2, as in the nonlinear bank) and ``|g(x)|`` at ``g_min``,
+    so the law stays bounded.
+    """
+
+    def __init__(self, model: NonlinearParamModel, c: ArrayLike,
+                 u_limit: float | None = None, d_min: float = 0.05,
+                 g_min: float = 1e-3) -> None:
+        cc = np.asarray(c, dtype=float).reshape(-1)
+        if cc.size != model.n:
+            raise ValueError(f"need {model.n} virtual-input gains, got {cc.size}")
+        hurwitz_poly_check(cc)
+        if not (d_min > 0 and g_min > 0):
+            raise ValueError("d_min and g_min must be > 0")
+        self.model = model
+        self.c = cc
+        self.u_limit = u_limit
+        self.d_min = float(d_min)
+        self.g_min = float(g_min)
+        self.info = ControlInfo()
+        self.last_u = 0.0
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:
+        f0, wf, wd, g = self.model.np_terms(x)
+        v = virtual_input(self.c, yd, x)
+        d = float(wd @ theta)
+        floor = self.d_min * float(np.abs(wd).sum())
+        self.info.min_denominator = min(self.info.min_denominator, abs(g))
+        if d < floor:
+            self.info.denominator_guarded += 1
+            d = floor
+        if abs(g) < self.g_min:
+            self.info.denominator_guarded += 1
+            g = self.g_min if g >= 0 else -self.g_min
+        u = _finish((-f0 - float(wf @ theta) + d * v) / g, self.u_limit, self.info, self.last_u)
+        self.last_u = u
+        return u

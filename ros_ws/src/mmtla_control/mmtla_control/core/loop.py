@@ -1,0 +1,223 @@
+"""The in-process closed loop: plant + estimator scheme + controller, step by step.
+
+One control period ``Tc`` (zero-order hold on the input) at tick ``k``:
+
+1. measure ``x_k`` (plus seeded noise) and form the errors ``E_k = xhat_k - x_k``;
+2. the scheme decides its parameter (``theta_s`` for MMTLA, the switched model
+   for the baseline) and the controller computes ``u_k``;
+3. the plant is integrated over ``[t_k, t_k + Tc]`` by RK4 with ``substeps``
+   steps and ``u_k`` held, with the true parameter of the schedule
+   (``continuous_control=True`` instead evaluates the control law at every RK4
+   stage with the scheme's estimate held: the continuous-time loop of the
+   thesis's simulations, needed where a zero-order hold destabilizes the plant);
+4. the bank is integrated over the same period with ``x_k`` and ``u_k`` held,
+   and the weights with ``E_k`` held.
+
+This is the same sequence of step functions that the ROS nodes run, which is
+why a lockstep distributed run can equal it.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from .bank import EstimatorBank, NonlinearEstimatorBank
+from .integrate import rk4_step
+from .switching import SwitchingSelector
+from .weights import SecondLevelWeights
+
+__all__ = ["Scheme", "ThetaSchedule", "SimResult", "simulate"]
+
+FloatArray = NDArray[np.float64]
+PlantF = Callable[[float, FloatArray, float, FloatArray], FloatArray]
+
+
+class ThetaSchedule:
+    """Piecewise-constant true parameter: ``initial``, then ``value`` from each ``t``."""
+
+    def __init__(self, initial: ArrayLike, changes: Sequence[tuple[float, ArrayLike]] = ()) -> None:
+        self.initial = np.asarray(initial, dtype=float).reshape(-1)
+        ch = sorted(((float(t), np.asarray(v, dtype=float).reshape(-1)) for t, v in changes),
+                    key=lambda c: c[0])
+        for t, v in ch:
+            if v.shape != self.initial.shape:
+                raise ValueError(f"parameter change at t = {t} has {v.size} entries, "
+                                 f"expected {self.initial.size}")
+        self.changes = ch
+
+    def __call__(self, t: float) -> FloatArray:
+        val = self.initial
+        for tc, v in self.changes:
+            if t + 1e-12 >= tc:
+                val = v
+        return val
+
+
+class Scheme:
+    """An estimation scheme: a bank plus its way of producing the control parameter.
+
+    * MMTLA: adaptive bank + :class:`SecondLevelWeights` (``theta_s``).
+    * single adaptive model: adaptive bank with N = 1, no weights.
+    * switching: fixed bank + :class:`SwitchingSelector`.
+    """
+
+    def __init__(self, name: str, bank: EstimatorBank | NonlinearEstimatorBank,
+                 weights: SecondLevelWeights | None = None,
+                 selector: SwitchingSelector | None = None, label: str | None = None) -> None:
+        if weights is not None and selector is not None:
+            raise ValueError("a scheme has either second-level weights or a switching selector")
+        if weights is not None and weights.N != bank.N:
+            raise ValueError(f"weights for {weights.N} models, bank has {bank.N}")
+        if selector is not None and selector.N != bank.N:
+            raise ValueError(f"selector for {selector.N} models, bank has {bank.N}")
+        self.name = name
+        self.label = label or name
+        self.bank = bank
+        self.weights = weights
+        self.selector = selector
+
+    def reset(self, x0: ArrayLike) -> None:
+        self.bank.reset(x0)
+        if self.weights is not None:
+            self.weights.reset()
+        if self.selector is not None:
+            self.selector.reset()
+
+    def observe(self, x: FloatArray, dt: float) -> FloatArray:
+        """Errors at the new measurement; the selector decides here."""
+        E = self.bank.errors(x)
+        if self.selector is not None:
+            self.selector.update(E, dt)
+        return E
+
+    def theta_control(self) -> FloatArray:
+        """Parameter handed to the controller."""
+        b = self.bank
+        if self.selector is not None:
+            return b.theta[self.selector.current].copy()
+        if self.weights is not None:
+            return self.weights.combine(b.theta, b.lower, b.upper)
+        return b.theta[0].copy()
+
+    def advance(self, x: FloatArray, u: float, E: FloatArray, dt: float) -> None:
+        self.bank.step(x, u, dt)
+        if self.weights is not None:
+            self.weights.step(E, dt)
+
+    def counters(self) -> dict[str, int]:
+        c = {"projection_active": self.bank.projection_count}
+        if isinstance(self.bank, NonlinearEstimatorBank):
+            c["d_floor_active"] = self.bank.floor_count
+        if self.selector is not None:
+            c["switches"] = self.selector.switch_count
+        return c
+
+
+@dataclass
+class SimResult:
+    """Recorded signals of one run, sampled every ``record_every`` control periods."""
+
+    scheme: str
+    t: FloatArray
+    x: FloatArray
+    yd: FloatArray
+    u: FloatArray
+    theta_c: FloatArray
+    theta_true: FloatArray
+    theta_bank: FloatArray
+    w: FloatArray | None
+    selected: NDArray[np.int64] | None
+    counters: dict[str, Any] = field(default_factory=dict)
+    wall_time: float = 0.0
+
+    @property
+    def y(self) -> FloatArray:
+        return self.x[:, 0]
+
+
+def simulate(
+    plant: PlantF,
+    x0: ArrayLike,
+    scheme: Scheme,
+    controller: Callable[[FloatArray, FloatArray, FloatArray], float],
+    reference: Any,
+    ref_order: int,
+    horizon: float,
+    control_period: float,
+    schedule: ThetaSchedule,
+    substeps: int = 1,
+    noise_std: ArrayLike = 0.0,
+    seed: int = 0,
+    record_every: int = 1,
+    continuous_control: bool = False,
+) -> SimResult:
+    """Run the closed loop for ``horizon`` seconds; deterministic for a given seed."""
+    import time
+
+    if not (control_period > 0 and horizon > 0 and substeps >= 1 and record_every >= 1):
+        raise ValueError("need horizon > 0, control_period > 0, substeps >= 1, record_every >= 1")
+    K = int(round(horizon / control_period))
+    x = np.asarray(x0, dtype=float).copy()
+    n = x.size
+    std = np.broadcast_to(np.asarray(noise_std, dtype=float), (n,))
+    rng = np.random.default_rng(seed)
+    scheme.reset(x)
+    times = np.arange(K) * control_period
+    ref = reference.derivatives(times, ref_order).T  # (K, order+1)
+    h = control_period / substeps
+    nrec = (K + record_every - 1) // record_every
+    N, p = scheme.bank.N, scheme.bank.p
+    rec_x = np.empty((nrec, n))
+    rec_u = np.empty(nrec)
+    rec_tc = np.empty((nrec, p))
+    rec_tt = np.empty((nrec, p))
+    rec_tb = np.empty((nrec, N, p))
+    rec_w = np.empty((nrec, N)) if scheme.weights is not None else None
+    rec_sel = np.empty(nrec, dtype=np.int64) if scheme.selector is not None else None
+    noisy = bool(np.any(std > 0))
+    start = time.perf_counter()
+    r = 0
+    for k in range(K):
+        t = times[k]
+        th_true = schedule(t)
+        xm = x + std * rng.standard_normal(n) if noisy else x
+        E = scheme.observe(xm, control_period)
+        th_c = scheme.theta_control()
+        u = controller(xm, th_c, ref[k])
+        if k % record_every == 0:
+            rec_x[r] = x
+            rec_u[r] = u
+            rec_tc[r] = th_c
+            rec_tt[r] = th_true
+            rec_tb[r] = scheme.bank.theta
+            if rec_w is not None:
+                rec_w[r] = scheme.weights.w  # type: ignore[union-attr]
+            if rec_sel is not None:
+                rec_sel[r] = scheme.selector.current  # type: ignore[union-attr]
+            r += 1
+        tt = t
+        if continuous_control:
+            rk = ref[k]
+            for _ in range(substeps):
+                x = rk4_step(lambda y, tt=tt: plant(tt, y, controller(y, th_c, rk), th_true), x, h)
+                tt += h
+        else:
+            for _ in range(substeps):
+                x = rk4_step(lambda y, tt=tt: plant(tt, y, u, th_true), x, h)
+                tt += h
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"plant state became non-finite at t = {t + control_period:.4f} s")
+        scheme.advance(xm, u, E, control_period)
+    wall = time.perf_counter() - start
+    counters: dict[str, Any] = scheme.counters()
+    info = getattr(controller, "info", None)
+    if info is not None:
+        counters.update(saturated=info.saturated, denominator_guarded=info.denominator_guarded,
+                        non_finite_u=info.non_finite)
+    return SimResult(scheme.name, times[::record_every], rec_x, ref[::record_every], rec_u,
+                     rec_tc, rec_tt, rec_tb, rec_w, rec_sel, counters, wall)

@@ -1,0 +1,112 @@
+"""Performance specifications of Appendix A.5, with stated definitions.
+
+All sums are over samples taken at a stated rate (``rate_hz``, 100 Hz by
+default), as the thesis's formulas are; the time integrals are given beside
+them (``*_time`` keys) because sums depend on the rate.
+
+Definitions (tracking error ``e = y_d - y``, ``A = max |y_d|``):
+
+* ``mp`` peak overshoot (%): ``100 max(0, max_t o(t)) / A`` with the signed
+  excursion beyond the reference ``o = sign(y_d) (y - y_d)``, taken where
+  ``|y_d| >= 0.05 A`` (for a step this is the classic ``(y_max - y_d)/y_d``).
+* ``mu`` peak undershoot (%): ``100 max(0, max_t -o(t)) / A`` for tracking
+  references; for a step, the wrong-way excursion ``100 max(0, -min sign(y_d) y) / A``.
+* ``ts`` settling time (s): the first time after which ``|e| <= band A`` holds
+  to the end of the run (band 2 %); ``None`` if it never settles.
+* ``ess`` steady-state error: mean ``|e|`` over the last 10 % of the run.
+* ``tc`` parameter convergence time (s), per parameter: the first time after
+  which ``|theta_s,i - theta_i| <= band (upper_i - lower_i)`` holds to the end
+  (band 2 % of the box width); ``None`` if never.
+* ``tv`` total variation ``sum |u(l+1) - u(l)|`` (A.5.3).
+* ``ce`` control energy ``||u||_2 = sqrt(sum u^2)``.
+* ``rmse`` ``sqrt(mean e^2)`` (A.5.1), ``ise`` ``sum e^2``, ``iae`` ``sum |e|`` (A.5.2).
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike
+
+__all__ = ["tracking_metrics", "settling_time", "METRIC_KEYS"]
+
+METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae")
+
+
+def settling_time(t: ArrayLike, err: ArrayLike, tol: float | ArrayLike) -> float | None:
+    """First time after which ``|err| <= tol`` holds to the end; ``None`` if never.
+
+    ``err`` may be (K,) or (K, m) (then per column, returning the max of the
+    columns is up to the caller). Zero if it always holds.
+    """
+    tt = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(err, dtype=float))
+    outside = e > np.asarray(tol, dtype=float)
+    if not outside.any():
+        return 0.0
+    last = int(np.nonzero(outside)[0][-1])
+    if last == tt.size - 1:
+        return None
+    return float(tt[last + 1])
+
+
+def tracking_metrics(
+    t: ArrayLike,
+    y: ArrayLike,
+    yd: ArrayLike,
+    u: ArrayLike,
+    theta_s: ArrayLike | None = None,
+    theta_true: ArrayLike | None = None,
+    box_width: ArrayLike | None = None,
+    band: float = 0.02,
+    step: bool = False,
+) -> dict[str, Any]:
+    """Metrics of one output and one input, sampled at the same instants ``t``.
+
+    Returns the ten keys of :data:`METRIC_KEYS` (``tc`` a list per parameter,
+    ``None`` where undefined) plus ``ise_time``, ``iae_time``, ``ce_time``.
+    """
+    tt = np.asarray(t, dtype=float)
+    yy = np.asarray(y, dtype=float)
+    rr = np.asarray(yd, dtype=float)
+    uu = np.asarray(u, dtype=float)
+    if not (tt.shape == yy.shape == rr.shape == uu.shape) or tt.ndim != 1 or tt.size < 2:
+        raise ValueError("t, y, yd and u must be 1-D arrays of the same length >= 2")
+    e = rr - yy
+    A = float(np.max(np.abs(rr)))
+    if A <= 0.0:
+        raise ValueError("reference is identically zero: overshoot and bands are undefined")
+    sgn = np.sign(rr)
+    o = sgn * (yy - rr)
+    mask = np.abs(rr) >= 0.05 * A
+    mp = 100.0 * max(0.0, float(np.max(o[mask]))) / A
+    if step:
+        mu = 100.0 * max(0.0, float(-np.min(sgn[-1] * yy))) / A
+    else:
+        mu = 100.0 * max(0.0, float(np.max(-o[mask]))) / A
+    ts = settling_time(tt, e, band * A)
+    tail = tt >= tt[0] + 0.9 * (tt[-1] - tt[0])
+    ess = float(np.mean(np.abs(e[tail])))
+    tc: list[float | None] | None = None
+    if theta_s is not None and theta_true is not None and box_width is not None:
+        ths = np.atleast_2d(np.asarray(theta_s, dtype=float).T).T
+        tht = np.atleast_2d(np.asarray(theta_true, dtype=float).T).T
+        wid = np.asarray(box_width, dtype=float).reshape(-1)
+        tc = [settling_time(tt, ths[:, i] - tht[:, i], band * wid[i]) for i in range(wid.size)]
+    dt = np.diff(tt)
+    return {
+        "mp": mp,
+        "mu": mu,
+        "ts": ts,
+        "ess": ess,
+        "tc": tc,
+        "tv": float(np.sum(np.abs(np.diff(uu)))),
+        "ce": float(np.sqrt(np.sum(uu * uu))),
+        "rmse": float(np.sqrt(np.mean(e * e))),
+        "ise": float(np.sum(e * e)),
+        "iae": float(np.sum(np.abs(e))),
+        "ise_time": float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2) * dt)),
+        "iae_time": float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * dt)),
+        "ce_time": float(np.sqrt(np.sum(0.5 * (uu[1:] ** 2 + uu[:-1] ** 2) * dt))),
+    }

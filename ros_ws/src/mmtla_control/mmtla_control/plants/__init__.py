@@ -1,0 +1,1 @@
+"""Control-side plant models: regressors, Lie-derivative terms, bounds."""

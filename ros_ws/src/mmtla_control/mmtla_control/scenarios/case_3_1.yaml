@@ -1,0 +1,44 @@
+# Thesis Section 3.5, case 1 (eq. 3.84), Table 3.1.
+name: case_3_1
+table: "3.1"
+case: "3.1"
+title: "Numerical example (3.84): MMTLA with 2 models vs 6 fixed models with switching"
+notes: >
+  The thesis gives neither the virtual-input gains, the observer matrix nor the
+  adaptation gain for this case; they were chosen once (tracking-error poles at -2,
+  observer poles at -5, Gamma = 50) and are shared by every scheme. The reference is
+  read as y_d = 12 sin(0.5 pi t).
+plant:
+  model: numerical_3_84
+  x0: [0.0, 0.0, 0.0]
+theta:
+  initial: [5.0]
+  changes:
+    - {t: 4.0, value: [-5.0]}
+    - {t: 8.0, value: [5.0]}
+box: {lower: [-7.0], upper: [8.0]}
+reference: {type: sine, amp: 12.0, omega: 1.5707963267948966}
+horizon: 40.0
+control_period: 0.001
+substeps: 1
+control_mode: continuous
+seed: 0
+metrics: {rate_hz: 100, band: 0.02}
+common:
+  controller: {c: [4.0, 4.0]}
+  observer: {A: [-5.0, -5.0, -5.0]}
+  adaptation_gain: 50.0
+schemes:
+  - name: mmtla
+    label: "MMTLA (2 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[-7.0], [8.0]]}
+    weights: {gamma: 1000.0, normalized: true}
+  - name: cezayirli
+    label: "Cezayirli et al. (6 fixed models, switching)"
+    kind: switching
+    models: {type: list, values: [[-7.0], [-4.0], [-1.0], [2.0], [5.0], [8.0]]}
+    switching: {index: instantaneous, kappa: 0.001}
+thesis:
+  cezayirli: {mp: 6.41, mu: 3.08, ts: 18.02, ess: 0.0165, tc: [22.19], tv: 367.04, ce: 8240.0, rmse: 0.2402, ise: null, iae: null}
+  mmtla: {mp: 5.16, mu: 2.08, ts: 17.5, ess: 0.0165, tc: [22.19], tv: 359.5, ce: 7400.0, rmse: 0.2091, ise: null, iae: null}

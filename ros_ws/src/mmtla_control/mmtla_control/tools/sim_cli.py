@@ -1,0 +1,165 @@
+"""``mmtla-sim``: run scenarios in process and print the thesis tables side by side.
+
+Examples::
+
+    mmtla-sim run case_3_1 --json out/case_3_1.json --plots out/plots
+    mmtla-sim tables --json out/tables.json --plots out/plots
+    mmtla-sim list
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import sys
+import time
+from concurrent.futures import ProcessPoolExecutor
+from pathlib import Path
+from typing import Any
+
+from ..core.metrics import METRIC_KEYS
+from ..scenario import ScenarioError, builtin_scenarios, load_scenario, resolve_scenario
+
+__all__ = ["main", "format_table", "SISO_TABLES"]
+
+#: The thesis's single-input tables, in order.
+SISO_TABLES = ("case_3_1", "case_3_2", "case_4_1", "case_4_2")
+
+_LABELS = {"mp": "M_p [%]", "mu": "M_u [%]", "ts": "t_s [s]", "ess": "e_ss", "tc": "t_c [s]",
+           "tv": "TV", "ce": "CE", "rmse": "RMSE", "ise": "ISE", "iae": "IAE"}
+
+
+def _fmt(v: Any) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, list):
+        return "/".join(_fmt(x) for x in v)
+    if isinstance(v, float):
+        if v == 0.0:
+            return "0"
+        a = abs(v)
+        if a >= 1000:
+            return f"{v:.3g}"
+        if a >= 100:
+            return f"{v:.1f}"
+        if a >= 1:
+            return f"{v:.2f}"
+        return f"{v:.4f}"
+    return str(v)
+
+
+def format_table(rows: list[dict[str, Any]], title: str) -> str:
+    """One thesis table: a column pair (ours, thesis) per scheme, a line per metric."""
+    w0 = 10
+    cols = [(r["label"], r["metrics"], r["thesis"] or {}) for r in rows]
+    width = max(18, max(len(c[0]) for c in cols) // 2 + 1)
+    lines = [title]
+    lines.append(" " * w0 + "".join(f"{c[0][: 2 * width - 1]:<{2 * width}}" for c in cols))
+    lines.append(f"{'metric':<{w0}}" + "".join(f"{'ours':<{width}}{'thesis':<{width}}"
+                                               for _ in cols))
+    for k in METRIC_KEYS:
+        line = f"{_LABELS[k]:<{w0}}"
+        for _, ours, th in cols:
+            line += f"{_fmt(ours.get(k)):<{width}}{_fmt(th.get(k)):<{width}}"
+        lines.append(line.rstrip())
+    for r in rows:
+        ex = r["extra"]
+        hull = ", ".join(f"{h['theta']}: {'inside' if h['inside'] else 'outside'}"
+                         f" (distance {h['distance']:.3g})" for h in ex["hull"])
+        lines.append(f"  {r['label']}: N = {ex['N']}, true theta vs hull of initial models: "
+                     f"{hull}; counters {ex['counters']}")
+    return "\n".join(lines)
+
+
+def _run(path: str) -> tuple[Any, list[Any]]:
+    from ..runner import run_scenario
+
+    scn = load_scenario(path)
+    return scn, run_scenario(scn)
+
+
+def _run_one(args: tuple[str, int]) -> Any:
+    from ..runner import _run_one as run_one
+
+    scn = load_scenario(args[0])
+    return run_one(scn, scn.schemes[args[1]])
+
+
+def _run_many(paths: list[str], jobs: int) -> list[tuple[Any, list[Any]]]:
+    scns = [load_scenario(p) for p in paths]
+    tasks = [(p, i) for p, s in zip(paths, scns) for i in range(len(s.schemes))]
+    if jobs <= 1:
+        results = [_run_one(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            results = list(ex.map(_run_one, tasks))
+    out, k = [], 0
+    for s in scns:
+        out.append((s, results[k:k + len(s.schemes)]))
+        k += len(s.schemes)
+    return out
+
+
+def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[dict[str, Any]]:
+    from ..runner import rows_for
+
+    all_rows: list[dict[str, Any]] = []
+    for scn, runs in done:
+        rows = rows_for(scn, runs)
+        all_rows.extend(rows)
+        title = (f"Table {scn.table} (case {scn.case}): {scn.title}" if scn.table
+                 else scn.title)
+        print(format_table(rows, title))
+        print()
+        if args.plots:
+            from .plots import plot_runs
+
+            plot_runs(scn, runs, args.plots)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(all_rows, indent=1))
+    return all_rows
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="mmtla-sim", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    r = sub.add_parser("run", help="run one scenario (file or shipped name)")
+    r.add_argument("scenario")
+    t = sub.add_parser("tables", help="run the thesis cases and print the tables")
+    t.add_argument("--plant", choices=["siso"], default="siso",
+                   help="which thesis tables (siso: Tables 3.1, 3.3, 4.1, 4.3)")
+    for p in (r, t):
+        p.add_argument("--json", help="write the metric rows to this JSON file")
+        p.add_argument("--plots", help="write PNG plots into this directory")
+        p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
+                       help="worker processes (default: 2)")
+    sub.add_parser("list", help="list the shipped scenarios")
+    args = ap.parse_args(argv)
+    try:
+        if args.cmd == "list":
+            for name, path in sorted(builtin_scenarios().items()):
+                print(f"{name:12s} {load_scenario(path).title}")
+            return 0
+        start = time.perf_counter()
+        if args.cmd == "run":
+            paths = [str(resolve_scenario(args.scenario))]
+        else:
+            paths = [str(resolve_scenario(n)) for n in SISO_TABLES]
+        done = _run_many(paths, args.jobs)
+        _emit(done, args)
+        print(f"[mmtla-sim] {len(paths)} scenario(s) in {time.perf_counter() - start:.1f} s "
+              f"({args.jobs} worker(s))")
+        return 0
+    except ScenarioError as exc:
+        print(f"mmtla-sim: scenario error: {exc}", file=sys.stderr)
+        return 2
+    except FloatingPointError as exc:
+        print(f"mmtla-sim: run diverged: {exc}", file=sys.stderr)
+        return 3
+
+
+if __name__ == "__main__":
+    sys.exit(main())

@@ -1,0 +1,28 @@
+from glob import glob
+
+from setuptools import find_packages, setup
+
+package_name = "mmtla_control"
+
+setup(
+    name=package_name,
+    version="0.1.0",
+    packages=find_packages(exclude=["test"]),
+    package_data={package_name: ["scenarios/*.yaml", "py.typed"]},
+    data_files=[
+        ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
+        ("share/" + package_name, ["package.xml"]),
+        ("share/" + package_name + "/scenarios", glob(package_name + "/scenarios/*.yaml")),
+    ],
+    install_requires=["setuptools"],
+    zip_safe=False,
+    maintainer="mmtla maintainers",
+    maintainer_email="maintainers@mmtla.invalid",
+    description="Multiple-model two-level adaptive control (MMTLA) core, tools and nodes",
+    license="Apache-2.0",
+    entry_points={
+        "console_scripts": [
+            "mmtla-sim = mmtla_control.tools.sim_cli:main",
+        ],
+    },
+)
