@@ -87,8 +87,10 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
         weights = selector = None
         if spec.kind == "mmtla":
             w = spec.weights
-            weights = SecondLevelWeights(bank.N, float(w.get("gamma", 1.0)), w.get("w0"),
-                                         bool(w.get("normalized", True)))
+            weights = SecondLevelWeights(
+                bank.N, float(w.get("gamma", 1.0)), w.get("w0"), bool(w.get("normalized", True)),
+                float(w.get("eps", 1e-6)), str(w.get("method", "gradient")),
+                float(w.get("forgetting", 1.0)), int(w.get("iterations", 20)))
         elif spec.kind == "switching":
             sw = spec.switching
             selector = SwitchingSelector(

@@ -46,7 +46,8 @@ _MODELS_KEYS = {
     "qmc": ({"type", "n"}, {"method", "seed"}),
     "simplex": ({"type"}, set()),
 }
-_WEIGHTS_KEYS = (set(), {"gamma", "normalized", "w0"})
+_WEIGHTS_KEYS = (set(), {"gamma", "normalized", "w0", "eps", "method", "forgetting",
+                         "iterations"})
 _SWITCH_KEYS = ({"kappa"}, {"index", "alpha", "beta", "lambda", "G", "initial"})
 SCHEME_KINDS = ("mmtla", "single", "switching")
 

@@ -12,9 +12,15 @@ and ``Ebar = [e_1 - e_N, ..., e_{N-1} - e_N]`` turns ``E w = 0`` into
 
 (the thesis has ``gamma_w = 1``). With ``normalized=True`` the right-hand side
 is divided by ``eps + ||E||_F^2``, which makes the law independent of the size
-of the errors and bounds its rate by ``2 gamma_w``. After each step ``w`` is
-projected onto the probability simplex and ``theta_s = Proj_box(sum_j w_j
-theta_j)`` (eq. 3.59, 3.61).
+of the errors and bounds its rate by ``2 gamma_w``; ``eps`` is the squared error
+size below which the errors are treated as uninformative (the law slows down
+instead of amplifying residuals). After each step ``w`` is projected onto the
+probability simplex and ``theta_s = Proj_box(sum_j w_j theta_j)`` (eq. 3.59, 3.61).
+
+``method="algebraic"`` is Han & Narendra's least-squares alternative: with the
+information matrix ``R(t) = int_0^t exp(-lambda (t - tau)) E^T E dtau`` the true
+weights satisfy ``R w = 0``, and ``w = argmin_{w in simplex} w^T R w`` is found
+by projected-gradient iterations warm-started at the previous weights.
 """
 
 from __future__ import annotations
@@ -24,7 +30,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .projection import project_box, project_simplex
 
-__all__ = ["SecondLevelWeights"]
+__all__ = ["SecondLevelWeights", "simplex_qp"]
 
 FloatArray = NDArray[np.float64]
 
@@ -53,6 +59,9 @@ class SecondLevelWeights:
         w0: ArrayLike | None = None,
         normalized: bool = True,
         eps: float = 1e-12,
+        method: str = "gradient",
+        forgetting: float = 1.0,
+        iterations: int = 20,
     ) -> None:
         if N < 1:
             raise ValueError("the bank needs at least one model")
@@ -61,7 +70,17 @@ class SecondLevelWeights:
         self.N = int(N)
         self.gamma = float(gamma)
         self.normalized = bool(normalized)
+        if not (np.isfinite(eps) and eps > 0.0):
+            raise ValueError("normalization floor eps must be > 0")
         self.eps = float(eps)
+        if method not in ("gradient", "algebraic"):
+            raise ValueError(f"unknown weight method {method!r} (gradient or algebraic)")
+        if not forgetting > 0.0:
+            raise ValueError("forgetting rate must be > 0")
+        self.method = method
+        self.forgetting = float(forgetting)
+        self.iterations = int(iterations)
+        self.R = np.zeros((self.N, self.N))
         if w0 is None:
             w = np.full(self.N, 1.0 / self.N)
         else:
@@ -75,6 +94,7 @@ class SecondLevelWeights:
     def reset(self) -> None:
         """Return to the initial weights."""
         self.w = self.w0.copy()
+        self.R = np.zeros((self.N, self.N))
 
     def derivative(self, w: FloatArray, E: FloatArray) -> FloatArray:
         """Right-hand side of the weight law for errors ``E`` of shape (N, n)."""
@@ -100,6 +120,9 @@ class SecondLevelWeights:
         Ev = np.asarray(E, dtype=float)
         if not np.all(np.isfinite(Ev)):
             raise FloatingPointError("non-finite identification errors")
+        if self.method == "algebraic":
+            self._algebraic_step(Ev, dt)
+            return
         scale = self.gamma
         if self.normalized:
             scale /= self.eps + float(np.sum(Ev * Ev))
@@ -114,8 +137,50 @@ class SecondLevelWeights:
             v = w + (h / 3.0) * (L @ v)
             v = w + (h / 2.0) * (L @ v)
             w = w + h * (L @ v)
-        self.w = project_simplex(w)
+        # The law preserves sum(w) exactly; only negative entries need the projection.
+        self.w = project_simplex(w) if float(w.min()) < 0.0 else w / float(w.sum())
+
+    def _algebraic_step(self, E: FloatArray, dt: float) -> None:
+        lam = self.forgetting
+        decay = np.exp(-lam * dt)
+        self.R = decay * self.R + (1.0 - decay) / lam * (E @ E.T)
+        R = self.R
+        tr = float(np.trace(R))
+        if tr <= self.eps:
+            return  # no information yet: keep the weights
+        self.w = simplex_qp(R + (1e-9 * tr) * np.eye(self.N), self.w)
+
 
     def combine(self, theta: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> FloatArray:
         """Second-level estimate ``theta_s = Proj_box(sum_j w_j theta_j)`` (eq. 3.61)."""
         return project_box(self.w @ np.asarray(theta, dtype=float), lower, upper)
+
+
+def simplex_qp(R: FloatArray, w_prev: FloatArray, max_iter: int | None = None) -> FloatArray:
+    """Exact minimizer of ``w' R w`` over the probability simplex (``R`` SPD).
+
+    Active-set method: on a support ``S`` the equality-constrained minimizer is
+    ``R_SS^-1 1 / (1' R_SS^-1 1)`` with multiplier ``mu = 1 / (1' R_SS^-1 1)``;
+    negative entries leave ``S``, and an index outside ``S`` whose gradient
+    ``(R w)_j`` is below ``mu`` (a KKT violation) enters it. Falls back to the
+    previous weights if it does not settle in ``max_iter`` (default 4 N) rounds.
+    """
+    N = R.shape[0]
+    support = np.ones(N, dtype=bool)
+    for _ in range(max_iter or 4 * N):
+        idx = np.nonzero(support)[0]
+        z = np.linalg.solve(R[np.ix_(idx, idx)], np.ones(idx.size))
+        mu = 1.0 / float(z.sum())
+        wS = z * mu
+        if float(wS.min()) < 0.0:
+            support[idx[int(np.argmin(wS))]] = False
+            continue
+        w = np.zeros(N)
+        w[idx] = wS
+        grad = R @ w
+        viol = np.where(support, np.inf, grad - mu)
+        j = int(np.argmin(viol))
+        if viol[j] >= -1e-12 * max(1.0, abs(mu)):
+            return w
+        support[j] = True
+    return w_prev

@@ -18,7 +18,7 @@ theta:
     - {t: 8.0, value: [5.0]}
 box: {lower: [-7.0], upper: [8.0]}
 reference: {type: sine, amp: 12.0, omega: 1.5707963267948966}
-horizon: 40.0
+horizon: 30.0
 control_period: 0.001
 substeps: 1
 control_mode: continuous
@@ -33,7 +33,12 @@ schemes:
     label: "MMTLA (2 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[-7.0], [8.0]]}
-    weights: {gamma: 1000.0, normalized: true}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+  - name: mmtla_ls
+    label: "MMTLA, least-squares level 2 (2 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[-7.0], [8.0]]}
+    weights: {method: algebraic, forgetting: 1.0}
   - name: cezayirli
     label: "Cezayirli et al. (6 fixed models, switching)"
     kind: switching

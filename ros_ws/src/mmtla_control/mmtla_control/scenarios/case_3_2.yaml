@@ -19,7 +19,7 @@ theta:
     - {t: 10.0, value: [14.5, -36.7]}
 box: {lower: [7.0, -37.0], upper: [16.0, -32.0]}
 reference: {type: exp_rise_sine, amp: 2.0, a: 0.6, omega: 5.654866776461628}
-horizon: 50.0
+horizon: 40.0
 control_period: 0.001
 substeps: 1
 control_mode: continuous
@@ -34,7 +34,12 @@ schemes:
     label: "MMTLA (4 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
-    weights: {gamma: 1000.0, normalized: true}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+  - name: mmtla_ls
+    label: "MMTLA, least-squares level 2 (4 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
+    weights: {method: algebraic, forgetting: 1.0}
   - name: cezayirli
     label: "Cezayirli et al. (24 fixed models, switching)"
     kind: switching

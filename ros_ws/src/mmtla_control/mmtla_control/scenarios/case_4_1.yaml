@@ -19,7 +19,7 @@ theta:
   initial: [2.0, 0.5]
 box: {lower: [0.5, -0.5], upper: [3.5, 1.5]}
 reference: {type: sine, amp: 3.0, omega: 0.5}
-horizon: 40.0
+horizon: 30.0
 control_period: 0.001
 substeps: 1
 control_mode: continuous
@@ -35,7 +35,12 @@ schemes:
     label: "MMTLA (4 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[0.5, -0.5], [0.5, 1.5], [3.5, -0.5], [3.5, 1.5]]}
-    weights: {gamma: 1000.0, normalized: true}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+  - name: mmtla_ls
+    label: "MMTLA, least-squares level 2 (4 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[0.5, -0.5], [0.5, 1.5], [3.5, -0.5], [3.5, 1.5]]}
+    weights: {method: algebraic, forgetting: 1.0}
   - name: single
     label: "single adaptive model at Ge et al.'s start (projected: [0.5, 0])"
     kind: single

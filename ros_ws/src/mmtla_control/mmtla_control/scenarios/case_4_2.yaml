@@ -16,7 +16,7 @@ theta:
   initial: [1.2, -0.1, 0.8]
 box: {lower: [-3.0, -0.4, -3.0], upper: [3.0, 0.4, 3.0]}
 reference: {type: sine, amp: 0.5235987755982988, omega: 1.0}
-horizon: 60.0
+horizon: 50.0
 control_period: 0.001
 substeps: 1
 control_mode: continuous
@@ -32,7 +32,12 @@ schemes:
     label: "MMTLA (8 adaptive models)"
     kind: mmtla
     models: {type: vertices}
-    weights: {gamma: 1000.0, normalized: true}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+  - name: mmtla_ls
+    label: "MMTLA, least-squares level 2 (8 adaptive models)"
+    kind: mmtla
+    models: {type: vertices}
+    weights: {method: algebraic, forgetting: 1.0}
   - name: single
     label: "single adaptive model at Ge et al.'s start [0, 0, 0]"
     kind: single
