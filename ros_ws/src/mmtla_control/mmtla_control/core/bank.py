@@ -137,6 +137,10 @@ class _BankBase:
         """Identification errors ``e_j = xhat_j - x`` as an (N, n) array (eq. 3.41)."""
         return self.xhat - np.asarray(x, dtype=float)
 
+    def finish(self, xhat: FloatArray, theta: FloatArray) -> None:
+        """Accept a new state integrated elsewhere (checked, then projected)."""
+        self._finish(xhat, theta)
+
     def _finish(self, xhat: FloatArray, theta: FloatArray) -> None:
         # A NaN or Inf anywhere makes the sum non-finite: one reduction checks all.
         if not math.isfinite(float(xhat.sum()) + float(theta.sum())):
@@ -206,6 +210,12 @@ class EstimatorBank(_BankBase):
         if not self.project:
             return dxhat, dtheta
         return dxhat, project_rate(theta, dtheta, self.lower, self.upper)
+
+    def rhs(self, xhat: FloatArray, theta: FloatArray, x: FloatArray,
+            u: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+        """Right-hand side at a continuously varying plant state and input."""
+        f0, W = self.model.regressor(x, u)
+        return self.derivative(xhat, theta, x, f0, W)
 
     def transition(self, x: FloatArray, f0: FloatArray, W: FloatArray,
                    h: float) -> tuple[FloatArray, FloatArray]:
@@ -308,6 +318,16 @@ class NonlinearEstimatorBank(_BankBase):
         if not self.project:
             return dxhat, dtheta
         return dxhat, project_rate(theta, dtheta, self.lower, self.upper)
+
+    def rhs(self, xhat: FloatArray, theta: FloatArray, x: FloatArray,
+            u: FloatArray | float) -> tuple[FloatArray, FloatArray]:
+        """Right-hand side at a continuously varying plant state and input."""
+        return self.derivative(xhat, theta, x, float(u), self.model.np_terms(x))
+
+    def note_state(self, x: FloatArray) -> None:
+        """Count the models on the ``d`` floor at state ``x`` (joint integration)."""
+        wd = self.model.np_terms(x)[2]
+        self.floor_count += int(np.count_nonzero(self.theta @ wd < self.d_min * np.abs(wd).sum()))
 
     def step(self, x: ArrayLike, u: ArrayLike | float, dt: float, substeps: int = 1) -> None:
         """Advance every model by ``dt`` with ``x`` and ``u`` held."""

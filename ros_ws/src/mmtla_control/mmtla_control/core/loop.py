@@ -7,11 +7,13 @@ One control period ``Tc`` (zero-order hold on the input) at tick ``k``:
    for the baseline) and the controller computes ``u_k``;
 3. the plant is integrated over ``[t_k, t_k + Tc]`` by RK4 with ``substeps``
    steps and ``u_k`` held, with the true parameter of the schedule
-   (``continuous_control=True`` instead evaluates the control law at every RK4
-   stage with the scheme's estimate held: the continuous-time loop of the
-   thesis's simulations, needed where a zero-order hold destabilizes the plant);
-4. the bank is integrated over the same period with ``x_k`` and ``u_k`` held,
-   and the weights with ``E_k`` held.
+   (``continuous_control=True`` instead emulates the continuous-time loop of
+   the thesis's simulations: the control law is evaluated at every RK4 stage
+   with the scheme's estimate held, and the bank is integrated jointly with the
+   plant from the continuous state and input, so no sampling residual enters
+   the identification errors);
+4. the bank is integrated over the same period with ``x_k`` and ``u_k`` held
+   (or jointly with the plant, see 3), and the weights with ``E_k`` held.
 
 This is the same sequence of step functions that the ROS nodes run, which is
 why a lockstep distributed run can equal it.
@@ -134,6 +136,8 @@ class SimResult:
     selected: NDArray[np.int64] | None
     counters: dict[str, Any] = field(default_factory=dict)
     wall_time: float = 0.0
+    #: Plant state at the end of the horizon (the bank has advanced to it too).
+    x_final: FloatArray | None = None
 
     @property
     def y(self) -> FloatArray:
@@ -203,13 +207,32 @@ def simulate(
         tt = t
         if continuous_control:
             rk = ref[k]
+            bank = scheme.bank
+            nb = N * n
+            if hasattr(bank, "note_state"):
+                bank.note_state(x)
+            y = np.concatenate([x, bank.xhat.ravel(), bank.theta.ravel()])
+
+            def joint(yy: FloatArray, tt: float = tt) -> FloatArray:
+                xs = yy[:n]
+                us = controller(xs, th_c, rk)
+                dxh, dth = bank.rhs(yy[n:n + nb].reshape(N, n), yy[n + nb:].reshape(N, p), xs, us)
+                return np.concatenate([plant(tt, xs, us, th_true), dxh.ravel(), dth.ravel()])
+
             for _ in range(substeps):
-                x = rk4_step(lambda y, tt=tt: plant(tt, y, controller(y, th_c, rk), th_true), x, h)
+                y = rk4_step(joint, y, h)
                 tt += h
-        else:
-            for _ in range(substeps):
-                x = rk4_step(lambda y, tt=tt: plant(tt, y, u, th_true), x, h)
-                tt += h
+            x = y[:n].copy()
+            if not np.all(np.isfinite(x)):
+                raise FloatingPointError(
+                    f"plant state became non-finite at t = {t + control_period:.4f} s")
+            bank.finish(y[n:n + nb].reshape(N, n).copy(), y[n + nb:].reshape(N, p).copy())
+            if scheme.weights is not None:
+                scheme.weights.step(E, control_period)
+            continue
+        for _ in range(substeps):
+            x = rk4_step(lambda y, tt=tt: plant(tt, y, u, th_true), x, h)
+            tt += h
         if not np.all(np.isfinite(x)):
             raise FloatingPointError(f"plant state became non-finite at t = {t + control_period:.4f} s")
         scheme.advance(xm, u, E, control_period)
@@ -220,4 +243,4 @@ def simulate(
         counters.update(saturated=info.saturated, denominator_guarded=info.denominator_guarded,
                         non_finite_u=info.non_finite)
     return SimResult(scheme.name, times[::record_every], rec_x, ref[::record_every], rec_u,
-                     rec_tc, rec_tt, rec_tb, rec_w, rec_sel, counters, wall)
+                     rec_tc, rec_tt, rec_tb, rec_w, rec_sel, counters, wall, x.copy())

@@ -58,7 +58,7 @@ class SecondLevelWeights:
         gamma: float = 1.0,
         w0: ArrayLike | None = None,
         normalized: bool = True,
-        eps: float = 1e-12,
+        eps: float = 1e-6,
         method: str = "gradient",
         forgetting: float = 1.0,
         iterations: int = 20,
@@ -131,6 +131,10 @@ class SecondLevelWeights:
         L[:-1] = -scale * C
         L[-1] = scale * C.sum(axis=0)
         h = dt / substeps
+        if h * float(np.max(np.abs(L).sum(axis=1))) > 1.0:
+            # Too stiff for RK4 at this step: integrate the held linear law exactly.
+            self.w = self._exact_step(Ev, scale, dt)
+            return
         w = self.w
         for _ in range(substeps):
             v = w + (h / 4.0) * (L @ w)
@@ -139,6 +143,23 @@ class SecondLevelWeights:
             w = w + h * (L @ v)
         # The law preserves sum(w) exactly; only negative entries need the projection.
         self.w = project_simplex(w) if float(w.min()) < 0.0 else w / float(w.sum())
+
+    def _exact_step(self, E: FloatArray, scale: float, dt: float) -> FloatArray:
+        """Exact solution over ``dt`` of ``psi' = -scale (G psi + g)``, G = Ebar'Ebar >= 0."""
+        Eb = E[:-1] - E[-1]
+        G = Eb @ Eb.T
+        g = Eb @ E[-1]
+        lam, V = np.linalg.eigh(G)
+        lam = np.maximum(lam, 0.0)
+        p0 = V.T @ self.w[:-1]
+        gt = V.T @ g
+        decay = np.exp(-scale * lam * dt)
+        small = lam * scale * dt < 1e-12
+        safe = np.where(small, 1.0, lam)
+        p1 = np.where(small, p0 - scale * dt * gt, decay * p0 + (decay - 1.0) / safe * gt)
+        psi = V @ p1
+        w = np.concatenate([psi, [1.0 - float(psi.sum())]])
+        return project_simplex(w)
 
     def _algebraic_step(self, E: FloatArray, dt: float) -> None:
         lam = self.forgetting

@@ -19,7 +19,7 @@ theta:
 box: {lower: [-7.0], upper: [8.0]}
 reference: {type: sine, amp: 12.0, omega: 1.5707963267948966}
 horizon: 30.0
-control_period: 0.001
+control_period: 0.002
 substeps: 1
 control_mode: continuous
 seed: 0

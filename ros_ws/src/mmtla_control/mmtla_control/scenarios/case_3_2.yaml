@@ -20,7 +20,7 @@ theta:
 box: {lower: [7.0, -37.0], upper: [16.0, -32.0]}
 reference: {type: exp_rise_sine, amp: 2.0, a: 0.6, omega: 5.654866776461628}
 horizon: 40.0
-control_period: 0.001
+control_period: 0.002
 substeps: 1
 control_mode: continuous
 seed: 0

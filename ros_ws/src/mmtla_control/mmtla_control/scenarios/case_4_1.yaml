@@ -20,7 +20,7 @@ theta:
 box: {lower: [0.5, -0.5], upper: [3.5, 1.5]}
 reference: {type: sine, amp: 3.0, omega: 0.5}
 horizon: 30.0
-control_period: 0.001
+control_period: 0.002
 substeps: 1
 control_mode: continuous
 seed: 0

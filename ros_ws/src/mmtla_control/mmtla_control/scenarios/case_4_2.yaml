@@ -17,7 +17,7 @@ theta:
 box: {lower: [-3.0, -0.4, -3.0], upper: [3.0, 0.4, 3.0]}
 reference: {type: sine, amp: 0.5235987755982988, omega: 1.0}
 horizon: 50.0
-control_period: 0.001
+control_period: 0.002
 substeps: 1
 control_mode: continuous
 seed: 0
