@@ -3,7 +3,6 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
-
 from mmtla_control.core import (
     EstimatorBank,
     LinearizingController,
@@ -57,7 +56,8 @@ def test_simplex_qp_matches_brute_force():
         M = rng.normal(size=(5, 5))
         R = M @ M.T + 1e-3 * np.eye(5)
         ref = minimize(lambda v: v @ R @ v, np.full(5, 0.2), method="SLSQP",
-                       bounds=[(0, 1)] * 5, constraints=[{"type": "eq", "fun": lambda v: v.sum() - 1}],
+                       bounds=[(0, 1)] * 5,
+                       constraints=[{"type": "eq", "fun": lambda v: v.sum() - 1}],
                        options={"ftol": 1e-15, "maxiter": 500})
         w = simplex_qp(R, np.full(5, 0.2))
         assert w @ R @ w <= ref.fun + 1e-9

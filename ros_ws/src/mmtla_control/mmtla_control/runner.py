@@ -23,7 +23,7 @@ from .plants.siso import MODELS
 from .scenario import Scenario, ScenarioError, SchemeSpec
 from .simulators.siso import SIMULATORS
 
-__all__ = ["SchemeRun", "build_models", "build_scheme", "run_scenario", "rows_for"]
+__all__ = ["SchemeRun", "build_models", "build_scheme", "rows_for", "run_scenario"]
 
 
 @dataclass
@@ -137,6 +137,14 @@ def _run_one(scn: Scenario, spec: SchemeSpec) -> SchemeRun:
                                                  for t, v in scn.theta_changes]:
         hd = placement.hull_distance(th, models0)
         hull.append({"theta": label, "inside": hd.inside, "distance": hd.distance})
+    # Where the first-level models are when the parameter jumps: after the models
+    # have converged their hull has collapsed onto the old value (Theorem 3.2 is
+    # about the initial hull only), which decides how much the second level can do.
+    for t, v in scn.theta_changes:
+        i = max(0, int(np.searchsorted(res.t, t)) - 1)
+        hd = placement.hull_distance(v, res.theta_bank[i])
+        hull.append({"theta": f"new value vs models at t={t:g}", "inside": hd.inside,
+                     "distance": hd.distance})
     return SchemeRun(spec, res, met, models0, hull)
 
 

@@ -17,8 +17,14 @@ from typing import Any
 import numpy as np
 import yaml
 
-__all__ = ["ScenarioError", "Scenario", "SchemeSpec", "load_scenario", "builtin_scenarios",
-           "resolve_scenario"]
+__all__ = [
+    "Scenario",
+    "ScenarioError",
+    "SchemeSpec",
+    "builtin_scenarios",
+    "load_scenario",
+    "resolve_scenario",
+]
 
 
 class ScenarioError(ValueError):

@@ -33,10 +33,10 @@ from .lyapunov import check_pd, is_hurwitz, lyapunov_P
 from .projection import check_box, project_rate
 
 __all__ = [
-    "LinearRegressorModel",
-    "NonlinearRegressorModel",
     "EstimatorBank",
+    "LinearRegressorModel",
     "NonlinearEstimatorBank",
+    "NonlinearRegressorModel",
     "check_gain",
 ]
 

@@ -28,12 +28,12 @@ from numpy.typing import ArrayLike, NDArray
 from .lyapunov import hurwitz_poly_check
 
 __all__ = [
-    "virtual_input",
+    "ControlInfo",
     "LinearParamModel",
-    "NonlinearParamModel",
     "LinearizingController",
     "NonlinearLinearizingController",
-    "ControlInfo",
+    "NonlinearParamModel",
+    "virtual_input",
 ]
 
 FloatArray = NDArray[np.float64]

@@ -33,7 +33,7 @@ from .integrate import rk4_step
 from .switching import SwitchingSelector
 from .weights import SecondLevelWeights
 
-__all__ = ["Scheme", "ThetaSchedule", "SimResult", "simulate"]
+__all__ = ["Scheme", "SimResult", "ThetaSchedule", "simulate"]
 
 FloatArray = NDArray[np.float64]
 PlantF = Callable[[float, FloatArray, float, FloatArray], FloatArray]
@@ -174,6 +174,10 @@ def simulate(
     times = np.arange(K) * control_period
     ref = reference.derivatives(times, ref_order).T  # (K, order+1)
     h = control_period / substeps
+    h2 = 0.5 * h
+    if continuous_control:
+        # the reference at every RK4 stage time (half steps), exact
+        ref_fine = reference.derivatives(np.arange(2 * K * substeps + 1) * h2, ref_order).T
     nrec = (K + record_every - 1) // record_every
     N, p = scheme.bank.N, scheme.bank.p
     rec_x = np.empty((nrec, n))
@@ -206,22 +210,25 @@ def simulate(
             r += 1
         tt = t
         if continuous_control:
-            rk = ref[k]
             bank = scheme.bank
             nb = N * n
             if hasattr(bank, "note_state"):
                 bank.note_state(x)
             y = np.concatenate([x, bank.xhat.ravel(), bank.theta.ravel()])
 
-            def joint(yy: FloatArray, tt: float = tt) -> FloatArray:
+            def joint(yy: FloatArray, idx: int) -> FloatArray:
                 xs = yy[:n]
-                us = controller(xs, th_c, rk)
+                us = controller(xs, th_c, ref_fine[idx])
                 dxh, dth = bank.rhs(yy[n:n + nb].reshape(N, n), yy[n + nb:].reshape(N, p), xs, us)
-                return np.concatenate([plant(tt, xs, us, th_true), dxh.ravel(), dth.ravel()])
+                return np.concatenate([plant(idx * h2, xs, us, th_true), dxh.ravel(), dth.ravel()])
 
-            for _ in range(substeps):
-                y = rk4_step(joint, y, h)
-                tt += h
+            for i in range(substeps):
+                base = 2 * (k * substeps + i)
+                k1 = joint(y, base)
+                k2 = joint(y + 0.5 * h * k1, base + 1)
+                k3 = joint(y + 0.5 * h * k2, base + 1)
+                k4 = joint(y + h * k3, base + 2)
+                y = y + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             x = y[:n].copy()
             if not np.all(np.isfinite(x)):
                 raise FloatingPointError(
@@ -234,7 +241,8 @@ def simulate(
             x = rk4_step(lambda y, tt=tt: plant(tt, y, u, th_true), x, h)
             tt += h
         if not np.all(np.isfinite(x)):
-            raise FloatingPointError(f"plant state became non-finite at t = {t + control_period:.4f} s")
+            raise FloatingPointError(
+                f"plant state became non-finite at t = {t + control_period:.4f} s")
         scheme.advance(xm, u, E, control_period)
     wall = time.perf_counter() - start
     counters: dict[str, Any] = scheme.counters()

@@ -10,7 +10,7 @@ import numpy as np
 import scipy.linalg
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["lyapunov_P", "is_hurwitz", "hurwitz_poly_check", "companion", "check_pd"]
+__all__ = ["check_pd", "companion", "hurwitz_poly_check", "is_hurwitz", "lyapunov_P"]
 
 
 def is_hurwitz(A: ArrayLike, margin: float = 0.0) -> bool:

@@ -29,7 +29,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["tracking_metrics", "settling_time", "METRIC_KEYS"]
+__all__ = ["METRIC_KEYS", "settling_time", "tracking_metrics"]
 
 METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae")
 

@@ -24,13 +24,13 @@ from scipy.stats import qmc
 from .projection import check_box
 
 __all__ = [
-    "box_vertices",
-    "grid",
-    "explicit",
-    "low_discrepancy",
-    "enclosing_simplex",
-    "hull_distance",
     "HullDistance",
+    "box_vertices",
+    "enclosing_simplex",
+    "explicit",
+    "grid",
+    "hull_distance",
+    "low_discrepancy",
 ]
 
 FloatArray = NDArray[np.float64]

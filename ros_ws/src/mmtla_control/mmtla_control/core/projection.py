@@ -21,7 +21,7 @@ from __future__ import annotations
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["project_box", "project_rate", "project_simplex", "check_box"]
+__all__ = ["check_box", "project_box", "project_rate", "project_simplex"]
 
 FloatArray = NDArray[np.float64]
 

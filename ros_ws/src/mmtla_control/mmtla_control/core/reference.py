@@ -15,7 +15,7 @@ from typing import Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Reference", "Constant", "Step", "Sine", "ExpRiseSine", "make_reference"]
+__all__ = ["Constant", "ExpRiseSine", "Reference", "Sine", "Step", "make_reference"]
 
 FloatArray = NDArray[np.float64]
 

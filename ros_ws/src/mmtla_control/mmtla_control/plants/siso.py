@@ -14,7 +14,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["Numerical384", "RobotArm", "Numerical448", "CartPendulum", "MODELS"]
+__all__ = ["MODELS", "CartPendulum", "Numerical384", "Numerical448", "RobotArm"]
 
 FloatArray = NDArray[np.float64]
 

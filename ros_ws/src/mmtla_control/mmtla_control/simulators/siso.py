@@ -12,7 +12,7 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SIMULATORS", "numerical_3_84", "robot_arm", "numerical_4_48", "cart_pendulum"]
+__all__ = ["SIMULATORS", "cart_pendulum", "numerical_3_84", "numerical_4_48", "robot_arm"]
 
 FloatArray = NDArray[np.float64]
 

@@ -8,8 +8,8 @@ from typing import Any
 import matplotlib
 
 matplotlib.use("Agg")
-import matplotlib.pyplot as plt  # noqa: E402
-import numpy as np  # noqa: E402
+import matplotlib.pyplot as plt
+import numpy as np
 
 __all__ = ["plot_runs"]
 
@@ -30,7 +30,7 @@ def plot_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
     ax[1].set_ylabel("error $y_d - y$")
     ax[1].set_xlabel("t [s]")
     ax[0].legend(fontsize=8)
-    ax[0].set_title(f"{scn.title}: tracking")
+    ax[0].set_title(f"{scn.name}: tracking")
     files.append(_save(fig, out / f"{stem}_tracking.png"))
 
     fig, ax = plt.subplots(figsize=(9, 3.5))
@@ -39,7 +39,7 @@ def plot_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
     ax.set_xlabel("t [s]")
     ax.set_ylabel("u")
     ax.legend(fontsize=8)
-    ax.set_title(f"{scn.title}: control input")
+    ax.set_title(f"{scn.name}: control input")
     files.append(_save(fig, out / f"{stem}_input.png"))
 
     p = scn.p
@@ -54,7 +54,7 @@ def plot_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
         a.set_ylabel(f"$\\theta_{{{i + 1}}}$")
     ax[0, 0].legend(fontsize=7)
     ax[-1, 0].set_xlabel("t [s]")
-    ax[0, 0].set_title(f"{scn.title}: parameters (grey: first-level models)")
+    ax[0, 0].set_title(f"{scn.name}: parameters (grey: first-level models)")
     files.append(_save(fig, out / f"{stem}_parameters.png"))
 
     mm = [r for r in runs if r.result.w is not None]

@@ -21,7 +21,7 @@ from typing import Any
 from ..core.metrics import METRIC_KEYS
 from ..scenario import ScenarioError, builtin_scenarios, load_scenario, resolve_scenario
 
-__all__ = ["main", "format_table", "SISO_TABLES"]
+__all__ = ["SISO_TABLES", "format_table", "main"]
 
 #: The thesis's single-input tables, in order.
 SISO_TABLES = ("case_3_1", "case_3_2", "case_4_1", "case_4_2")
@@ -67,7 +67,7 @@ def format_table(rows: list[dict[str, Any]], title: str) -> str:
         ex = r["extra"]
         hull = ", ".join(f"{h['theta']}: {'inside' if h['inside'] else 'outside'}"
                          f" (distance {h['distance']:.3g})" for h in ex["hull"])
-        lines.append(f"  {r['label']}: N = {ex['N']}, true theta vs hull of initial models: "
+        lines.append(f"  {r['label']}: N = {ex['N']}; true theta vs model hull: "
                      f"{hull}; counters {ex['counters']}")
     return "\n".join(lines)
 
