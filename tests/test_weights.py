@@ -75,12 +75,12 @@ def test_theta_s_converges_inside_the_hull_with_persistent_excitation(method):
                    Sine(2.0, 1.0), 2, 10.0, 1e-3, ThetaSchedule([5.0]), record_every=10,
                    continuous_control=True)
     late = res.t >= 2.0
-    # theta_s within 0.05 of theta from t = 2 s although the first-level models
-    # themselves are still far from it (the point of the second level).
-    assert np.max(np.abs(res.theta_c[late, 0] - 5.0)) < 0.05
+    # theta_s equals theta from t = 2 s although the first-level models themselves
+    # are still far from it (the point of the second level; measured 1e-13).
+    assert np.max(np.abs(res.theta_c[late, 0] - 5.0)) < 1e-6
     assert np.min(np.abs(res.theta_bank[-1, :, 0] - 5.0)) > 0.5
     E = bank.errors(res.x_final)
-    assert np.linalg.norm(weights.w @ E) < 0.05 * np.linalg.norm(E)
+    assert np.linalg.norm(weights.w @ E) < 1e-6 * np.linalg.norm(E)
 
 
 def test_bad_weight_parameters_are_rejected():
