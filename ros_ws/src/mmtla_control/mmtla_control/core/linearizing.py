@@ -169,3 +169,95 @@ class NonlinearLinearizingController:
         u = _finish((-f0 - float(wf @ theta) + d * v) / g, self.u_limit, self.info, self.last_u)
         self.last_u = u
         return u
+
+
+class MIMOModel(Protocol):
+    n: int
+    p: int
+    m: int
+
+    def lie_terms(self, x: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]: ...
+    def output_derivatives(self, x: FloatArray, th: FloatArray) -> FloatArray: ...
+
+
+@dataclass
+class MIMOControlInfo:
+    """Guard counters of the MIMO controller (for diagnostics and the tables)."""
+
+    saturated: int = 0
+    near_singular: int = 0
+    non_finite: int = 0
+    min_sigma: float = field(default=float("inf"))
+
+
+class MIMOLinearizingController:
+    """Static decoupling feedback linearization (eq. 5.10, 5.14, 5.24).
+
+    ``u = A(x, theta)^-1 (v_hat - B(x, theta))`` with the virtual inputs (5.15).
+    Near the singular set of ``A`` (smallest singular value below ``sigma_min``)
+    the inverse is replaced by the damped least-squares inverse
+    ``A^T (A A^T + sigma_min^2 I)^-1``, so ``u`` stays bounded; the output is
+    saturated at ``+-u_limit``. ``saturated_now`` tells the scheme to freeze the
+    adaptation for this step (anti-windup).
+
+    Parameters
+    ----------
+    model : MIMOModel
+    gains : list of (gamma_i,) array_like
+        Per output ``[c1, ..., c_gamma]`` in this package's order: ``c1``
+        multiplies ``y_d - y`` and ``s^gamma + c_gamma s^(gamma-1) + ... + c1``
+        must be Hurwitz (checked).
+    """
+
+    def __init__(self, model: MIMOModel, gains: list[ArrayLike], u_limit: float | None = 2.5,
+                 sigma_min: float = 1e-3) -> None:
+        if len(gains) != model.m:
+            raise ValueError(f"need gains for {model.m} outputs, got {len(gains)}")
+        cs = []
+        for i, g in enumerate(gains):
+            c = np.asarray(g, dtype=float).reshape(-1)
+            try:
+                hurwitz_poly_check(c)
+            except ValueError as exc:
+                raise ValueError(f"output {i}: {exc}") from None
+            cs.append(c)
+        if u_limit is not None and not u_limit > 0:
+            raise ValueError("u_limit must be > 0")
+        if not sigma_min > 0:
+            raise ValueError("sigma_min must be > 0")
+        self.model = model
+        self.c = cs
+        self.u_limit = u_limit
+        self.sigma_min = float(sigma_min)
+        self.info = MIMOControlInfo()
+        self.last_u = np.zeros(model.m)
+        self.saturated_now = False
+        self.sigma_now = float("inf")
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> FloatArray:
+        """``yd`` has shape (m, gamma + 1): each output's reference derivatives."""
+        m = self.model
+        B, A = m.lie_terms(x, theta)
+        yh = m.output_derivatives(x, theta)
+        v = np.array([virtual_input(c, yd[i], yh[i]) for i, c in enumerate(self.c)])
+        sig = np.linalg.svd(A, compute_uv=False)
+        smin = float(sig[-1]) if np.all(np.isfinite(sig)) else 0.0
+        self.sigma_now = smin
+        self.info.min_sigma = min(self.info.min_sigma, smin)
+        rhs = v - B
+        if smin < self.sigma_min:
+            self.info.near_singular += 1
+            lam2 = self.sigma_min**2
+            u = A.T @ np.linalg.solve(A @ A.T + lam2 * np.eye(A.shape[0]), rhs)
+        else:
+            u = np.linalg.solve(A, rhs)
+        if not np.all(np.isfinite(u)):
+            self.info.non_finite += 1
+            u = self.last_u.copy()
+        self.saturated_now = False
+        if self.u_limit is not None and np.any(np.abs(u) > self.u_limit):
+            self.info.saturated += 1
+            self.saturated_now = True
+            u = np.clip(u, -self.u_limit, self.u_limit)
+        self.last_u = u
+        return u

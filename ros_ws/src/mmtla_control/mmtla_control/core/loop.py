@@ -79,11 +79,13 @@ class Scheme:
             raise ValueError(f"selector for {selector.N} models, bank has {bank.N}")
         self.name = name
         self.label = label or name
+        self.frozen_steps = 0
         self.bank = bank
         self.weights = weights
         self.selector = selector
 
     def reset(self, x0: ArrayLike) -> None:
+        self.frozen_steps = 0
         self.bank.reset(x0)
         if self.weights is not None:
             self.weights.reset()
@@ -106,13 +108,24 @@ class Scheme:
             return self.weights.combine(b.theta, b.lower, b.upper)
         return b.theta[0].copy()
 
-    def advance(self, x: FloatArray, u: float, E: FloatArray, dt: float) -> None:
-        self.bank.step(x, u, dt)
+    def advance(self, x: FloatArray, u: Any, E: FloatArray, dt: float,
+                freeze: bool = False) -> None:
+        """Step bank and weights; ``freeze`` holds every model's parameters (anti-windup)."""
+        if freeze and self.bank.adapt:
+            self.bank.adapt = False
+            try:
+                self.bank.step(x, u, dt)
+            finally:
+                self.bank.adapt = True
+            self.frozen_steps += 1
+        else:
+            self.bank.step(x, u, dt)
         if self.weights is not None:
             self.weights.step(E, dt)
 
     def counters(self) -> dict[str, int]:
-        c = {"projection_active": self.bank.projection_count}
+        c = {"projection_active": self.bank.projection_count,
+             "adaptation_frozen": self.frozen_steps}
         if isinstance(self.bank, NonlinearEstimatorBank):
             c["d_floor_active"] = self.bank.floor_count
         if self.selector is not None:
@@ -252,3 +265,141 @@ def simulate(
                         non_finite_u=info.non_finite)
     return SimResult(scheme.name, times[::record_every], rec_x, ref[::record_every], rec_u,
                      rec_tc, rec_tt, rec_tb, rec_w, rec_sel, counters, wall, x.copy())
+
+
+@dataclass
+class MIMOResult:
+    """Recorded signals of a MIMO run with an observer (every ``record_every`` periods)."""
+
+    scheme: str
+    t: FloatArray
+    x: FloatArray  #: true plant state (n,)
+    xhat: FloatArray  #: observer estimate (n,)
+    y: FloatArray  #: measured outputs (m,)
+    yd: FloatArray  #: reference derivatives (m, order + 1)
+    u: FloatArray  #: applied command (m,)
+    theta_c: FloatArray
+    theta_true: FloatArray
+    theta_bank: FloatArray
+    w: FloatArray | None
+    sigma: FloatArray  #: smallest singular value of the decoupling matrix
+    counters: dict[str, Any] = field(default_factory=dict)
+    timing: dict[str, float] = field(default_factory=dict)  #: seconds per component
+    wall_time: float = 0.0
+
+
+def simulate_mimo(
+    plant: Any,
+    scheme: Scheme,
+    controller: Any,
+    reference: Any,
+    ref_order: int,
+    horizon: float,
+    control_period: float,
+    observer: Any = None,
+    observer_theta: str = "nominal",
+    nominal_theta: ArrayLike | None = None,
+    record_every: int = 1,
+    freeze_when_saturated: bool = True,
+) -> MIMOResult:
+    """Digital closed loop of a MIMO plant with encoders and an observer.
+
+    At tick ``k``: the encoders are read, the observer (EKF) corrects its
+    estimate ``xhat_k``; the scheme forms its errors from ``xhat_k`` and its
+    parameter; the controller computes ``u_k``; the plant holds ``u_k`` over the
+    period; bank and weights advance (parameters frozen while the controller
+    saturates, if asked); the observer predicts to ``k + 1`` with its model at the
+    nominal parameter or at the controller's estimate (``observer_theta``).
+    ``plant`` has ``reset()``, ``step(u, dt)``, ``measure()``, ``state`` and ``theta``.
+    Without an observer the true state is used.
+    """
+    import time
+
+    if observer_theta not in ("nominal", "estimate"):
+        raise ValueError("observer_theta must be 'nominal' or 'estimate'")
+    K = int(round(horizon / control_period))
+    plant.reset()
+    x0 = plant.state
+    if observer is not None:
+        observer.reset()
+        x_est0 = observer.x
+    else:
+        x_est0 = x0
+    scheme.reset(x_est0)
+    th_nom = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
+    times = np.arange(K) * control_period
+    ref = np.moveaxis(reference.derivatives(times, ref_order), -1, 0)  # (K, m, order+1)
+    n, p, N = x0.size, scheme.bank.p, scheme.bank.N
+    m = ref.shape[1]
+    nrec = (K + record_every - 1) // record_every
+    rec = {k: np.empty((nrec,) + shp) for k, shp in (
+        ("x", (n,)), ("xhat", (n,)), ("y", (m,)), ("u", (m,)), ("tc", (p,)), ("tt", (p,)),
+        ("tb", (N, p)), ("sig", ()))}
+    rec_w = np.empty((nrec, N)) if scheme.weights is not None else None
+    tim = dict.fromkeys(("plant", "observer", "bank", "weights", "controller"), 0.0)
+    clock = time.perf_counter
+    start = clock()
+    r = 0
+    for k in range(K):
+        t0 = clock()
+        y = plant.measure()
+        t1 = clock()
+        if observer is not None:
+            observer.update(y)
+            xh = observer.x
+        else:
+            xh = plant.state
+        t2 = clock()
+        E = scheme.observe(xh, control_period)
+        th_c = scheme.theta_control()
+        t3 = clock()
+        u = controller(xh, th_c, ref[k])
+        t4 = clock()
+        if k % record_every == 0:
+            rec["x"][r] = plant.state
+            rec["xhat"][r] = xh
+            rec["y"][r] = y
+            rec["u"][r] = u
+            rec["tc"][r] = th_c
+            rec["tt"][r] = plant.theta
+            rec["tb"][r] = scheme.bank.theta
+            rec["sig"][r] = getattr(controller, "sigma_now", np.nan)
+            if rec_w is not None:
+                rec_w[r] = scheme.weights.w  # type: ignore[union-attr]
+            r += 1
+        plant.step(u, control_period)
+        t5 = clock()
+        freeze = freeze_when_saturated and bool(getattr(controller, "saturated_now", False))
+        if freeze and scheme.bank.adapt:
+            scheme.bank.adapt = False
+            try:
+                scheme.bank.step(xh, u, control_period)
+            finally:
+                scheme.bank.adapt = True
+            scheme.frozen_steps += 1
+        else:
+            scheme.bank.step(xh, u, control_period)
+        t6 = clock()
+        if scheme.weights is not None:
+            scheme.weights.step(E, control_period)
+        t7 = clock()
+        if observer is not None:
+            th_obs = th_c if (observer_theta == "estimate" or th_nom is None) else th_nom
+            observer.predict(u, th_obs, control_period)
+        t8 = clock()
+        tim["plant"] += (t1 - t0) + (t5 - t4)
+        tim["observer"] += (t2 - t1) + (t8 - t7)
+        tim["bank"] += (t3 - t2) + (t6 - t5)
+        tim["weights"] += t7 - t6
+        tim["controller"] += t4 - t3
+    wall = clock() - start
+    counters: dict[str, Any] = scheme.counters()
+    info = getattr(controller, "info", None)
+    if info is not None:
+        counters.update(saturated=info.saturated, near_singular=info.near_singular,
+                        non_finite_u=info.non_finite, min_sigma=info.min_sigma)
+    if observer is not None:
+        counters["observer_rejected"] = observer.rejected
+    return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],
+                      ref[::record_every], rec["u"], rec["tc"], rec["tt"], rec["tb"], rec_w,
+                      rec["sig"], counters, tim, wall)

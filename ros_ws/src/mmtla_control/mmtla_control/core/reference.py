@@ -10,7 +10,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -120,6 +120,7 @@ def make_reference(spec: dict[str, object]) -> Reference:
     args = {k: v for k, v in spec.items() if k != "type"}
     table: dict[str, type] = {
         "constant": Constant, "step": Step, "sine": Sine, "exp_rise_sine": ExpRiseSine,
+        "square": FilteredSquare,
     }
     if kind not in table:
         raise ValueError(f"unknown reference type {kind!r}; expected one of {sorted(table)}")
@@ -127,3 +128,62 @@ def make_reference(spec: dict[str, object]) -> Reference:
         return table[str(kind)](**{k: float(v) for k, v in args.items()})  # type: ignore[arg-type]
     except TypeError as exc:
         raise ValueError(f"reference {kind!r}: {exc}") from None
+
+
+@dataclass(frozen=True)
+class FilteredSquare:
+    """Square wave through the smoothing filter ``omega^4 / (s + omega)^4``.
+
+    The wave is ``offset + amplitude`` for the first half of each ``period`` and
+    ``offset - amplitude`` for the second, starting from ``offset`` at t < 0 (so
+    the first edge, at t = 0, is a step of ``amplitude``). The filter's output and
+    its first three derivatives are continuous (relative degree 4), which is what
+    a relative-degree-3 loop needs; they are exact sums of the filter's step
+    response ``s(tau) = 1 - exp(-w tau) (1 + w tau + (w tau)^2/2 + (w tau)^3/6)``
+    over the past edges.
+    """
+
+    amp: float
+    period: float
+    omega: float = 2.0
+    offset: float = 0.0
+
+    @property
+    def amplitude(self) -> float:
+        return abs(self.amp) + abs(self.offset)
+
+    def derivatives(self, t: ArrayLike, order: int) -> FloatArray:
+        if order > 3:
+            raise ValueError("the smoothed square provides derivatives up to order 3")
+        tt = np.asarray(t, dtype=float)
+        w = self.omega
+        out = np.zeros((order + 1,) + tt.shape)
+        out[0] = self.offset
+        tmax = float(np.max(tt)) if tt.size else 0.0
+        half = 0.5 * self.period
+        k = 0
+        while k * half <= tmax:
+            t_edge = k * half
+            jump = self.amp if k == 0 else (-2.0 * self.amp if k % 2 else 2.0 * self.amp)
+            tau = np.maximum(tt - t_edge, 0.0)
+            on = tt >= t_edge
+            wt = w * tau
+            ex = np.exp(-wt)
+            resp = [1.0 - ex * (1.0 + wt + wt**2 / 2.0 + wt**3 / 6.0),
+                    w * ex * wt**3 / 6.0,
+                    w**2 * ex * (3.0 * wt**2 - wt**3) / 6.0,
+                    w**3 * ex * (6.0 * wt - 6.0 * wt**2 + wt**3) / 6.0]
+            for d in range(order + 1):
+                out[d] = out[d] + np.where(on, jump * resp[d], 0.0)
+            k += 1
+        return out
+
+
+@dataclass(frozen=True)
+class MultiReference:
+    """One reference per output; ``derivatives`` has shape (m, order + 1, ...)."""
+
+    refs: tuple[Any, ...]
+
+    def derivatives(self, t: ArrayLike, order: int) -> FloatArray:
+        return np.stack([r.derivatives(t, order) for r in self.refs])

@@ -131,7 +131,7 @@ class SecondLevelWeights:
         L[:-1] = -scale * C
         L[-1] = scale * C.sum(axis=0)
         h = dt / substeps
-        if h * float(np.max(np.abs(L).sum(axis=1))) > 1.0:
+        if h * float(np.max(np.abs(L).sum(axis=1))) > 2.5:
             # Too stiff for RK4 at this step: integrate the held linear law exactly.
             self.w = self._exact_step(Ev, scale, dt)
             return

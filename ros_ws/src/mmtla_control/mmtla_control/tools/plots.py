@@ -78,3 +78,69 @@ def _save(fig: Any, path: Path) -> Path:
     fig.savefig(path, dpi=110)
     plt.close(fig)
     return path
+
+
+def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
+    """Tracking, error, observed vs actual outputs, inputs, parameters, weights per fidelity."""
+    out = Path(out_dir)
+    out.mkdir(parents=True, exist_ok=True)
+    files: list[Path] = []
+    for fid in sorted({r.fidelity for r in runs}):
+        rs = [r for r in runs if r.fidelity == fid]
+        stem = f"{scn.name}_{fid}"
+        m = len(scn.outputs)
+        fig, ax = plt.subplots(m, 2, figsize=(11, 3.2 * m), squeeze=False)
+        for i, o in enumerate(scn.outputs):
+            ax[i, 0].plot(rs[0].result.t, rs[0].result.yd[:, i, 0], "k--", lw=1.2, label="$y_d$")
+            for r in rs:
+                ax[i, 0].plot(r.result.t, r.result.y[:, i], lw=1.0, label=r.spec.label)
+                ax[i, 1].plot(r.result.t, r.result.yd[:, i, 0] - r.result.y[:, i], lw=1.0,
+                              label=r.spec.label)
+            ax[i, 0].set_ylabel(f"{o} [rad]")
+            ax[i, 1].set_ylabel(f"{o} error [rad]")
+        ax[0, 0].legend(fontsize=7)
+        ax[0, 0].set_title(f"{stem}: tracking")
+        ax[0, 1].set_title("tracking error")
+        files.append(_save(fig, out / f"{stem}_tracking.png"))
+
+        fig, ax = plt.subplots(m, 1, figsize=(9, 2.8 * m), squeeze=False)
+        idx = (0, 2)
+        for i, o in enumerate(scn.outputs):
+            for r in rs:
+                ax[i, 0].plot(r.result.t, r.result.x[:, idx[i]], lw=1.0, label=f"{r.spec.label} actual")
+                ax[i, 0].plot(r.result.t, r.result.xhat[:, idx[i]], "--", lw=0.8,
+                              label=f"{r.spec.label} observed")
+            ax[i, 0].set_ylabel(f"{o} [rad]")
+        ax[0, 0].legend(fontsize=7)
+        ax[0, 0].set_title(f"{stem}: observed (EKF) vs actual (Fig. 5.7-5.8)")
+        files.append(_save(fig, out / f"{stem}_observed.png"))
+
+        fig, ax = plt.subplots(m, 1, figsize=(9, 2.6 * m), squeeze=False)
+        for i, name in enumerate(("u_v (main) [V]", "u_h (tail) [V]")[:m]):
+            for r in rs:
+                ax[i, 0].plot(r.result.t, r.result.u[:, i], lw=0.8, label=r.spec.label)
+            ax[i, 0].set_ylabel(name)
+        ax[0, 0].legend(fontsize=7)
+        ax[0, 0].set_title(f"{stem}: control inputs")
+        files.append(_save(fig, out / f"{stem}_input.png"))
+
+        fig, ax = plt.subplots(4, 4, figsize=(13, 9), sharex=True)
+        for j in range(16):
+            a = ax[j // 4, j % 4]
+            a.plot(rs[0].result.t, rs[0].result.theta_true[:, j], "k--", lw=1.0)
+            for r in rs:
+                a.plot(r.result.t, r.result.theta_c[:, j], lw=0.9)
+            a.set_title(f"$\\theta_{{{j + 1}}}$", fontsize=8)
+        fig.suptitle(f"{stem}: parameters (dashed: true)")
+        files.append(_save(fig, out / f"{stem}_parameters.png"))
+
+        mm = [r for r in rs if r.result.w is not None]
+        if mm:
+            fig, a = plt.subplots(figsize=(9, 3))
+            w = np.asarray(mm[0].result.w)
+            for j in range(w.shape[1]):
+                a.plot(mm[0].result.t, w[:, j], lw=1.0, label=f"$w_{{{j + 1}}}$")
+            a.legend(fontsize=7, ncol=4)
+            a.set_title(f"{stem}: second-level weights")
+            files.append(_save(fig, out / f"{stem}_weights.png"))
+    return files

@@ -25,6 +25,9 @@ __all__ = ["SISO_TABLES", "format_table", "main"]
 
 #: The thesis's single-input tables, in order.
 SISO_TABLES = ("case_3_1", "case_3_2", "case_4_1", "case_4_2")
+#: The TRMS tables (5.2-5.7), each run at both fidelity levels.
+TRMS_TABLES = ("trms_step", "trms_sine", "trms_square")
+FIDELITY_LEVELS = ("thesis", "lab")
 
 _LABELS = {"mp": "M_p [%]", "mu": "M_u [%]", "ts": "t_s [s]", "ess": "e_ss", "tc": "t_c [s]",
            "tv": "TV", "ce": "CE", "rmse": "RMSE", "ise": "ISE", "iae": "IAE"}
@@ -122,6 +125,77 @@ def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[d
     return all_rows
 
 
+def _is_mimo(name: str) -> bool:
+    import yaml
+
+    raw = yaml.safe_load(resolve_scenario(name).read_text())
+    return isinstance(raw, dict) and isinstance(raw.get("plant"), dict) and \
+        raw["plant"].get("model") in ("trms",)
+
+
+def _mimo_task(args: tuple[str, int, str | None, float | None]) -> Any:
+    from trms_sim import make_plant
+
+    from ..mimo_runner import run_mimo
+    from ..scenario_mimo import load_mimo_scenario
+
+    scn = load_mimo_scenario(args[0])
+    if args[3] is not None:
+        scn.horizon = args[3]
+    return run_mimo(scn, scn.schemes[args[1]], make_plant, args[2])
+
+
+def _run_mimo_many(paths: list[str], jobs: int, horizon: float | None,
+                   fidelities: tuple[str, ...] | None = FIDELITY_LEVELS) -> list[tuple[Any, list[Any]]]:
+    from ..scenario_mimo import load_mimo_scenario
+
+    scns = [load_mimo_scenario(p) for p in paths]
+    for s in scns:
+        if horizon is not None:
+            s.horizon = horizon
+    fids: tuple[str | None, ...] = fidelities or (None,)
+    tasks = [(p, i, f, horizon) for p, s in zip(paths, scns) for f in fids
+             for i in range(len(s.schemes))]
+    if jobs <= 1:
+        results = [_mimo_task(t) for t in tasks]
+    else:
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            results = list(ex.map(_mimo_task, tasks))
+    out, k = [], 0
+    for s in scns:
+        n = len(s.schemes) * len(fids)
+        out.append((s, results[k:k + n]))
+        k += n
+    return out
+
+
+def format_mimo_table(rows: list[dict[str, Any]], title: str) -> str:
+    """One output's table: a column pair (ours, thesis) per scheme and fidelity."""
+    return format_table([{**r, "label": f"{r['label']} [{r['fidelity']}]"} for r in rows], title)
+
+
+def _emit_mimo(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> None:
+    from ..mimo_runner import mimo_rows
+
+    all_rows: list[dict[str, Any]] = []
+    for scn, runs in done:
+        rows = mimo_rows(scn, runs)
+        all_rows.extend(rows)
+        tables = (scn.table or "").split("/")
+        for i, out in enumerate(scn.outputs):
+            sel = [r for r in rows if r["output"] == out]
+            tab = tables[i] if i < len(tables) else scn.table
+            print(format_mimo_table(sel, f"Table {tab} ({out}): {scn.title}"))
+            print()
+        if args.plots:
+            from .plots import plot_mimo_runs
+
+            plot_mimo_runs(scn, runs, args.plots)
+    if args.json:
+        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
+        Path(args.json).write_text(json.dumps(all_rows, indent=1))
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mmtla-sim", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -129,8 +203,11 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="run one scenario (file or shipped name)")
     r.add_argument("scenario")
     t = sub.add_parser("tables", help="run the thesis cases and print the tables")
-    t.add_argument("--plant", choices=["siso"], default="siso",
-                   help="which thesis tables (siso: Tables 3.1, 3.3, 4.1, 4.3)")
+    t.add_argument("--plant", choices=["siso", "trms"], default="siso",
+                   help="which thesis tables (siso: Tables 3.1, 3.3, 4.1, 4.3; "
+                        "trms: Tables 5.2-5.7 at thesis and lab fidelity)")
+    t.add_argument("--horizon", type=float, default=None,
+                   help="override every scenario's horizon (s), e.g. for a quick look")
     for p in (r, t):
         p.add_argument("--json", help="write the metric rows to this JSON file")
         p.add_argument("--plots", help="write PNG plots into this directory")
@@ -144,6 +221,17 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name:12s} {load_scenario(path).title}")
             return 0
         start = time.perf_counter()
+        if args.cmd == "tables" and args.plant == "trms":
+            paths = [str(resolve_scenario(n)) for n in TRMS_TABLES]
+            _emit_mimo(_run_mimo_many(paths, args.jobs, args.horizon), args)
+            print(f"[mmtla-sim] {len(paths)} TRMS scenario(s) x {len(FIDELITY_LEVELS)} fidelity "
+                  f"levels in {time.perf_counter() - start:.1f} s ({args.jobs} worker(s))")
+            return 0
+        if args.cmd == "run" and _is_mimo(args.scenario):
+            path = str(resolve_scenario(args.scenario))
+            _emit_mimo(_run_mimo_many([path], args.jobs, None, fidelities=None), args)
+            print(f"[mmtla-sim] 1 scenario in {time.perf_counter() - start:.1f} s")
+            return 0
         if args.cmd == "run":
             paths = [str(resolve_scenario(args.scenario))]
         else:

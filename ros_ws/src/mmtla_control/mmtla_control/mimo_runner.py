@@ -1,0 +1,121 @@
+"""Run a MIMO scenario: plant (injected), EKF, scheme, controller; score per output.
+
+The plant simulator is passed in by the caller (``make_plant``), so this module
+does not import any simulator package: on a real rig there is none.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from dataclasses import dataclass
+from typing import Any
+
+import numpy as np
+
+from .core.bank import EstimatorBank
+from .core.ekf import ContinuousDiscreteEKF
+from .core.linearizing import MIMOLinearizingController
+from .core.loop import MIMOResult, Scheme, simulate_mimo
+from .core.metrics import METRIC_KEYS, tracking_metrics
+from .core.placement import hull_distance
+from .core.weights import SecondLevelWeights
+from .plants.trms import NOMINAL_THETA, TRMSModel
+from .runner import _clean, build_models
+from .scenario import ScenarioError
+from .scenario_mimo import MIMOScenario
+
+__all__ = ["MIMORun", "run_mimo", "mimo_rows"]
+
+MODELS = {"trms": (TRMSModel, NOMINAL_THETA, (0, 2))}
+
+
+@dataclass
+class MIMORun:
+    spec: Any
+    fidelity: str
+    result: MIMOResult
+    metrics: dict[str, dict[str, Any]]
+    hull: dict[str, Any]
+
+
+def _build(scn: MIMOScenario, spec: Any, model: Any) -> Scheme:
+    models0 = build_models(scn, spec)  # type: ignore[arg-type]
+    A = np.diag(scn.observer_A) if scn.observer_A.ndim == 1 else scn.observer_A
+    try:
+        bank = EstimatorBank(model, A, scn.adaptation_gain, scn.lower, scn.upper, models0,
+                             project=spec.project_models)
+        weights = None
+        if spec.kind == "mmtla":
+            w = spec.weights
+            weights = SecondLevelWeights(
+                bank.N, float(w.get("gamma", 1.0)), w.get("w0"), bool(w.get("normalized", True)),
+                float(w.get("eps", 1e-6)), str(w.get("method", "gradient")),
+                float(w.get("forgetting", 1.0)), int(w.get("iterations", 20)))
+        elif models0.shape[0] != 1:
+            raise ValueError("a single model needs exactly one initial vector")
+    except ValueError as exc:
+        raise ScenarioError(f"{scn.source}: scheme {spec.name!r}: {exc}") from None
+    return Scheme(spec.name, bank, weights, None, spec.label)
+
+
+def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
+             fidelity: str | None = None) -> MIMORun:
+    """Run one scheme of a MIMO scenario at the scenario's (or the given) fidelity."""
+    fid = fidelity or scn.fidelity
+    cls, nominal, measured = MODELS[scn.plant]
+    model = cls()
+    scheme = _build(scn, spec, model)
+    try:
+        controller = MIMOLinearizingController(model, scn.gains, scn.u_limit, scn.sigma_min)
+    except ValueError as exc:
+        raise ScenarioError(f"{scn.source}: common.controller: {exc}") from None
+    ek = scn.ekf
+    observer = None
+    if ek.get("enabled", True):
+        try:
+            observer = ContinuousDiscreteEKF(model, measured, ek.get("Q", 1.0 / 3.0),
+                                             ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0),
+                                             ek.get("noise_time", "continuous"))
+        except ValueError as exc:
+            raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
+    plant = make_plant(scn, fid)
+    every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
+    res = simulate_mimo(plant, scheme, controller, scn.reference(), 3, scn.horizon,
+                        scn.control_period, observer, ek.get("theta", "nominal"), nominal,
+                        every, scn.freeze_when_saturated)
+    metrics = {}
+    for i, out in enumerate(scn.outputs):
+        step = scn.references[out].get("type") == "step"
+        metrics[out] = tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
+                                        band=scn.band, step=step)
+    hd = hull_distance(nominal, scheme.bank.theta0)
+    return MIMORun(spec, fid, res, metrics, {"inside": hd.inside, "distance": hd.distance})
+
+
+def mimo_rows(scn: MIMOScenario, runs: list[MIMORun]) -> list[dict[str, Any]]:
+    """Rows in the ``mmtla-sim`` format, one per scheme, output and fidelity."""
+    rows = []
+    for r in runs:
+        for out in scn.outputs:
+            met = r.metrics[out]
+            th = (scn.thesis.get(r.spec.name) or {}).get(out) if r.fidelity == "thesis" else None
+            rows.append({
+                "table": scn.table, "case": scn.case, "scenario": scn.name,
+                "scheme": r.spec.name, "label": r.spec.label, "output": out,
+                "fidelity": r.fidelity,
+                "metrics": {k: _clean(met[k]) for k in METRIC_KEYS},
+                "thesis": th,
+                "extra": {
+                    "kind": r.spec.kind, "N": int(r.result.theta_bank.shape[1]),
+                    "counters": _clean(r.result.counters),
+                    "hull": [{"theta": "nominal", "inside": r.hull["inside"],
+                              "distance": _clean(r.hull["distance"])}],
+                    "observer_rms_error": _clean(float(np.sqrt(np.mean(
+                        (r.result.xhat - r.result.x) ** 2)))),
+                    "wall_time_s": round(r.result.wall_time, 3),
+                    "timing_s": {k: round(v, 3) for k, v in r.result.timing.items()},
+                    "rate_hz": scn.rate_hz, "band": scn.band,
+                    **{k: _clean(met[k]) for k in ("ise_time", "iae_time", "ce_time")},
+                },
+            })
+    return rows

@@ -1,0 +1,69 @@
+# Thesis Section 5.7, case 5.3: Tables 5.6/5.7 (simulation rows).
+name: trms_square
+table: 5.6/5.7
+case: '5.3'
+title: 'TRMS square: 0.3 rad pitch, 0.5 rad yaw, 50 s period, smoothed'
+notes: 'Gains, observer and EKF as the thesis gives them: (5.12) orders c_1i with the highest derivative,
+  so c_1i = [30, 45, 60] is s^3 + 30 s^2 + 45 s + 60 (both it and the reversed reading are Hurwitz); here
+  gains are listed as [c on e, c on e'', c on e'''']. A = diag(-3, -8, -3) per output, EKF Q = 1/3, R
+  = 0.1/3 (spectral densities of A.4), P0 = I, models (5.53) reconstructed as the plant notes say, box
+  spanned by models 1 and 4. The thesis''s adaptive law (5.6) has unit gain; with Gamma = I neither scheme
+  lifts the pitch to a 0.5 rad step within 30 s (measured), so Gamma = 100 I is used for both schemes.
+  The square wave passes through omega^4/(s + omega)^4 with omega = 2 rad/s so that y_d'''''' exists.'
+plant:
+  model: trms
+  fidelity: thesis
+  options: {cross_sign: thesis}
+reference:
+  pitch: {type: square, amp: 0.3, period: 50.0, omega: 2.0}
+  yaw: {type: square, amp: 0.5, period: 50.0, omega: 2.0}
+horizon: 100.0
+control_period: 0.001
+seed: 0
+metrics: {rate_hz: 1000.0, band: 0.02}
+box:
+  lower: [-1, -1, 3, -1, -1, -1, -1, -1, 3, 3, -2, -2, -1, -1, -1, -1]
+  upper: [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, 1, 1, 3, 3, 3, 3]
+ekf: {Q: 0.3333333333333333, R: 0.03333333333333333, P0: 1.0, theta: nominal, noise_time: continuous}
+common:
+  controller:
+    gains:
+      pitch: [60.0, 45.0, 30.0]
+      yaw: [15.0, 30.0, 15.0]
+    u_limit: 2.5
+    sigma_min: 0.001
+    freeze_when_saturated: true
+  observer:
+    A: [-3.0, -8.0, -3.0, -3.0, -8.0, -3.0]
+  adaptation_gain: 100.0
+schemes:
+- name: mmtla
+  label: MMTLA (4 models of 5.53)
+  kind: mmtla
+  models:
+    type: list
+    values:
+    - [-1, -1, 3, -1, -1, -1, -1, -1, 3, 3, -2, -2, -1, -1, -1, -1]
+    - [1, 1, 4, 0, 1, 0, 0, 1, 4, 4, -1, -1, 1, 1, 1, 1]
+    - [2, 2, 7, 1, 2, 1, 1, 2, 7, 7, 0, 0, 2, 2, 2, 2]
+    - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, 1, 1, 3, 3, 3, 3]
+  weights:
+    method: gradient
+    gamma: 1000.0
+    normalized: true
+    eps: 1.0e-06
+    w0: [0.25, 0.25, 0.25, 0.25]
+- name: single
+  label: single adaptive model
+  kind: single
+  models:
+    type: list
+    values:
+    - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, -2, -2, 3, 3, 3, 3]
+thesis:
+  single:
+    pitch: {tv: 225.49, ce: 327.94, rmse: 0.127, ise: 1610.0, iae: 5100.0}
+    yaw: {tv: 112.25, ce: 172.12, rmse: 0.221, ise: 4900.0, iae: 9300.0}
+  mmtla:
+    pitch: {tv: 166.3, ce: 316.9, rmse: 0.125, ise: 1560.0, iae: 5030.0}
+    yaw: {tv: 75.0, ce: 170.1, rmse: 0.206, ise: 4270.0, iae: 7790.0}

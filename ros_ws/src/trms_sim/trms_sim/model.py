@@ -1,0 +1,240 @@
+"""Twin Rotor MIMO System: physics from Table 5.1 and the momentum equations (A.6).
+
+States ``x = [pitch, pitch rate, yaw, yaw rate, main-rotor momentum, tail-rotor
+momentum]`` (rad, rad/s, rad, rad/s, and the two momenta in the thesis's
+normalized units); inputs ``u = [u_v, u_h]`` in volts.
+
+Written from the physical momentum equations (A.6.1)-(A.6.5), not from the
+regressor form the controller uses (``mmtla_control.plants.trms``); a test holds
+the two against each other.
+
+Corrections (``../shared/notes/plants.md``): the friction term acts through
+``sin(2 x1)`` (the pitch), not ``sin(2 x2)``; the cross-reaction sign follows
+(5.51)/(A.6.6) by default (``cross_sign="thesis"``), the literal reading of
+(A.6.3) is ``cross_sign="momentum"``.
+
+Fidelity levels:
+
+* ``thesis`` -- exactly the structure the controller assumes: the cross
+  reaction is its high-frequency gain ``T0/Tp = 1.75`` times ``M1``.
+* ``lab`` -- what a real rig adds: the cross-reaction lead-lag
+  ``k_c (T0 s + 1)/(Tp s + 1)`` kept as a seventh state, voltage saturation,
+  encoder quantization, seeded measurement noise, a one-sample actuation delay
+  and pitch stops.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["TRMSParams", "TRMSPlant", "trms_rhs", "FIDELITIES"]
+
+FloatArray = NDArray[np.float64]
+FIDELITIES = ("thesis", "lab")
+
+
+@dataclass(frozen=True)
+class TRMSParams:
+    """Physical constants of Table 5.1 (SI units)."""
+
+    l1: float = 0.068
+    l2: float = 0.02
+    a1: float = 0.0135
+    b1: float = 0.0294
+    a2: float = 0.02
+    b2: float = 0.09
+    Mg: float = 0.32
+    B1v: float = 0.006
+    B1h: float = 0.1
+    kgy: float = 0.0155
+    km: float = 1.1
+    kt: float = 0.8
+    T11: float = 1.1
+    T10: float = 1.0
+    T21: float = 1.0
+    T20: float = 1.0
+    Tp: float = 2.0
+    T0: float = 3.5
+    kc: float = -0.2
+    fric: float = 0.0326
+    cross_sign: str = "thesis"
+
+    def __post_init__(self) -> None:
+        if self.cross_sign not in ("thesis", "momentum"):
+            raise ValueError("cross_sign must be 'thesis' or 'momentum'")
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if isinstance(v, float) and not math.isfinite(v):
+                raise ValueError(f"TRMS parameter {f.name} must be finite")
+        for name in ("l1", "l2", "T11", "T21", "Tp"):
+            if getattr(self, name) <= 0.0:
+                raise ValueError(f"TRMS parameter {name} must be > 0")
+
+    @property
+    def theta(self) -> FloatArray:
+        """The 16 parameters of (5.52) (with the cross-reaction sign of (5.51))."""
+        hf = self.T0 / self.Tp
+        s = 1.0 if self.cross_sign == "thesis" else -1.0
+        return np.array([
+            self.a1 / self.l1, self.b1 / self.l1, self.Mg / self.l1, self.B1v / self.l1,
+            self.fric / (2.0 * self.l1), self.kgy * self.a1 / self.l1,
+            self.kgy * self.b1 / self.l1, self.a2 / self.l2, self.b2 / self.l2,
+            self.B1h / self.l2, -s * hf * self.kc * self.a1 / self.l2,
+            -s * hf * self.kc * self.b1 / self.l2, self.T10 / self.T11, self.km / self.T11,
+            self.T20 / self.T21, self.kt / self.T21,
+        ])
+
+    def scaled(self, factors: dict[str, float]) -> TRMSParams:
+        """A copy with some constants multiplied (a load change, a rotor gain loss)."""
+        known = {f.name for f in dataclasses.fields(self)} - {"cross_sign"}
+        bad = sorted(set(factors) - known)
+        if bad:
+            raise ValueError(f"unknown TRMS parameter {bad[0]!r}; expected one of {sorted(known)}")
+        return dataclasses.replace(self, **{k: getattr(self, k) * float(v)
+                                            for k, v in factors.items()})
+
+
+def trms_rhs(x: FloatArray, u: FloatArray, par: TRMSParams, lead_lag: bool = False) -> FloatArray:
+    """Right-hand side of the momentum equations.
+
+    ``x`` has 6 states, or 7 with ``lead_lag`` (the low-pass state ``z`` of the
+    cross reaction, ``Tp z' = M1 - z``, so that ``M_R = k_c (T0/Tp M1 + (1 - T0/Tp) z)``).
+    """
+    av, dav, ah, dah, s1, s2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    uv, uh = u[0], u[1]
+    M1 = par.a1 * s1 * s1 + par.b1 * s1  # main-rotor static characteristic (A.6.1)
+    M2 = par.a2 * s2 * s2 + par.b2 * s2
+    M_fg = par.Mg * math.sin(av)
+    M_b = par.B1v * dav - 0.5 * par.fric * math.sin(2.0 * av) * dah * dah
+    M_g = par.kgy * M1 * dah * math.cos(av)
+    ddav = (M1 - M_fg - M_b - M_g) / par.l1
+    hf = par.T0 / par.Tp
+    if lead_lag:
+        M_R = par.kc * (hf * M1 + (1.0 - hf) * x[6])
+    else:
+        M_R = par.kc * hf * M1
+    sign = 1.0 if par.cross_sign == "thesis" else -1.0
+    # (5.51)/(A.6.6) carry -th11 x5^2 - th12 x5 = +1.75 kc M1 / l2.
+    ddah = (M2 - par.B1h * dah + sign * M_R) / par.l2
+    ds1 = (par.km * uv - par.T10 * s1) / par.T11
+    ds2 = (par.kt * uh - par.T20 * s2) / par.T21
+    if lead_lag:
+        return np.array([dav, ddav, dah, ddah, ds1, ds2, (M1 - x[6]) / par.Tp])
+    return np.array([dav, ddav, dah, ddah, ds1, ds2])
+
+
+@dataclass
+class TRMSPlant:
+    """A simulated TRMS rig: integrates the physics, applies the lab effects.
+
+    Parameters
+    ----------
+    params : TRMSParams
+        Physical constants at t = 0.
+    fidelity : {"thesis", "lab"}
+    changes : list of (t, {name: factor})
+        Multiplicative changes of the constants at given times.
+    u_max : float
+        Voltage limit of both inputs (lab fidelity; the controller also limits).
+    counts_per_rev : int
+        Encoder resolution (lab).
+    noise_std : float
+        Standard deviation of the angle measurement noise in rad (lab).
+    pitch_limits : (float, float)
+        Mechanical stops of the pitch angle in rad (lab).
+    seed : int
+        Seed of the measurement noise.
+    """
+
+    params: TRMSParams = field(default_factory=TRMSParams)
+    fidelity: str = "thesis"
+    changes: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+    u_max: float = 2.5
+    counts_per_rev: int = 4096
+    noise_std: float = 5e-4
+    pitch_limits: tuple[float, float] = (-1.0, 1.0)
+    seed: int = 0
+    x0: Any = None
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        if self.counts_per_rev < 1 or self.u_max <= 0 or self.noise_std < 0:
+            raise ValueError("need counts_per_rev >= 1, u_max > 0, noise_std >= 0")
+        self.changes = sorted(self.changes, key=lambda c: c[0])
+        self.reset()
+
+    @property
+    def lab(self) -> bool:
+        return self.fidelity == "lab"
+
+    def reset(self) -> None:
+        n = 7 if self.lab else 6
+        x = np.zeros(n)
+        if self.x0 is not None:
+            x[:6] = np.asarray(self.x0, dtype=float)
+        self.x = x
+        self.t = 0.0
+        self.current = self.params
+        self._next_change = 0
+        self._pending = np.zeros(2)
+        self.rng = np.random.default_rng(self.seed)
+
+    @property
+    def state(self) -> FloatArray:
+        """The six states of (5.51) (true values, for scoring the observer)."""
+        return self.x[:6].copy()
+
+    @property
+    def theta(self) -> FloatArray:
+        """The true 16-parameter vector at the current time."""
+        return self.current.theta
+
+    def _apply_changes(self) -> None:
+        while self._next_change < len(self.changes) and \
+                self.t + 1e-12 >= self.changes[self._next_change][0]:
+            self.current = self.current.scaled(self.changes[self._next_change][1])
+            self._next_change += 1
+
+    def step(self, u: FloatArray, dt: float) -> None:
+        """Hold ``u`` for ``dt`` (lab: saturated and delayed by one sample)."""
+        self._apply_changes()
+        uu = np.asarray(u, dtype=float).reshape(2)
+        if self.lab:
+            uu = np.clip(uu, -self.u_max, self.u_max)
+            uu, self._pending = self._pending, uu
+        par, ll = self.current, self.lab
+        h = dt / self.substeps
+        x = self.x
+        for _ in range(self.substeps):
+            k1 = trms_rhs(x, uu, par, ll)
+            k2 = trms_rhs(x + 0.5 * h * k1, uu, par, ll)
+            k3 = trms_rhs(x + 0.5 * h * k2, uu, par, ll)
+            k4 = trms_rhs(x + h * k3, uu, par, ll)
+            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        if self.lab:
+            lo, hi = self.pitch_limits
+            if x[0] < lo or x[0] > hi:  # inelastic stop
+                x[0] = min(max(x[0], lo), hi)
+                x[1] = 0.0
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"TRMS state became non-finite at t = {self.t + dt:.4f} s")
+        self.x = x
+        self.t += dt
+
+    def measure(self) -> FloatArray:
+        """Encoder angles ``[pitch, yaw]`` (lab: noise, then quantization)."""
+        y = np.array([self.x[0], self.x[2]])
+        if self.lab:
+            if self.noise_std > 0:
+                y = y + self.noise_std * self.rng.standard_normal(2)
+            q = 2.0 * math.pi / self.counts_per_rev
+            y = np.round(y / q) * q
+        return y
