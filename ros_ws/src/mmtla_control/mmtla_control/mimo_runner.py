@@ -24,7 +24,7 @@ from .runner import _clean, build_models
 from .scenario import ScenarioError
 from .scenario_mimo import MIMOScenario
 
-__all__ = ["MIMORun", "run_mimo", "mimo_rows"]
+__all__ = ["MIMORun", "mimo_rows", "run_mimo"]
 
 MODELS = {"trms": (TRMSModel, NOMINAL_THETA, (0, 2))}
 

@@ -26,7 +26,7 @@ from .scenario import (
     _positive,
 )
 
-__all__ = ["MIMOScenario", "load_mimo_scenario", "MIMO_PLANTS"]
+__all__ = ["MIMO_PLANTS", "MIMOScenario", "load_mimo_scenario"]
 
 #: Output names of each MIMO plant.
 MIMO_PLANTS = {"trms": ("pitch", "yaw")}
@@ -144,7 +144,8 @@ def _parse(raw: Any, src: str) -> MIMOScenario:
             raise ScenarioError(f"{src}: {where}.kind: expected 'mmtla' or 'single'")
         m = s["models"]
         if not isinstance(m, dict) or m.get("type") not in _MODELS_KEYS:
-            raise ScenarioError(f"{src}: {where}.models.type: expected one of {sorted(_MODELS_KEYS)}")
+            raise ScenarioError(f"{src}: {where}.models.type: expected one of "
+                                f"{sorted(_MODELS_KEYS)}")
         _keys(m, _MODELS_KEYS[m["type"]], f"{where}.models", src)
         _keys(s.get("weights", {}) or {}, _WEIGHTS_KEYS, f"{where}.weights", src)
         schemes.append(SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,

@@ -33,7 +33,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["TRMSParams", "TRMSPlant", "trms_rhs", "FIDELITIES"]
+__all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "trms_rhs"]
 
 FloatArray = NDArray[np.float64]
 FIDELITIES = ("thesis", "lab")
@@ -101,12 +101,18 @@ class TRMSParams:
 
 
 def trms_rhs(x: FloatArray, u: FloatArray, par: TRMSParams, lead_lag: bool = False) -> FloatArray:
+    """Right-hand side of the momentum equations as an array (see :func:`_rhs_list`)."""
+    return np.array(_rhs_list(list(map(float, x)), list(map(float, u)), par, lead_lag))
+
+
+def _rhs_list(x: list[float], u: list[float], par: TRMSParams,
+              lead_lag: bool = False) -> list[float]:
     """Right-hand side of the momentum equations.
 
     ``x`` has 6 states, or 7 with ``lead_lag`` (the low-pass state ``z`` of the
     cross reaction, ``Tp z' = M1 - z``, so that ``M_R = k_c (T0/Tp M1 + (1 - T0/Tp) z)``).
     """
-    av, dav, ah, dah, s1, s2 = x[0], x[1], x[2], x[3], x[4], x[5]
+    av, dav, dah, s1, s2 = x[0], x[1], x[3], x[4], x[5]
     uv, uh = u[0], u[1]
     M1 = par.a1 * s1 * s1 + par.b1 * s1  # main-rotor static characteristic (A.6.1)
     M2 = par.a2 * s2 * s2 + par.b2 * s2
@@ -125,8 +131,8 @@ def trms_rhs(x: FloatArray, u: FloatArray, par: TRMSParams, lead_lag: bool = Fal
     ds1 = (par.km * uv - par.T10 * s1) / par.T11
     ds2 = (par.kt * uh - par.T20 * s2) / par.T21
     if lead_lag:
-        return np.array([dav, ddav, dah, ddah, ds1, ds2, (M1 - x[6]) / par.Tp])
-    return np.array([dav, ddav, dah, ddah, ds1, ds2])
+        return [dav, ddav, dah, ddah, ds1, ds2, (M1 - x[6]) / par.Tp]
+    return [dav, ddav, dah, ddah, ds1, ds2]
 
 
 @dataclass
@@ -212,13 +218,17 @@ class TRMSPlant:
             uu, self._pending = self._pending, uu
         par, ll = self.current, self.lab
         h = dt / self.substeps
-        x = self.x
+        # RK4 on plain floats: the state is small and this is the simulator's hot path.
+        xs = self.x.tolist()
+        ul = uu.tolist()
         for _ in range(self.substeps):
-            k1 = trms_rhs(x, uu, par, ll)
-            k2 = trms_rhs(x + 0.5 * h * k1, uu, par, ll)
-            k3 = trms_rhs(x + 0.5 * h * k2, uu, par, ll)
-            k4 = trms_rhs(x + h * k3, uu, par, ll)
-            x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            k1 = _rhs_list(xs, ul, par, ll)
+            k2 = _rhs_list([a + 0.5 * h * b for a, b in zip(xs, k1)], ul, par, ll)
+            k3 = _rhs_list([a + 0.5 * h * b for a, b in zip(xs, k2)], ul, par, ll)
+            k4 = _rhs_list([a + h * b for a, b in zip(xs, k3)], ul, par, ll)
+            xs = [a + (h / 6.0) * (b + 2.0 * c + 2.0 * d + e)
+                  for a, b, c, d, e in zip(xs, k1, k2, k3, k4)]
+        x = np.array(xs)
         if self.lab:
             lo, hi = self.pitch_limits
             if x[0] < lo or x[0] > hi:  # inelastic stop

@@ -197,6 +197,8 @@ class EstimatorBank(_BankBase):
         self.A = Am
         self.P = lyapunov_P(Am, Q)
         self._eye = np.eye(model.n + model.p)
+        self._M0 = np.zeros((model.n + model.p, model.n + model.p))
+        self._M0[: model.n, : model.n] = Am
 
     def derivative(
         self, xhat: FloatArray, theta: FloatArray, x: FloatArray, f0: FloatArray, W: FloatArray
@@ -229,8 +231,7 @@ class EstimatorBank(_BankBase):
         one (N, n+p) x (n+p, n+p) product.
         """
         n, p = self.n, self.p
-        M = np.zeros((n + p, n + p))
-        M[:n, :n] = self.A
+        M = self._M0.copy()
         M[:n, n:] = W
         b = np.empty(n + p)
         b[:n] = f0 - self.A @ x

@@ -16,6 +16,7 @@ caller's choice at each :meth:`predict`.
 
 from __future__ import annotations
 
+import math
 from typing import Protocol
 
 import numpy as np
@@ -24,7 +25,7 @@ from numpy.typing import ArrayLike, NDArray
 
 from .lyapunov import check_pd
 
-__all__ = ["StateModel", "ContinuousDiscreteEKF"]
+__all__ = ["ContinuousDiscreteEKF", "StateModel"]
 
 FloatArray = NDArray[np.float64]
 
@@ -92,7 +93,8 @@ class ContinuousDiscreteEKF:
         self.kf.x = self.x0.reshape(-1, 1).copy()
         self.kf.P = self.P0.copy()
         self.rejected = 0
-        self._h = None
+        self._h = 0.0
+        self._eye = np.eye(self.n)
 
     @property
     def x(self) -> FloatArray:
@@ -115,10 +117,12 @@ class ContinuousDiscreteEKF:
         k4 = f(x + dt * k3, uu, th)
         xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         Fh = self.model.jacobian(x, uu, th) * dt
-        Fd = np.eye(self.n) + Fh + 0.5 * (Fh @ Fh)
-        Qd = self.Qc * dt if self.noise_time == "continuous" else self.Qc
-        P = Fd @ self.kf.P @ Fd.T + Qd
-        if not (np.all(np.isfinite(xn)) and np.all(np.isfinite(P))):
+        Fd = self._eye + Fh + 0.5 * (Fh @ Fh)
+        if dt != self._h:
+            self._Qd = self.Qc * dt if self.noise_time == "continuous" else self.Qc
+            self._Rd = self.Rc / dt if self.noise_time == "continuous" else self.Rc
+        P = Fd @ self.kf.P @ Fd.T + self._Qd
+        if not math.isfinite(float(xn.sum()) + float(P.sum())):
             raise FloatingPointError("EKF prediction became non-finite")
         self.kf.x = xn.reshape(-1, 1)
         self.kf.P = 0.5 * (P + P.T)
@@ -130,9 +134,16 @@ class ContinuousDiscreteEKF:
         if z.shape[0] != self.m or not np.all(np.isfinite(z)):
             self.rejected += 1
             return False
-        R = self.Rc
-        if self.noise_time == "continuous" and self._h:
-            R = self.Rc / self._h
-        H = self.H
-        self.kf.update(z, HJacobian=lambda _x: H, Hx=lambda xx: H @ xx, R=R)
+        R = self._Rd if self._h else self.Rc
+        self.kf.update(z, HJacobian=self._hjac, Hx=self._hx, R=R)
         return True
+
+    def _hjac(self, _x: FloatArray) -> FloatArray:
+        return self.H
+
+    def _hx(self, x: FloatArray) -> FloatArray:
+        return self.H @ x
+
+    def x_view(self) -> FloatArray:
+        """The current estimate without a copy (do not modify)."""
+        return self.kf.x[:, 0]

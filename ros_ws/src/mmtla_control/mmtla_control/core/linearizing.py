@@ -19,6 +19,7 @@ whose output derivatives come from the model at the current estimate
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from typing import Protocol
 
@@ -197,8 +198,12 @@ class MIMOLinearizingController:
     Near the singular set of ``A`` (smallest singular value below ``sigma_min``)
     the inverse is replaced by the damped least-squares inverse
     ``A^T (A A^T + sigma_min^2 I)^-1``, so ``u`` stays bounded; the output is
-    saturated at ``+-u_limit``. ``saturated_now`` tells the scheme to freeze the
-    adaptation for this step (anti-windup).
+    saturated at ``+-u_limit``. A lower-triangular ``A`` (the TRMS's) is solved
+    row by row, each pivot damped the same way, and each later input is computed
+    from the earlier inputs as applied (after saturation), which keeps the
+    decoupling of the later channels when an earlier one saturates.
+    ``saturated_now`` tells the scheme to freeze the adaptation for this step
+    (anti-windup).
 
     Parameters
     ----------
@@ -237,27 +242,64 @@ class MIMOLinearizingController:
     def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> FloatArray:
         """``yd`` has shape (m, gamma + 1): each output's reference derivatives."""
         m = self.model
-        B, A = m.lie_terms(x, theta)
-        yh = m.output_derivatives(x, theta)
+        if hasattr(m, "control_terms"):
+            B, A, yh = m.control_terms(x, theta)
+        else:
+            B, A = m.lie_terms(x, theta)
+            yh = m.output_derivatives(x, theta)
         v = np.array([virtual_input(c, yd[i], yh[i]) for i, c in enumerate(self.c)])
-        sig = np.linalg.svd(A, compute_uv=False)
-        smin = float(sig[-1]) if np.all(np.isfinite(sig)) else 0.0
+        rhs = v - B
+        smin = _sigma_min(A)
         self.sigma_now = smin
         self.info.min_sigma = min(self.info.min_sigma, smin)
-        rhs = v - B
+        lim = self.u_limit
+        self.saturated_now = False
         if smin < self.sigma_min:
             self.info.near_singular += 1
-            lam2 = self.sigma_min**2
-            u = A.T @ np.linalg.solve(A @ A.T + lam2 * np.eye(A.shape[0]), rhs)
+        if A.shape == (2, 2) and A[0, 1] == 0.0:
+            # Lower-triangular decoupling (the TRMS): solve row by row, each input
+            # regularized near its own singular pivot and saturated, and the second
+            # computed from the first input as applied, so a saturated or singular
+            # first channel does not corrupt the second.
+            u = np.empty(2)
+            for i in range(2):
+                r = rhs[i] - (A[1, 0] * u[0] if i == 1 else 0.0)
+                a = A[i, i]
+                ui = a * r / (a * a + self.sigma_min**2) if abs(a) < self.sigma_min else r / a
+                if not math.isfinite(ui):
+                    self.info.non_finite += 1
+                    ui = float(self.last_u[i])
+                if lim is not None and abs(ui) > lim:
+                    ui = math.copysign(lim, ui)
+                    self.saturated_now = True
+                u[i] = ui
+            if self.saturated_now:
+                self.info.saturated += 1
         else:
-            u = np.linalg.solve(A, rhs)
-        if not np.all(np.isfinite(u)):
-            self.info.non_finite += 1
-            u = self.last_u.copy()
-        self.saturated_now = False
-        if self.u_limit is not None and np.any(np.abs(u) > self.u_limit):
-            self.info.saturated += 1
-            self.saturated_now = True
-            u = np.clip(u, -self.u_limit, self.u_limit)
+            if smin < self.sigma_min:
+                lam2 = self.sigma_min**2
+                u = A.T @ np.linalg.solve(A @ A.T + lam2 * np.eye(A.shape[0]), rhs)
+            else:
+                u = np.linalg.solve(A, rhs)
+            if not np.all(np.isfinite(u)):
+                self.info.non_finite += 1
+                u = self.last_u.copy()
+            if lim is not None and np.any(np.abs(u) > lim):
+                self.info.saturated += 1
+                self.saturated_now = True
+                u = np.clip(u, -lim, lim)
         self.last_u = u
         return u
+
+
+def _sigma_min(A: FloatArray) -> float:
+    """Smallest singular value (closed form for 2 x 2); 0 for a non-finite matrix."""
+    if not np.all(np.isfinite(A)):
+        return 0.0
+    if A.shape == (2, 2):
+        a, b, c, d = (float(v) for v in A.ravel())
+        T = a * a + b * b + c * c + d * d
+        D = abs(a * d - b * c)
+        disc = max(T * T - 4.0 * D * D, 0.0)
+        return math.sqrt(max(0.5 * (T - math.sqrt(disc)), 0.0))
+    return float(np.linalg.svd(A, compute_uv=False)[-1])

@@ -346,7 +346,7 @@ def simulate_mimo(
         t1 = clock()
         if observer is not None:
             observer.update(y)
-            xh = observer.x
+            xh = observer.x_view().copy()
         else:
             xh = plant.state
         t2 = clock()

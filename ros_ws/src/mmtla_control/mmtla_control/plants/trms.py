@@ -19,8 +19,15 @@ import math
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["TRMSModel", "NOMINAL_THETA", "THESIS_MODELS", "SINGLE_MODEL", "BOX_LOWER",
-           "BOX_UPPER", "decoupling_matrix"]
+__all__ = [
+    "BOX_LOWER",
+    "BOX_UPPER",
+    "NOMINAL_THETA",
+    "SINGLE_MODEL",
+    "THESIS_MODELS",
+    "TRMSModel",
+    "decoupling_matrix",
+]
 
 FloatArray = NDArray[np.float64]
 
@@ -64,7 +71,7 @@ class TRMSModel:
     gamma = (3, 3)
 
     def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        x1, x2, x4, x5, x6 = x[0], x[1], x[3], x[4], x[5]
+        x1, x2, _, x4, x5, x6 = x.tolist()
         uv, uh = float(u[0]), float(u[1])
         f0 = np.array([x2, 0.0, x4, 0.0, 0.0, 0.0])
         W = np.zeros((6, 16))
@@ -78,9 +85,14 @@ class TRMSModel:
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """Dynamics (5.51) at parameter ``th``."""
-        x1, x2, x4, x5, x6 = x[0], x[1], x[3], x[4], x[5]
-        return np.array([x2, self._F2(x, th), x4, self._F4(x, th),
-                         -th[12] * x5 + th[13] * u[0], -th[14] * x6 + th[15] * u[1]])
+        x1, x2, _, x4, x5, x6 = x.tolist()
+        t = th.tolist() if isinstance(th, np.ndarray) else list(th)
+        c1 = math.cos(x1)
+        F2 = (t[0] * x5 * x5 + t[1] * x5 - t[2] * math.sin(x1) - t[3] * x2
+              + t[4] * x4 * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * x4 * c1)
+        F4 = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
+        return np.array([x2, F2, x4, F4, -t[12] * x5 + t[13] * float(u[0]),
+                         -t[14] * x6 + t[15] * float(u[1])])
 
     @staticmethod
     def _F2(x: FloatArray, th: FloatArray) -> float:
@@ -97,7 +109,8 @@ class TRMSModel:
 
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (5.51) (the EKF's F, eq. A.4.2)."""
-        x1, x4, x5, x6 = x[0], x[3], x[4], x[5]
+        x1, _, _, x4, x5, x6 = x.tolist()
+        th = th.tolist() if isinstance(th, np.ndarray) else th
         s1, c1 = math.sin(x1), math.cos(x1)
         J = np.zeros((6, 6))
         J[0, 1] = 1.0
@@ -129,6 +142,28 @@ class TRMSModel:
         B2 = -th[9] * F4 - dF4_dx5 * th[12] * x5 - dF4_dx6 * th[14] * x6
         A = np.array([[th[13] * dF2_dx5, 0.0], [th[13] * dF4_dx5, th[15] * dF4_dx6]])
         return np.array([B1, B2]), A
+
+    def control_terms(self, x: FloatArray, th: FloatArray
+                      ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(B, A, yhat)`` of :meth:`lie_terms` and :meth:`output_derivatives` in one pass."""
+        x1, x2, x3, x4, x5, x6 = (float(v) for v in x)
+        t = th.tolist()
+        s1, c1 = math.sin(x1), math.cos(x1)
+        s2x, c2x = math.sin(2 * x1), math.cos(2 * x1)
+        g = t[5] * x5 * x5 + t[6] * x5
+        F2 = (t[0] * x5 * x5 + t[1] * x5 - t[2] * s1 - t[3] * x2 + t[4] * x4 * x4 * s2x
+              - g * x4 * c1)
+        F4 = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
+        d1 = -t[2] * c1 + 2 * t[4] * x4 * x4 * c2x + g * x4 * s1
+        d4 = 2 * t[4] * x4 * s2x - g * c1
+        d5 = 2 * t[0] * x5 + t[1] - (2 * t[5] * x5 + t[6]) * x4 * c1
+        e5 = -2 * t[10] * x5 - t[11]
+        e6 = 2 * t[7] * x6 + t[8]
+        B = np.array([d1 * x2 - t[3] * F2 + d4 * F4 - d5 * t[12] * x5,
+                      -t[9] * F4 - e5 * t[12] * x5 - e6 * t[14] * x6])
+        A = np.array([[t[13] * d5, 0.0], [t[13] * e5, t[15] * e6]])
+        yh = np.array([[x1, x2, F2], [x3, x4, F4]])
+        return B, A, yh
 
     def output_derivatives(self, x: FloatArray, th: FloatArray) -> FloatArray:
         """``[[y1, y1', y1''], [y2, y2', y2'']]`` at the estimate (certainty equivalence)."""

@@ -107,7 +107,8 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         idx = (0, 2)
         for i, o in enumerate(scn.outputs):
             for r in rs:
-                ax[i, 0].plot(r.result.t, r.result.x[:, idx[i]], lw=1.0, label=f"{r.spec.label} actual")
+                ax[i, 0].plot(r.result.t, r.result.x[:, idx[i]], lw=1.0,
+                              label=f"{r.spec.label} actual")
                 ax[i, 0].plot(r.result.t, r.result.xhat[:, idx[i]], "--", lw=0.8,
                               label=f"{r.spec.label} observed")
             ax[i, 0].set_ylabel(f"{o} [rad]")

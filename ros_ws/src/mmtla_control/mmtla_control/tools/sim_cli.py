@@ -146,7 +146,8 @@ def _mimo_task(args: tuple[str, int, str | None, float | None]) -> Any:
 
 
 def _run_mimo_many(paths: list[str], jobs: int, horizon: float | None,
-                   fidelities: tuple[str, ...] | None = FIDELITY_LEVELS) -> list[tuple[Any, list[Any]]]:
+                   fidelities: tuple[str, ...] | None = FIDELITY_LEVELS
+                   ) -> list[tuple[Any, list[Any]]]:
     from ..scenario_mimo import load_mimo_scenario
 
     scns = [load_mimo_scenario(p) for p in paths]
