@@ -33,6 +33,7 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_core.py
+	$(PY) scripts/bench_trms.py
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache
