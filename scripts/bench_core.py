@@ -20,6 +20,7 @@ import platform
 import time
 
 import numpy as np
+
 from mmtla_control.core.bank import EstimatorBank
 from mmtla_control.core.weights import SecondLevelWeights
 from mmtla_control.plants.siso import RobotArm

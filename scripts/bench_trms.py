@@ -17,6 +17,7 @@ import platform
 import time
 
 import numpy as np
+
 from mmtla_control.core import EstimatorBank, Scheme, SecondLevelWeights
 from mmtla_control.core.ekf import ContinuousDiscreteEKF
 from mmtla_control.core.linearizing import MIMOLinearizingController

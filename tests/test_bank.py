@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from mmtla_control.core.bank import EstimatorBank, NonlinearEstimatorBank
 from mmtla_control.core.integrate import rk4_step2
 from mmtla_control.plants.siso import CartPendulum, RobotArm

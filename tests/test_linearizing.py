@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mmtla_control.core import EstimatorBank, LinearizingController, Scheme, ThetaSchedule, simulate
 from mmtla_control.core.linearizing import NonlinearLinearizingController, virtual_input
 from mmtla_control.core.reference import ExpRiseSine, Sine

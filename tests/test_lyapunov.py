@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mmtla_control.core.lyapunov import companion, hurwitz_poly_check, is_hurwitz, lyapunov_P
 
 

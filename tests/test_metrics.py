@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from mmtla_control.core.metrics import settling_time, tracking_metrics
 
 

@@ -2,6 +2,7 @@ import numpy as np
 import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
+
 from mmtla_control.core import placement as pl
 
 LO, HI = np.array([0.5, -0.5, 2.0]), np.array([3.5, 1.5, 2.5])

@@ -2,6 +2,7 @@
 
 import numpy as np
 import pytest
+
 from mmtla_control.plants.siso import CartPendulum, Numerical384, Numerical448, RobotArm
 from mmtla_control.simulators.siso import cart_pendulum, numerical_3_84, numerical_4_48, robot_arm
 

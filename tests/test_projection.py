@@ -3,6 +3,7 @@ import pytest
 from hypothesis import given, settings
 from hypothesis import strategies as st
 from hypothesis.extra.numpy import arrays
+
 from mmtla_control.core.projection import check_box, project_box, project_rate, project_simplex
 
 finite = st.floats(-1e3, 1e3, allow_nan=False, allow_infinity=False)

@@ -6,6 +6,7 @@ from pathlib import Path
 import numpy as np
 import pytest
 import yaml
+
 from mmtla_control.core.metrics import METRIC_KEYS
 from mmtla_control.runner import run_scenario
 from mmtla_control.scenario import ScenarioError, builtin_scenarios, load_scenario

@@ -1,5 +1,6 @@
 import numpy as np
 import pytest
+
 from mmtla_control.core.switching import SwitchingSelector
 
 

@@ -4,6 +4,7 @@ import math
 
 import numpy as np
 import pytest
+
 from mmtla_control.core import EstimatorBank, Scheme
 from mmtla_control.core.ekf import ContinuousDiscreteEKF
 from mmtla_control.core.linearizing import MIMOLinearizingController

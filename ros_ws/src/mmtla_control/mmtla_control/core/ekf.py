@@ -110,12 +110,23 @@ class ContinuousDiscreteEKF:
         uu = np.asarray(u, dtype=float)
         th = np.asarray(theta, dtype=float)
         x = self.kf.x[:, 0]
-        f = self.model.f
-        k1 = f(x, uu, th)
-        k2 = f(x + 0.5 * dt * k1, uu, th)
-        k3 = f(x + 0.5 * dt * k2, uu, th)
-        k4 = f(x + dt * k3, uu, th)
-        xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        fl = getattr(self.model, "f_list", None)
+        if fl is not None:
+            # RK4 on plain floats: the state is small and this runs every period.
+            xs, ul, tl = x.tolist(), uu.tolist(), th.tolist()
+            k1 = fl(xs, ul, tl)
+            k2 = fl([a + 0.5 * dt * b for a, b in zip(xs, k1)], ul, tl)
+            k3 = fl([a + 0.5 * dt * b for a, b in zip(xs, k2)], ul, tl)
+            k4 = fl([a + dt * b for a, b in zip(xs, k3)], ul, tl)
+            xn = np.array([a + (dt / 6.0) * (b + 2.0 * c + 2.0 * d + e)
+                           for a, b, c, d, e in zip(xs, k1, k2, k3, k4)])
+        else:
+            f = self.model.f
+            k1 = f(x, uu, th)
+            k2 = f(x + 0.5 * dt * k1, uu, th)
+            k3 = f(x + 0.5 * dt * k2, uu, th)
+            k4 = f(x + dt * k3, uu, th)
+            xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         Fh = self.model.jacobian(x, uu, th) * dt
         Fd = self._eye + Fh + 0.5 * (Fh @ Fh)
         if dt != self._h:

@@ -95,6 +95,18 @@ class TRMSModel:
                          -t[14] * x6 + t[15] * float(u[1])])
 
     @staticmethod
+    def f_list(x: list[float], u: list[float], t: list[float]) -> list[float]:
+        """(5.51) on plain floats (the EKF's prediction hot path)."""
+        x1, x2, _, x4, x5, x6 = x
+        c1 = math.cos(x1)
+        return [x2,
+                t[0] * x5 * x5 + t[1] * x5 - t[2] * math.sin(x1) - t[3] * x2
+                + t[4] * x4 * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * x4 * c1,
+                x4,
+                t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5,
+                -t[12] * x5 + t[13] * u[0], -t[14] * x6 + t[15] * u[1]]
+
+    @staticmethod
     def _F2(x: FloatArray, th: FloatArray) -> float:
         x1, x2, x4, x5 = x[0], x[1], x[3], x[4]
         c1 = math.cos(x1)

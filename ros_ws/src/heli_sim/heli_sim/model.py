@@ -1,0 +1,209 @@
+"""Quanser 3-DOF laboratory helicopter: physics from Table 6.1 (thesis ch. 6).
+
+States ``x = [elevation, its rate, pitch, its rate, travel, its rate]`` (rad, rad/s);
+inputs ``u = [u1, u2] = [Vf + Vb, Vf - Vb]`` in volts, each motor voltage limited.
+
+Written from the torque balances about the three axes with the geometry of
+Table 6.1, not from the regressor form (6.19) that the controller uses
+(``mmtla_control.plants.heli``); a test holds the two against each other.
+Corrections (``../shared/notes/plants.md``): ``J_elevation = 0.86`` kg m^2 (not
+0.086) and the pitch gravity term carries ``(Mf - Mb)`` (not ``Mf + Mb``).
+
+Fidelity ``thesis`` is exactly (6.19); ``lab`` adds a first-order motor lag on
+each motor voltage, encoder quantization (4096 counts per revolution for
+elevation and pitch, 8192 for travel), seeded noise, joint stops on elevation
+and pitch, and a one-sample actuation delay.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from dataclasses import dataclass, field
+from typing import Any
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = ["FIDELITIES", "HeliParams", "HeliPlant", "heli_rhs"]
+
+FloatArray = NDArray[np.float64]
+FIDELITIES = ("thesis", "lab")
+
+
+@dataclass(frozen=True)
+class HeliParams:
+    """Physical constants of Table 6.1 (SI units), with the corrected J_elevation."""
+
+    J_e: float = 0.86
+    J_p: float = 0.044
+    J_t: float = 0.82
+    eta_e: float = 0.001
+    eta_p: float = 0.001
+    eta_t: float = 0.005
+    La: float = 0.62
+    Lc: float = 0.44
+    Ld: float = 0.05
+    Le: float = 0.02
+    Lh: float = 0.177
+    Mf: float = 0.69
+    Mb: float = 0.69
+    Mc: float = 1.67
+    Km: float = 0.5
+    g: float = 9.81
+
+    def __post_init__(self) -> None:
+        for f in dataclasses.fields(self):
+            v = getattr(self, f.name)
+            if not math.isfinite(v):
+                raise ValueError(f"helicopter parameter {f.name} must be finite")
+        for name in ("J_e", "J_p", "J_t", "La", "Lc", "Lh"):
+            if getattr(self, name) <= 0:
+                raise ValueError(f"helicopter parameter {name} must be > 0")
+
+    @property
+    def theta(self) -> FloatArray:
+        """The ten parameters of (6.20), with th5 from (Mf - Mb)."""
+        ta = (self.Ld + self.Le) / self.La
+        tc = self.Ld / self.Lc
+        th = self.Le / self.Lh
+        m = self.Mf + self.Mb
+        return np.array([
+            (-m * self.g * self.La + self.Mc * self.g * self.Lc) / self.J_e,
+            -(m * self.g * self.La * ta + self.Mc * self.g * self.Lc * tc) / self.J_e,
+            -self.eta_e / self.J_e,
+            self.Km * self.La / self.J_e,
+            -(self.Mf - self.Mb) * self.g * self.Lh / self.J_p,
+            -m * self.g * self.Lh * th / self.J_p,
+            -self.eta_p / self.J_p,
+            self.Km * self.Lh / self.J_p,
+            -self.eta_t / self.J_t,
+            -self.Km * self.La / self.J_t,
+        ])
+
+    def scaled(self, factors: dict[str, float]) -> HeliParams:
+        known = {f.name for f in dataclasses.fields(self)}
+        bad = sorted(set(factors) - known)
+        if bad:
+            raise ValueError(f"unknown helicopter parameter {bad[0]!r}; "
+                             f"expected one of {sorted(known)}")
+        return dataclasses.replace(self, **{k: getattr(self, k) * float(v)
+                                            for k, v in factors.items()})
+
+
+def heli_rhs(x: list[float], vf: float, vb: float, par: HeliParams) -> list[float]:
+    """Torque balances about elevation, pitch and travel for motor voltages Vf, Vb."""
+    e, de, p, dp, _, dt_ = x
+    thrust = par.Km * (vf + vb)  # total rotor force, N
+    m = par.Mf + par.Mb
+    # elevation: rotor arm La (offset Ld + Le below the axis), counterweight arm Lc (offset Ld)
+    tau_e = (par.La * thrust * math.cos(p)
+             - m * par.g * par.La * (math.cos(e) + (par.Ld + par.Le) / par.La * math.sin(e))
+             + par.Mc * par.g * par.Lc * (math.cos(e) - par.Ld / par.Lc * math.sin(e))
+             - par.eta_e * de)
+    # pitch: differential thrust on arms Lh; front/back masses offset Le below the pitch axis
+    tau_p = (par.Lh * par.Km * (vf - vb)
+             - (par.Mf - par.Mb) * par.g * par.Lh * math.cos(p)
+             - m * par.g * par.Le * math.sin(p)
+             - par.eta_p * dp)
+    # travel: the horizontal component of the tilted thrust on the arm La
+    tau_t = -par.La * thrust * math.sin(p) - par.eta_t * dt_
+    return [de, tau_e / par.J_e, dp, tau_p / par.J_p, dt_, tau_t / par.J_t]
+
+
+@dataclass
+class HeliPlant:
+    """A simulated 3-DOF helicopter rig (see module docstring)."""
+
+    params: HeliParams = field(default_factory=HeliParams)
+    fidelity: str = "thesis"
+    changes: list[tuple[float, dict[str, float]]] = field(default_factory=list)
+    v_max: float = 24.0
+    motor_tau: float = 0.05
+    counts_per_rev: tuple[int, int, int] = (4096, 4096, 8192)
+    noise_std: float = 5e-4
+    elevation_limits: tuple[float, float] = (-0.6, 0.6)
+    pitch_limits: tuple[float, float] = (-1.0, 1.0)
+    seed: int = 0
+    x0: Any = None
+    substeps: int = 1
+
+    def __post_init__(self) -> None:
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        if self.v_max <= 0 or self.motor_tau <= 0 or self.noise_std < 0:
+            raise ValueError("need v_max > 0, motor_tau > 0, noise_std >= 0")
+        self.changes = sorted(self.changes, key=lambda c: c[0])
+        self.reset()
+
+    @property
+    def lab(self) -> bool:
+        return self.fidelity == "lab"
+
+    def reset(self) -> None:
+        self.x = np.zeros(6) if self.x0 is None else np.asarray(self.x0, dtype=float).copy()
+        self.t = 0.0
+        self.current = self.params
+        self._next = 0
+        self._pending = np.zeros(2)
+        self.motor = np.zeros(2)  # lagged (Vf, Vb), lab only
+        self.rng = np.random.default_rng(self.seed)
+
+    @property
+    def state(self) -> FloatArray:
+        return self.x.copy()
+
+    @property
+    def theta(self) -> FloatArray:
+        return self.current.theta
+
+    def motor_voltages(self, u: FloatArray) -> tuple[float, float]:
+        """(Vf, Vb) for ``u = [Vf + Vb, Vf - Vb]``, each limited to +-v_max."""
+        vf = min(max(0.5 * (u[0] + u[1]), -self.v_max), self.v_max)
+        vb = min(max(0.5 * (u[0] - u[1]), -self.v_max), self.v_max)
+        return vf, vb
+
+    def step(self, u: FloatArray, dt: float) -> None:
+        while self._next < len(self.changes) and self.t + 1e-12 >= self.changes[self._next][0]:
+            self.current = self.current.scaled(self.changes[self._next][1])
+            self._next += 1
+        uu = np.asarray(u, dtype=float).reshape(2)
+        if self.lab:
+            uu, self._pending = self._pending, uu
+        vf, vb = self.motor_voltages(uu)
+        par = self.current
+        h = dt / self.substeps
+        xs = self.x.tolist()
+        for _ in range(self.substeps):
+            if self.lab:  # first-order motor lag, exact for the held command
+                a = math.exp(-h / self.motor_tau)
+                self.motor = a * self.motor + (1 - a) * np.array([vf, vb])
+                mf, mb = float(self.motor[0]), float(self.motor[1])
+            else:
+                mf, mb = vf, vb
+            k1 = heli_rhs(xs, mf, mb, par)
+            k2 = heli_rhs([a_ + 0.5 * h * b for a_, b in zip(xs, k1)], mf, mb, par)
+            k3 = heli_rhs([a_ + 0.5 * h * b for a_, b in zip(xs, k2)], mf, mb, par)
+            k4 = heli_rhs([a_ + h * b for a_, b in zip(xs, k3)], mf, mb, par)
+            xs = [a_ + (h / 6.0) * (b + 2 * c + 2 * d + e)
+                  for a_, b, c, d, e in zip(xs, k1, k2, k3, k4)]
+        x = np.array(xs)
+        if self.lab:
+            for i, (lo, hi) in ((0, self.elevation_limits), (2, self.pitch_limits)):
+                if x[i] < lo or x[i] > hi:
+                    x[i] = min(max(x[i], lo), hi)
+                    x[i + 1] = 0.0
+        if not np.all(np.isfinite(x)):
+            raise FloatingPointError(f"helicopter state became non-finite at t = {self.t:.4f} s")
+        self.x = x
+        self.t += dt
+
+    def measure(self) -> FloatArray:
+        """Encoder angles ``[elevation, pitch, travel]``."""
+        y = np.array([self.x[0], self.x[2], self.x[4]])
+        if self.lab:
+            if self.noise_std > 0:
+                y = y + self.noise_std * self.rng.standard_normal(3)
+            q = 2.0 * math.pi / np.asarray(self.counts_per_rev, dtype=float)
+            y = np.round(y / q) * q
+        return y

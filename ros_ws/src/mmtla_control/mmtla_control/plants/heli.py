@@ -1,0 +1,122 @@
+"""What the controller knows about the 3-DOF helicopter (thesis ch. 6, eq. 6.19).
+
+Regressor form ``x' = f0(x) + W(x, u) theta`` with the ten parameters of (6.20)
+(plant notes: J_elevation = 0.86, th5 with (Mf - Mb)). The static decoupling
+matrix ``[[th4 cos x3, 0], [th10 sin x3, 0]]`` is singular everywhere (u2 never
+appears in y''), so the controller extends u1 through a double integrator,
+``u1 = z1, z1' = z2, z2' = ubar1``; the extended system has vector relative
+degree (4, 4) and the decoupling matrix
+
+    [[th4 cos x3, -th4 th8 z1 sin x3], [th10 sin x3, th10 th8 z1 cos x3]],
+
+with determinant ``th4 th8 th10 z1``: nonsingular whenever the thrust u1 is not 0.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+from numpy.typing import NDArray
+
+__all__ = [
+    "BOX_LOWER",
+    "BOX_UPPER",
+    "NOMINAL_THETA",
+    "SINGLE_MODEL",
+    "THESIS_MODELS",
+    "HeliModel",
+]
+
+FloatArray = NDArray[np.float64]
+
+NOMINAL_THETA = np.array([-1.378, -2.054, -0.00116, 0.3605, 0.0, -6.153, -0.0227, 2.011,
+                          -0.0061, -0.378])
+
+#: The four models of (6.21); Model 1 is also the single model's start.
+THESIS_MODELS = np.array([
+    [-2.5, -3.0, -0.5, 0.1, -0.8, -8.0, -0.8, 1.5, -0.8, -0.8],
+    [-2.0, -2.4, -0.3, 0.3, -0.4, -7.0, -0.6, 1.7, -0.5, -0.6],
+    [-1.4, -1.8, -0.1, 0.4, 0.1, -6.0, -0.3, 2.0, -0.2, -0.4],
+    [-0.8, -1.2, 0.0, 0.6, 0.5, -5.2, 0.0, 2.2, 0.0, -0.2],
+])
+SINGLE_MODEL = THESIS_MODELS[0].copy()
+BOX_LOWER = THESIS_MODELS[0].copy()
+BOX_UPPER = THESIS_MODELS[3].copy()
+
+
+class HeliModel:
+    """Regressor, dynamics, Jacobian and the dynamic-extension linearization terms."""
+
+    name = "heli"
+    kind = "linear"
+    n, p, m = 6, 10, 2
+
+    def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
+        x1, x2, x3, x4, _, x6 = x.tolist()
+        u1, u2 = float(u[0]), float(u[1])
+        f0 = np.array([x2, 0.0, x4, 0.0, x6, 0.0])
+        W = np.zeros((6, 10))
+        c3, s3 = math.cos(x3), math.sin(x3)
+        W[1, :4] = (math.cos(x1), math.sin(x1), x2, c3 * u1)
+        W[3, 4:8] = (c3, s3, x4, u2)
+        W[5, 8:10] = (x6, s3 * u1)
+        return f0, W
+
+    @staticmethod
+    def f_list(x: list[float], u: list[float], t: list[float]) -> list[float]:
+        x1, x2, x3, x4, _, x6 = x
+        c3, s3 = math.cos(x3), math.sin(x3)
+        return [x2, t[0] * math.cos(x1) + t[1] * math.sin(x1) + t[2] * x2 + t[3] * c3 * u[0],
+                x4, t[4] * c3 + t[5] * s3 + t[6] * x4 + t[7] * u[1],
+                x6, t[8] * x6 + t[9] * s3 * u[0]]
+
+    def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
+        return np.array(self.f_list(x.tolist(), [float(u[0]), float(u[1])], th.tolist()))
+
+    def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
+        x1, _, x3, _, _, _ = x.tolist()
+        t = th.tolist() if isinstance(th, np.ndarray) else th
+        u1 = float(u[0])
+        J = np.zeros((6, 6))
+        J[0, 1] = J[2, 3] = J[4, 5] = 1.0
+        J[1, 0] = -t[0] * math.sin(x1) + t[1] * math.cos(x1)
+        J[1, 1] = t[2]
+        J[1, 2] = -t[3] * math.sin(x3) * u1
+        J[3, 2] = -t[4] * math.sin(x3) + t[5] * math.cos(x3)
+        J[3, 3] = t[6]
+        J[5, 2] = t[9] * math.cos(x3) * u1
+        J[5, 5] = t[8]
+        return J
+
+    def extension_terms(self, x: FloatArray, z: FloatArray, th: FloatArray
+                        ) -> tuple[FloatArray, FloatArray, FloatArray]:
+        """``(B, A, yhat)`` with ``[y1'''', y2''''] = B + A [ubar1, u2]``.
+
+        ``yhat`` is (2, 4): each output and its first three derivatives along the
+        extended system at the estimate ``th`` (certainty equivalence).
+        """
+        x1, x2, x3, x4, x5, x6 = (float(v) for v in x)
+        z1, z2 = float(z[0]), float(z[1])
+        t = th.tolist()
+        s1, c1, s3, c3 = math.sin(x1), math.cos(x1), math.sin(x3), math.cos(x3)
+        F1 = t[0] * c1 + t[1] * s1 + t[2] * x2 + t[3] * c3 * z1
+        F2 = t[8] * x6 + t[9] * s3 * z1
+        q1 = -t[0] * s1 + t[1] * c1
+        g1 = q1 * x2 + t[2] * F1 + t[3] * (-s3 * x4 * z1 + c3 * z2)
+        g2 = t[8] * F2 + t[9] * (c3 * x4 * z1 + s3 * z2)
+        x4d0 = t[4] * c3 + t[5] * s3 + t[6] * x4  # pitch acceleration without u2
+        dg1_dx1 = (-t[0] * c1 - t[1] * s1) * x2 + t[2] * q1
+        dg1_dx2 = q1 + t[2] * t[2]
+        dg1_dx3 = -t[2] * t[3] * s3 * z1 + t[3] * (-c3 * x4 * z1 - s3 * z2)
+        dg1_dx4 = -t[3] * s3 * z1
+        dg1_dz1 = t[2] * t[3] * c3 - t[3] * s3 * x4
+        B1 = dg1_dx1 * x2 + dg1_dx2 * F1 + dg1_dx3 * x4 + dg1_dx4 * x4d0 + dg1_dz1 * z2
+        dg2_dx3 = t[8] * t[9] * c3 * z1 + t[9] * (-s3 * x4 * z1 + c3 * z2)
+        dg2_dx4 = t[9] * c3 * z1
+        dg2_dx6 = t[8] * t[8]
+        dg2_dz1 = t[8] * t[9] * s3 + t[9] * c3 * x4
+        B2 = dg2_dx3 * x4 + dg2_dx4 * x4d0 + dg2_dx6 * F2 + dg2_dz1 * z2
+        A = np.array([[t[3] * c3, dg1_dx4 * t[7]], [t[9] * s3, dg2_dx4 * t[7]]])
+        yh = np.array([[x1, x2, F1, g1], [x5, x6, F2, g2]])
+        return np.array([B1, B2]), A, yh
