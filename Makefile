@@ -33,7 +33,8 @@ lint: $(STAMP)
 
 bench: $(STAMP)
 	$(PY) scripts/bench_core.py
-	$(PY) scripts/bench_trms.py
+	$(PY) scripts/bench_mimo.py --plant trms
+	$(PY) scripts/bench_mimo.py --plant heli
 
 clean:
 	rm -rf $(VENV) $(OUT) .pytest_cache

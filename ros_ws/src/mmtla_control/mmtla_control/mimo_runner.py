@@ -14,11 +14,13 @@ import numpy as np
 
 from .core.bank import EstimatorBank
 from .core.ekf import ContinuousDiscreteEKF
-from .core.linearizing import MIMOLinearizingController
+from .core.linearizing import DynamicExtensionController, MIMOLinearizingController
 from .core.loop import MIMOResult, Scheme, simulate_mimo
 from .core.metrics import METRIC_KEYS, tracking_metrics
 from .core.placement import hull_distance
 from .core.weights import SecondLevelWeights
+from .plants.heli import NOMINAL_THETA as HELI_NOMINAL
+from .plants.heli import HeliModel
 from .plants.trms import NOMINAL_THETA, TRMSModel
 from .runner import _clean, build_models
 from .scenario import ScenarioError
@@ -26,7 +28,10 @@ from .scenario_mimo import MIMOScenario
 
 __all__ = ["MIMORun", "mimo_rows", "run_mimo"]
 
-MODELS = {"trms": (TRMSModel, NOMINAL_THETA, (0, 2))}
+#: plant -> (controller-side model, nominal theta, measured states, reference order)
+#: and which measured angles are the controlled outputs
+MODELS = {"trms": (TRMSModel, NOMINAL_THETA, (0, 2), 3, (0, 1)),
+          "heli": (HeliModel, HELI_NOMINAL, (0, 2, 4), 4, (0, 2))}
 
 
 @dataclass
@@ -62,11 +67,15 @@ def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
              fidelity: str | None = None) -> MIMORun:
     """Run one scheme of a MIMO scenario at the scenario's (or the given) fidelity."""
     fid = fidelity or scn.fidelity
-    cls, nominal, measured = MODELS[scn.plant]
+    cls, nominal, measured, order, outputs = MODELS[scn.plant]
     model = cls()
     scheme = _build(scn, spec, model)
     try:
-        controller = MIMOLinearizingController(model, scn.gains, scn.u_limit, scn.sigma_min)
+        if order == 4:
+            controller: Any = DynamicExtensionController(
+                model, scn.gains, scn.control_period, scn.v_max, scn.z1_min, scn.sigma_min)
+        else:
+            controller = MIMOLinearizingController(model, scn.gains, scn.u_limit, scn.sigma_min)
     except ValueError as exc:
         raise ScenarioError(f"{scn.source}: common.controller: {exc}") from None
     ek = scn.ekf
@@ -80,9 +89,9 @@ def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
             raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
     plant = make_plant(scn, fid)
     every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = simulate_mimo(plant, scheme, controller, scn.reference(), 3, scn.horizon,
+    res = simulate_mimo(plant, scheme, controller, scn.reference(), order, scn.horizon,
                         scn.control_period, observer, ek.get("theta", "nominal"), nominal,
-                        every, scn.freeze_when_saturated)
+                        every, scn.freeze_when_saturated, outputs)
     metrics = {}
     for i, out in enumerate(scn.outputs):
         step = scn.references[out].get("type") == "step"

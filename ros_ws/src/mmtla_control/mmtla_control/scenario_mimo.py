@@ -29,7 +29,7 @@ from .scenario import (
 __all__ = ["MIMO_PLANTS", "MIMOScenario", "load_mimo_scenario"]
 
 #: Output names of each MIMO plant.
-MIMO_PLANTS = {"trms": ("pitch", "yaw")}
+MIMO_PLANTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "travel")}
 
 _TOP_REQ = {"name", "plant", "reference", "horizon", "control_period", "common", "schemes",
             "box"}
@@ -38,7 +38,7 @@ _PLANT = ({"model"}, {"fidelity", "options", "changes", "x0"})
 _CHANGE = ({"t", "scale"}, set())
 _EKF = (set(), {"Q", "R", "P0", "theta", "noise_time", "enabled"})
 _COMMON = ({"controller", "adaptation_gain", "observer"}, set())
-_CTRL = ({"gains"}, {"u_limit", "sigma_min", "freeze_when_saturated"})
+_CTRL = ({"gains"}, {"u_limit", "sigma_min", "freeze_when_saturated", "v_max", "z1_min"})
 _SCHEME = ({"name", "kind", "models"}, {"label", "weights", "project_models"})
 
 
@@ -68,6 +68,8 @@ class MIMOScenario:
     u_limit: float
     sigma_min: float
     freeze_when_saturated: bool
+    v_max: float
+    z1_min: float
     observer_A: np.ndarray
     adaptation_gain: Any
     ekf: dict[str, Any]
@@ -167,6 +169,7 @@ def _parse(raw: Any, src: str) -> MIMOScenario:
         gains=glist, u_limit=float(ctrl.get("u_limit", 2.5)),
         sigma_min=float(ctrl.get("sigma_min", 1e-3)),
         freeze_when_saturated=bool(ctrl.get("freeze_when_saturated", True)),
+        v_max=float(ctrl.get("v_max", 24.0)), z1_min=float(ctrl.get("z1_min", 0.2)),
         observer_A=A, adaptation_gain=common["adaptation_gain"], ekf=ekf, schemes=schemes,
         thesis=thesis, notes=str(d.get("notes", "")),
     )

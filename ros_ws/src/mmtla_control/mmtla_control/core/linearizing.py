@@ -21,7 +21,7 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from typing import Protocol
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
@@ -303,3 +303,107 @@ def _sigma_min(A: FloatArray) -> float:
         disc = max(T * T - 4.0 * D * D, 0.0)
         return math.sqrt(max(0.5 * (T - math.sqrt(disc)), 0.0))
     return float(np.linalg.svd(A, compute_uv=False)[-1])
+
+
+class DynamicExtensionController:
+    """Model-following control through a dynamic extension (eq. 6.10-6.13, 6.18).
+
+    The first input is extended by a double integrator, ``u1 = z1``, ``z1' = z2``,
+    ``z2' = ubar1``; the extended system is linearized statically::
+
+        [ubar1, u2] = A_e(x, z, theta)^-1 (v_hat - B_e(x, z, theta))
+
+    with virtual inputs of order 4 that track the reference model's outputs and
+    derivatives. ``det A_e`` is proportional to the thrust ``z1``: below
+    ``z1_min`` (the low-thrust guard), or when the smallest singular value of
+    ``A_e`` falls under ``sigma_min``, a damped least-squares inverse is used and
+    counted. The motor voltages ``Vf = (u1 + u2)/2`` and ``Vb = (u1 - u2)/2`` are
+    kept within ``+-v_max`` by limiting ``u2`` (and ``z1``, whose integrator stops
+    at the limit: anti-windup); ``saturated_now`` flags such periods.
+    """
+
+    def __init__(self, model: Any, gains: list[ArrayLike], dt: float, v_max: float = 24.0,
+                 z1_min: float = 0.2, sigma_min: float = 1e-3) -> None:
+        if len(gains) != model.m:
+            raise ValueError(f"need gains for {model.m} outputs, got {len(gains)}")
+        cs = []
+        for i, g in enumerate(gains):
+            c = np.asarray(g, dtype=float).reshape(-1)
+            if c.size != 4:
+                raise ValueError(f"output {i}: the extended system has relative degree 4, "
+                                 "need 4 gains")
+            try:
+                hurwitz_poly_check(c)
+            except ValueError as exc:
+                raise ValueError(f"output {i}: {exc}") from None
+            cs.append(c)
+        if not (dt > 0 and v_max > 0 and z1_min > 0 and sigma_min > 0):
+            raise ValueError("need dt, v_max, z1_min and sigma_min > 0")
+        self.model = model
+        self.c = cs
+        self.dt = float(dt)
+        self.v_max = float(v_max)
+        self.z1_min = float(z1_min)
+        self.sigma_min = float(sigma_min)
+        self.info = MIMOControlInfo()
+        self.low_thrust = 0
+        self.z = np.zeros(2)
+        self.last_u = np.zeros(2)
+        self.saturated_now = False
+        self.sigma_now = float("inf")
+
+    def prepare(self, theta: FloatArray, x: FloatArray) -> None:
+        """Start at the hover thrust the estimate ``theta`` implies at state ``x``."""
+        z1 = self.model.hover_thrust(x, theta) if hasattr(self.model, "hover_thrust") else 0.0
+        self.reset(float(np.clip(z1, -2.0 * self.v_max, 2.0 * self.v_max)))
+
+    def reset(self, z1: float) -> None:
+        """Start the extension at thrust ``z1`` (e.g. the hover estimate) and ``z2 = 0``."""
+        self.z = np.array([float(z1), 0.0])
+        self.info = MIMOControlInfo()
+        self.low_thrust = 0
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> FloatArray:
+        """``yd`` (2, 5): reference-model outputs and derivatives up to order 4."""
+        B, A, yh = self.model.extension_terms(x, self.z, theta)
+        v = np.array([virtual_input(c, yd[i], yh[i]) for i, c in enumerate(self.c)])
+        rhs = v - B
+        smin = _sigma_min(A)
+        self.sigma_now = smin
+        self.info.min_sigma = min(self.info.min_sigma, smin)
+        low = abs(float(self.z[0])) < self.z1_min
+        if low:
+            self.low_thrust += 1
+        if low or smin < self.sigma_min:
+            self.info.near_singular += 1
+            lam = max(self.sigma_min, float(np.max(np.abs(A))) * self.z1_min)
+            w = A.T @ np.linalg.solve(A @ A.T + lam * lam * np.eye(2), rhs)
+        else:
+            a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+            det = a * d - b * c
+            w = np.array([(d * rhs[0] - b * rhs[1]) / det, (a * rhs[1] - c * rhs[0]) / det])
+        if not np.all(np.isfinite(w)):
+            self.info.non_finite += 1
+            w = np.zeros(2)
+        ubar1, u2 = float(w[0]), float(w[1])
+        z1, z2 = float(self.z[0]), float(self.z[1])
+        lim = 2.0 * self.v_max
+        sat = False
+        room = max(lim - abs(z1), 0.0)  # both motors within +-v_max
+        if abs(u2) > room:
+            u2 = math.copysign(room, u2)
+            sat = True
+        u = np.array([z1, u2])
+        dt = self.dt  # the extension over the period, ubar1 held, stopped at the limit
+        z1n = z1 + dt * z2 + 0.5 * dt * dt * ubar1
+        z2n = z2 + dt * ubar1
+        if abs(z1n) > lim:
+            z1n = math.copysign(lim, z1n)
+            z2n = 0.0
+            sat = True
+        self.z = np.array([z1n, z2n])
+        self.saturated_now = sat
+        if sat:
+            self.info.saturated += 1
+        self.last_u = u
+        return u

@@ -301,6 +301,7 @@ def simulate_mimo(
     nominal_theta: ArrayLike | None = None,
     record_every: int = 1,
     freeze_when_saturated: bool = True,
+    outputs: tuple[int, ...] | None = None,
 ) -> MIMOResult:
     """Digital closed loop of a MIMO plant with encoders and an observer.
 
@@ -310,7 +311,8 @@ def simulate_mimo(
     period; bank and weights advance (parameters frozen while the controller
     saturates, if asked); the observer predicts to ``k + 1`` with its model at the
     nominal parameter or at the controller's estimate (``observer_theta``).
-    ``plant`` has ``reset()``, ``step(u, dt)``, ``measure()``, ``state`` and ``theta``.
+    ``plant`` has ``reset()``, ``step(u, dt)``, ``measure()``, ``state`` and ``theta``;
+    ``outputs`` picks the controlled outputs out of the measurement (all if omitted).
     Without an observer the true state is used.
     """
     import time
@@ -326,6 +328,8 @@ def simulate_mimo(
     else:
         x_est0 = x0
     scheme.reset(x_est0)
+    if hasattr(controller, "prepare"):  # controllers with state (dynamic extension)
+        controller.prepare(scheme.theta_control(), x_est0)
     th_nom = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
     times = np.arange(K) * control_period
     ref = np.moveaxis(reference.derivatives(times, ref_order), -1, 0)  # (K, m, order+1)
@@ -358,7 +362,7 @@ def simulate_mimo(
         if k % record_every == 0:
             rec["x"][r] = plant.state
             rec["xhat"][r] = xh
-            rec["y"][r] = y
+            rec["y"][r] = y if outputs is None else y[list(outputs)]
             rec["u"][r] = u
             rec["tc"][r] = th_c
             rec["tt"][r] = plant.theta
@@ -398,6 +402,8 @@ def simulate_mimo(
     if info is not None:
         counters.update(saturated=info.saturated, near_singular=info.near_singular,
                         non_finite_u=info.non_finite, min_sigma=info.min_sigma)
+    if hasattr(controller, "low_thrust"):
+        counters["low_thrust"] = controller.low_thrust
     if observer is not None:
         counters["observer_rejected"] = observer.rejected
     return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],

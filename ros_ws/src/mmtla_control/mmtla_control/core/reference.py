@@ -153,8 +153,18 @@ class FilteredSquare:
         return abs(self.amp) + abs(self.offset)
 
     def derivatives(self, t: ArrayLike, order: int) -> FloatArray:
-        if order > 3:
-            raise ValueError("the smoothed square provides derivatives up to order 3")
+        if order > 4:
+            raise ValueError("the smoothed square provides derivatives up to order 4")
+        if order == 4:
+            # The filter is its own reference model: y^(4) = w^4 (u_M - y) - 4 w^3 y^(3)
+            # - 6 w^2 y^(2) - 4 w y^(1), with u_M the square wave itself.
+            d = self.derivatives(t, 3)
+            w = self.omega
+            tt = np.asarray(t, dtype=float)
+            phase = np.mod(tt, self.period) < 0.5 * self.period
+            uM = self.offset + np.where(tt >= 0.0, np.where(phase, self.amp, -self.amp), 0.0)
+            d4 = w**4 * (uM - d[0]) - 4 * w**3 * d[3] - 6 * w**2 * d[2] - 4 * w * d[1]
+            return np.concatenate([d, d4[None]], axis=0)
         tt = np.asarray(t, dtype=float)
         w = self.omega
         out = np.zeros((order + 1,) + tt.shape)

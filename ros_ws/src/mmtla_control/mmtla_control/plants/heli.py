@@ -89,6 +89,13 @@ class HeliModel:
         J[5, 5] = t[8]
         return J
 
+    @staticmethod
+    def hover_thrust(x: FloatArray, th: FloatArray) -> float:
+        """Total voltage u1 that holds the elevation still at ``x`` (x2 = 0 in (6.19))."""
+        t = th.tolist()
+        x1, x3 = float(x[0]), float(x[2])
+        return -(t[0] * math.cos(x1) + t[1] * math.sin(x1)) / (t[3] * math.cos(x3))
+
     def extension_terms(self, x: FloatArray, z: FloatArray, th: FloatArray
                         ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(B, A, yhat)`` with ``[y1'''', y2''''] = B + A [ubar1, u2]``.

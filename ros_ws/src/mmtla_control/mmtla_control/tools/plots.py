@@ -104,7 +104,7 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         files.append(_save(fig, out / f"{stem}_tracking.png"))
 
         fig, ax = plt.subplots(m, 1, figsize=(9, 2.8 * m), squeeze=False)
-        idx = (0, 2)
+        idx = {"trms": (0, 2), "heli": (0, 4)}.get(scn.plant, (0, 2))
         for i, o in enumerate(scn.outputs):
             for r in rs:
                 ax[i, 0].plot(r.result.t, r.result.x[:, idx[i]], lw=1.0,
@@ -117,7 +117,9 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         files.append(_save(fig, out / f"{stem}_observed.png"))
 
         fig, ax = plt.subplots(m, 1, figsize=(9, 2.6 * m), squeeze=False)
-        for i, name in enumerate(("u_v (main) [V]", "u_h (tail) [V]")[:m]):
+        names = {"heli": ("u1 = Vf + Vb [V]", "u2 = Vf - Vb [V]")}.get(
+            scn.plant, ("u_v (main) [V]", "u_h (tail) [V]"))
+        for i, name in enumerate(names[:m]):
             for r in rs:
                 ax[i, 0].plot(r.result.t, r.result.u[:, i], lw=0.8, label=r.spec.label)
             ax[i, 0].set_ylabel(name)
@@ -125,8 +127,12 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         ax[0, 0].set_title(f"{stem}: control inputs")
         files.append(_save(fig, out / f"{stem}_input.png"))
 
+        p = rs[0].result.theta_c.shape[1]
         fig, ax = plt.subplots(4, 4, figsize=(13, 9), sharex=True)
         for j in range(16):
+            if j >= p:
+                ax[j // 4, j % 4].axis("off")
+                continue
             a = ax[j // 4, j % 4]
             a.plot(rs[0].result.t, rs[0].result.theta_true[:, j], "k--", lw=1.0)
             for r in rs:

@@ -27,6 +27,7 @@ __all__ = ["SISO_TABLES", "format_table", "main"]
 SISO_TABLES = ("case_3_1", "case_3_2", "case_4_1", "case_4_2")
 #: The TRMS tables (5.2-5.7), each run at both fidelity levels.
 TRMS_TABLES = ("trms_step", "trms_sine", "trms_square")
+HELI_TABLES = ("heli_square",)
 FIDELITY_LEVELS = ("thesis", "lab")
 
 _LABELS = {"mp": "M_p [%]", "mu": "M_u [%]", "ts": "t_s [s]", "ess": "e_ss", "tc": "t_c [s]",
@@ -130,16 +131,18 @@ def _is_mimo(name: str) -> bool:
 
     raw = yaml.safe_load(resolve_scenario(name).read_text())
     return isinstance(raw, dict) and isinstance(raw.get("plant"), dict) and \
-        raw["plant"].get("model") in ("trms",)
+        raw["plant"].get("model") in ("trms", "heli")
 
 
 def _mimo_task(args: tuple[str, int, str | None, float | None]) -> Any:
-    from trms_sim import make_plant
-
     from ..mimo_runner import run_mimo
     from ..scenario_mimo import load_mimo_scenario
 
     scn = load_mimo_scenario(args[0])
+    if scn.plant == "heli":
+        from heli_sim import make_plant
+    else:
+        from trms_sim import make_plant
     if args[3] is not None:
         scn.horizon = args[3]
     return run_mimo(scn, scn.schemes[args[1]], make_plant, args[2])
@@ -204,9 +207,10 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="run one scenario (file or shipped name)")
     r.add_argument("scenario")
     t = sub.add_parser("tables", help="run the thesis cases and print the tables")
-    t.add_argument("--plant", choices=["siso", "trms"], default="siso",
+    t.add_argument("--plant", choices=["siso", "trms", "heli"], default="siso",
                    help="which thesis tables (siso: Tables 3.1, 3.3, 4.1, 4.3; "
-                        "trms: Tables 5.2-5.7 at thesis and lab fidelity)")
+                        "trms: Tables 5.2-5.7; heli: Table 6.2; MIMO ones at thesis and "
+                        "lab fidelity)")
     t.add_argument("--horizon", type=float, default=None,
                    help="override every scenario's horizon (s), e.g. for a quick look")
     for p in (r, t):
@@ -222,11 +226,13 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name:12s} {load_scenario(path).title}")
             return 0
         start = time.perf_counter()
-        if args.cmd == "tables" and args.plant == "trms":
-            paths = [str(resolve_scenario(n)) for n in TRMS_TABLES]
+        if args.cmd == "tables" and args.plant in ("trms", "heli"):
+            names = TRMS_TABLES if args.plant == "trms" else HELI_TABLES
+            paths = [str(resolve_scenario(n)) for n in names]
             _emit_mimo(_run_mimo_many(paths, args.jobs, args.horizon), args)
-            print(f"[mmtla-sim] {len(paths)} TRMS scenario(s) x {len(FIDELITY_LEVELS)} fidelity "
-                  f"levels in {time.perf_counter() - start:.1f} s ({args.jobs} worker(s))")
+            print(f"[mmtla-sim] {len(paths)} {args.plant} scenario(s) x {len(FIDELITY_LEVELS)} "
+                  f"fidelity levels in {time.perf_counter() - start:.1f} s "
+                  f"({args.jobs} worker(s))")
             return 0
         if args.cmd == "run" and _is_mimo(args.scenario):
             path = str(resolve_scenario(args.scenario))
