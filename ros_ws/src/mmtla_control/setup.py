@@ -23,6 +23,15 @@ setup(
     entry_points={
         "console_scripts": [
             "mmtla-sim = mmtla_control.tools.sim_cli:main",
+            # nodes: `ros2 run mmtla_control <name>` and the same as mmtla-<name> in a venv
+            "ekf = mmtla_control.nodes.ekf_node:main",
+            "estimator_bank = mmtla_control.nodes.bank_node:main",
+            "second_level_weights = mmtla_control.nodes.weights_node:main",
+            "controller = mmtla_control.nodes.controller_node:main",
+            "mmtla-ekf = mmtla_control.nodes.ekf_node:main",
+            "mmtla-bank = mmtla_control.nodes.bank_node:main",
+            "mmtla-weights = mmtla_control.nodes.weights_node:main",
+            "mmtla-controller = mmtla_control.nodes.controller_node:main",
         ],
     },
 )

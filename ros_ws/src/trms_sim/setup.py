@@ -16,5 +16,8 @@ setup(
     maintainer_email="maintainers@mmtla.invalid",
     description="Twin Rotor MIMO System (TRMS) plant simulator for the mmtla suite.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "plant = trms_sim.plant_node:main",
+        "trms-plant = trms_sim.plant_node:main",
+    ]},
 )

@@ -63,10 +63,23 @@ def _build(scn: MIMOScenario, spec: Any, model: Any) -> Scheme:
     return Scheme(spec.name, bank, weights, None, spec.label)
 
 
-def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
-             fidelity: str | None = None) -> MIMORun:
-    """Run one scheme of a MIMO scenario at the scenario's (or the given) fidelity."""
-    fid = fidelity or scn.fidelity
+@dataclass
+class MIMOParts:
+    """The core objects of one scheme of a MIMO scenario (shared by nodes and runs)."""
+
+    model: Any
+    scheme: Scheme
+    controller: Any
+    observer: Any
+    reference: Any
+    nominal: np.ndarray
+    measured: tuple[int, ...]
+    order: int
+    outputs: tuple[int, ...]
+
+
+def build_parts(scn: MIMOScenario, spec: Any) -> MIMOParts:
+    """Model, scheme, controller, EKF and reference of one scheme."""
     cls, nominal, measured, order, outputs = MODELS[scn.plant]
     model = cls()
     scheme = _build(scn, spec, model)
@@ -87,6 +100,18 @@ def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
                                              ek.get("noise_time", "continuous"))
         except ValueError as exc:
             raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
+    return MIMOParts(model, scheme, controller, observer, scn.reference(), nominal, measured,
+                     order, outputs)
+
+
+def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
+             fidelity: str | None = None) -> MIMORun:
+    """Run one scheme of a MIMO scenario at the scenario's (or the given) fidelity."""
+    fid = fidelity or scn.fidelity
+    parts = build_parts(scn, spec)
+    scheme, controller, observer = parts.scheme, parts.controller, parts.observer
+    nominal, order, outputs = parts.nominal, parts.order, parts.outputs
+    ek = scn.ekf
     plant = make_plant(scn, fid)
     every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
     res = simulate_mimo(plant, scheme, controller, scn.reference(), order, scn.horizon,

@@ -1,0 +1,98 @@
+"""``estimator_bank`` node: the first level (eq. 5.20-5.22), lockstep.
+
+Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/estimates``
+(``step:1, theta:N*p, errors:N*n``). On the estimate of step k it publishes the
+models and their errors; on the command of step k it integrates the bank to
+k + 1 (parameters frozen if the command was saturated). An estimate of step k
+that overtakes the command of step k - 1 waits for it.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from .. import messages as msgs
+from .common import TOPICS, Param, declare, load_parts, lockstep_qos, run
+
+
+class BankNode:
+    def __new__(cls, argv: list[str]) -> Any:
+        from rclpy.node import Node
+        from std_msgs.msg import Float64MultiArray
+
+        class _Bank(Node):
+            def __init__(self) -> None:
+                super().__init__("estimator_bank")
+                self.scn, parts = load_parts(self)
+                self.scheme = parts.scheme
+                self.bank = parts.scheme.bank
+                self.m = parts.model.m
+                declare(self, [Param("N", int(self.bank.N), "number of models", read_only=True),
+                               Param("p", int(self.bank.p), "parameters per model",
+                                     read_only=True)])
+                self.freeze = self.scn.freeze_when_saturated
+                self.dt = self.scn.control_period
+                self.xh = None
+                self.step = -1
+                self.rejected = 0
+                self.started = False
+                self.stepped = -1
+                self.waiting: dict[int, Any] = {}
+                q = lockstep_qos()
+                self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
+                self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
+                                         self.on_estimate, q)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+
+            def on_estimate(self, msg: Any) -> None:
+                try:
+                    f = msgs.unpack(msg, [("step", 1), ("xhat", self.bank.n)])
+                except msgs.MessageError as exc:
+                    self.rejected += 1
+                    self.get_logger().warn(f"rejected state estimate: {exc}")
+                    return
+                k = int(f["step"][0])
+                if k > 0 and self.stepped < k - 1:
+                    self.waiting[k] = f["xhat"].copy()
+                    return
+                self._publish(k, f["xhat"].copy())
+
+            def _publish(self, k: int, xh: Any) -> None:
+                if not self.started:  # zero initial state error (method notes)
+                    self.scheme.reset(xh)
+                    self.started = True
+                self.step = k
+                self.xh = xh
+                E = self.bank.errors(self.xh)
+                self.pub.publish(msgs.pack([("step", [self.step]),
+                                            ("theta", self.bank.theta), ("errors", E)]))
+
+            def on_cmd(self, msg: Any) -> None:
+                try:
+                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
+                except msgs.MessageError as exc:
+                    self.rejected += 1
+                    self.get_logger().warn(f"rejected command: {exc}")
+                    return
+                if int(f["step"][0]) != self.step or self.xh is None:
+                    self.rejected += 1
+                    return
+                frozen = self.freeze and f["saturated"][0] > 0.5
+                if frozen and self.bank.adapt:
+                    self.bank.adapt = False
+                    try:
+                        self.bank.step(self.xh, f["u"], self.dt)
+                    finally:
+                        self.bank.adapt = True
+                else:
+                    self.bank.step(self.xh, f["u"], self.dt)
+                self.stepped = self.step
+                xh = self.waiting.pop(self.step + 1, None)
+                if xh is not None:
+                    self._publish(self.step + 1, xh)
+
+        return _Bank()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(BankNode, argv)

@@ -1,0 +1,111 @@
+"""Shared node plumbing: the ``main()`` skeleton, QoS, declared parameters, graph waits."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+from collections.abc import Callable, Sequence
+from dataclasses import dataclass
+from typing import Any
+
+__all__ = ["TOPICS", "Param", "declare", "lockstep_qos", "run"]
+
+#: Relative topic names (under the plant's namespace) of the lockstep loop.
+TOPICS = {
+    "encoders": "encoders",
+    "true_state": "debug/true_state",
+    "state_estimate": "state_estimate",
+    "bank_estimates": "bank/estimates",
+    "theta_s": "theta_s",
+    "cmd": "cmd",
+    "reference": "reference",
+}
+
+
+def lockstep_qos() -> Any:
+    """Reliable, keep-last 100, volatile: a lockstep message is never dropped."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+@dataclass(frozen=True)
+class Param:
+    """One row of a node's parameter table."""
+
+    name: str
+    default: Any
+    description: str
+    read_only: bool = False
+    low: float | None = None
+    high: float | None = None
+
+
+def declare(node: Any, table: Sequence[Param]) -> dict[str, Any]:
+    """Declare a parameter table with descriptors; return the current values."""
+    from rcl_interfaces.msg import FloatingPointRange, IntegerRange, ParameterDescriptor
+
+    values = {}
+    for p in table:
+        d = ParameterDescriptor(description=p.description, read_only=p.read_only)
+        if p.low is not None and isinstance(p.default, float):
+            d.floating_point_range = [FloatingPointRange(from_value=p.low, to_value=p.high,
+                                                         step=0.0)]
+        elif p.low is not None and isinstance(p.default, int) and not isinstance(p.default, bool):
+            d.integer_range = [IntegerRange(from_value=int(p.low), to_value=int(p.high), step=1)]
+        node.declare_parameter(p.name, p.default, d)
+        values[p.name] = node.get_parameter(p.name).value
+    return values
+
+
+def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
+    """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
+
+    Any other exception propagates, so the process exits non-zero and the
+    orchestrator sees the failure.
+    """
+    import rclpy
+    from rclpy.executors import ExternalShutdownException
+    from rclpy.utilities import remove_ros_args
+
+    args = sys.argv if argv is None else argv
+    rclpy.init(args=args)
+    node = None
+    try:
+        node = make_node(remove_ros_args(args)[1:])
+        rclpy.spin(node)
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        if node is not None:
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0
+
+
+def parse(argv: list[str], description: str) -> argparse.Namespace:
+    ap = argparse.ArgumentParser(description=description)
+    return ap.parse_args(argv)
+
+
+#: Parameters every loop node shares: which scenario and scheme it runs.
+SCENARIO_PARAMS = (
+    Param("scenario", "trms_step", "MIMO scenario file or shipped name", read_only=True),
+    Param("scheme", "mmtla", "scheme of the scenario (mmtla | single)", read_only=True),
+)
+
+
+def load_parts(node: Any) -> tuple[Any, Any]:
+    """The scenario and the core objects of the node's scheme (see ``mimo_runner``)."""
+    from ..mimo_runner import build_parts
+    from ..scenario import resolve_scenario
+    from ..scenario_mimo import load_mimo_scenario
+
+    vals = declare(node, SCENARIO_PARAMS)
+    scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
+    specs = {s.name: s for s in scn.schemes}
+    if vals["scheme"] not in specs:
+        raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")
+    return scn, build_parts(scn, specs[vals["scheme"]])

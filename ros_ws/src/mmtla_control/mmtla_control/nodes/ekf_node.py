@@ -1,0 +1,86 @@
+"""``ekf`` node: encoder angles -> state estimate (Appendix A.4), lockstep.
+
+Subscribes ``encoders`` (JointState) and ``cmd``; publishes ``state_estimate``
+(``step:1, xhat:n``). On encoders of step k it corrects and publishes; on the
+command of step k it predicts to k + 1 with the nominal model. The two topics
+come from different publishers, so their order is not guaranteed: encoders of
+step k wait until the command of step k - 1 has been applied.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+import numpy as np
+
+from .. import messages as msgs
+from .common import TOPICS, load_parts, lockstep_qos, run
+
+JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
+
+
+class EKFNode:
+    def __new__(cls, argv: list[str]) -> Any:
+        from rclpy.node import Node
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        class _EKF(Node):
+            def __init__(self) -> None:
+                super().__init__("ekf")
+                self.scn, parts = load_parts(self)
+                self.ekf = parts.observer
+                self.nominal = parts.nominal
+                self.n = parts.model.n
+                self.m = parts.model.m
+                self.joints = JOINTS[self.scn.plant]
+                self.dt = self.scn.control_period
+                self.rejected = 0
+                self.step = -1
+                self.predicted = -1  # last step whose command has been applied
+                self.waiting: dict[int, Any] = {}
+                q = lockstep_qos()
+                self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
+                self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+
+            def on_encoders(self, msg: Any) -> None:
+                try:
+                    y = msgs.joint_positions(msg, self.joints)
+                except msgs.MessageError as exc:
+                    self.rejected += 1
+                    self.get_logger().warn(f"rejected encoder message: {exc}")
+                    return
+                t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
+                k = int(round(t / self.dt))
+                if k > 0 and self.predicted < k - 1:
+                    self.waiting[k] = y  # the command of step k - 1 is still on its way
+                    return
+                self._correct(k, y)
+
+            def _correct(self, k: int, y: Any) -> None:
+                self.step = k
+                self.ekf.update(y)
+                self.pub.publish(msgs.pack([("step", [self.step]), ("xhat", self.ekf.x)]))
+
+            def on_cmd(self, msg: Any) -> None:
+                try:
+                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
+                except msgs.MessageError as exc:
+                    self.rejected += 1
+                    self.get_logger().warn(f"rejected command: {exc}")
+                    return
+                if int(f["step"][0]) != self.step:
+                    self.rejected += 1
+                    return
+                self.ekf.predict(f["u"], np.asarray(self.nominal), self.dt)
+                self.predicted = self.step
+                y = self.waiting.pop(self.step + 1, None)
+                if y is not None:
+                    self._correct(self.step + 1, y)
+
+        return _EKF()
+
+
+def main(argv: list[str] | None = None) -> int:
+    return run(EKFNode, argv)

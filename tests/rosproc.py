@@ -1,0 +1,67 @@
+"""A small launch_testing stand-in: start node processes, wait for the graph, stop them.
+
+Every process gets ``ROS_AUTOMATIC_DISCOVERY_RANGE=LOCALHOST`` and the test's own
+``ROS_DOMAIN_ID``, so DDS traffic stays on loopback and tests do not see each other.
+"""
+
+from __future__ import annotations
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+BIN = Path(sys.executable).parent
+
+
+def ros_env(domain: int) -> dict[str, str]:
+    env = dict(os.environ)
+    env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    env["ROS_DOMAIN_ID"] = str(domain)
+    env["PYTHONUNBUFFERED"] = "1"
+    return env
+
+
+class NodeProcesses:
+    """Start console-script nodes under a namespace; stop them with SIGINT."""
+
+    def __init__(self, domain: int, namespace: str, params: dict[str, str]) -> None:
+        self.domain = domain
+        self.namespace = namespace
+        self.params = params
+        self.procs: dict[str, subprocess.Popen[bytes]] = {}
+
+    def start(self, name: str, exe: str, extra: dict[str, str] | None = None) -> None:
+        args = [str(BIN / exe), "--ros-args", "-r", f"__ns:={self.namespace}"]
+        for k, v in {**self.params, **(extra or {})}.items():
+            args += ["-p", f"{k}:={v}"]
+        self.procs[name] = subprocess.Popen(args, env=ros_env(self.domain),
+                                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
+
+    def dead(self) -> list[str]:
+        return [n for n, p in self.procs.items() if p.poll() is not None]
+
+    def stop(self, timeout: float = 10.0) -> dict[str, int]:
+        for p in self.procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        codes = {}
+        deadline = time.monotonic() + timeout
+        for n, p in self.procs.items():
+            try:
+                codes[n] = p.wait(max(0.1, deadline - time.monotonic()))
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[n] = -9
+        return codes
+
+    def output(self, name: str) -> str:
+        p = self.procs[name]
+        if p.stdout is None:
+            return ""
+        try:
+            return p.stdout.read().decode(errors="replace") if p.poll() is not None else ""
+        except ValueError:
+            return ""
