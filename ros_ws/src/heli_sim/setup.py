@@ -16,5 +16,8 @@ setup(
     maintainer_email="maintainers@mmtla.invalid",
     description="Quanser 3-DOF laboratory helicopter plant simulator for the mmtla suite.",
     license="Apache-2.0",
-    entry_points={"console_scripts": []},
+    entry_points={"console_scripts": [
+        "plant = heli_sim.plant_node:main",
+        "heli-plant = heli_sim.plant_node:main",
+    ]},
 )

@@ -1,101 +1,15 @@
-"""``plant`` node of the TRMS (and, with ``plant_kind``, of any MIMO rig), lockstep.
+"""``plant`` node of the simulated TRMS (lockstep).
 
-Publishes the encoder angles on ``encoders`` (JointState, stamped with the
-simulation time), the true state and parameters on ``debug/true_state`` and the
-simulation time on ``/clock``; subscribes ``cmd``. After the ``start`` service
-(std_srvs/Trigger) it publishes step 0; each command of the current step k
-advances the rig one control period and publishes step k + 1, until the horizon.
+See ``mmtla_control.nodes.plant_node``.
 """
 
 from __future__ import annotations
 
-from typing import Any
-
-from mmtla_control import messages as msgs
-from mmtla_control.nodes.common import TOPICS, Param, declare, lockstep_qos, run
-
-JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
-
-
-class PlantNode:
-    def __new__(cls, argv: list[str]) -> Any:
-        from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-        from std_srvs.srv import Trigger
-
-        from mmtla_control.scenario import resolve_scenario
-        from mmtla_control.scenario_mimo import load_mimo_scenario
-
-        class _Plant(Node):
-            def __init__(self) -> None:
-                super().__init__("plant")
-                vals = declare(self, [
-                    Param("scenario", "trms_step", "MIMO scenario file or shipped name",
-                          read_only=True),
-                    Param("fidelity", "thesis", "thesis | lab", read_only=True),
-                    Param("horizon_steps", -1, "steps to run (-1: the scenario's horizon)",
-                          read_only=True, low=-1, high=10**9),
-                ])
-                self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
-                if self.scn.plant == "heli":
-                    from heli_sim import make_plant
-                else:
-                    from trms_sim import make_plant
-                self.plant = make_plant(self.scn, vals["fidelity"])
-                self.joints = JOINTS[self.scn.plant]
-                self.dt = self.scn.control_period
-                K = int(vals["horizon_steps"])
-                self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
-                self.k = -1
-                self.m = len(self.scn.outputs)
-                self.rejected = 0
-                q = lockstep_qos()
-                self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
-                self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
-                self.pub_clock = self.create_publisher(Clock, "/clock", 10)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
-                self.create_service(Trigger, "start", self.on_start)
-
-            def publish_step(self) -> None:
-                t = self.k * self.dt
-                clock = Clock()
-                clock.clock = msgs.stamp_of(t)
-                self.pub_clock.publish(clock)
-                self.pub_true.publish(msgs.pack([("step", [self.k]), ("x", self.plant.state),
-                                                 ("theta", self.plant.theta)]))
-                self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
-
-            def on_start(self, request: Any, response: Any) -> Any:
-                if self.k >= 0:
-                    response.success = False
-                    response.message = "already running"
-                    return response
-                self.plant.reset()
-                self.k = 0
-                self.publish_step()
-                response.success = True
-                response.message = f"running {self.K} steps"
-                return response
-
-            def on_cmd(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected command: {exc}")
-                    return
-                if int(f["step"][0]) != self.k or self.k >= self.K:
-                    self.rejected += 1
-                    return
-                self.plant.step(f["u"], self.dt)
-                self.k += 1
-                if self.k < self.K:
-                    self.publish_step()
-
-        return _Plant()
+from mmtla_control.nodes.common import run
+from mmtla_control.nodes.plant_node import PlantNode
 
 
 def main(argv: list[str] | None = None) -> int:
-    return run(PlantNode, argv)
+    from trms_sim import make_plant
+
+    return run(lambda args: PlantNode(args, make_plant), argv)

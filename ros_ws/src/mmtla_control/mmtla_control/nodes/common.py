@@ -23,12 +23,13 @@ TOPICS = {
 
 
 def lockstep_qos() -> Any:
-    """Reliable, keep-last 100, volatile: a lockstep message is never dropped."""
+    """Reliable, keep-last 1000, transient-local: a lockstep message is never dropped,
+    and a subscriber that matches late (a recorder, a test) still gets the first ones."""
     from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
 
-    return QoSProfile(depth=100, history=HistoryPolicy.KEEP_LAST,
+    return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
-                      durability=DurabilityPolicy.VOLATILE)
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
 @dataclass(frozen=True)

@@ -1,0 +1,97 @@
+"""Lockstep ``plant`` node of a simulated MIMO rig (the simulator is injected).
+
+Publishes the encoder angles on ``encoders`` (JointState, stamped with the
+simulation time), the true state and parameters on ``debug/true_state`` and the
+simulation time on ``/clock``; subscribes ``cmd``. After the ``start`` service
+(std_srvs/Trigger) it publishes step 0; each command of the current step k
+advances the rig one control period and publishes step k + 1, until the horizon.
+"""
+
+from __future__ import annotations
+
+from collections.abc import Callable
+from typing import Any
+
+from .. import messages as msgs
+from .common import TOPICS, Param, declare, lockstep_qos
+
+JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
+
+
+class PlantNode:
+    """Build with ``PlantNode(argv, make_plant)``; ``make_plant(scenario, fidelity)``
+    returns the simulator (``trms_sim.make_plant``, ``heli_sim.make_plant``)."""
+
+    def __new__(cls, argv: list[str], make_plant: Callable[..., Any]) -> Any:
+        from rclpy.node import Node
+        from rosgraph_msgs.msg import Clock
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+        from std_srvs.srv import Trigger
+
+        from ..scenario import resolve_scenario
+        from ..scenario_mimo import load_mimo_scenario
+
+        class _Plant(Node):
+            def __init__(self) -> None:
+                super().__init__("plant")
+                vals = declare(self, [
+                    Param("scenario", "trms_step", "MIMO scenario file or shipped name",
+                          read_only=True),
+                    Param("fidelity", "thesis", "thesis | lab", read_only=True),
+                    Param("horizon_steps", -1, "steps to run (-1: the scenario's horizon)",
+                          read_only=True, low=-1, high=10**9),
+                ])
+                self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
+                self.plant = make_plant(self.scn, vals["fidelity"])
+                self.joints = JOINTS[self.scn.plant]
+                self.dt = self.scn.control_period
+                K = int(vals["horizon_steps"])
+                self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
+                self.k = -1
+                self.m = len(self.scn.outputs)
+                self.rejected = 0
+                q = lockstep_qos()
+                self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
+                self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
+                self.pub_clock = self.create_publisher(Clock, "/clock", 10)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                self.create_service(Trigger, "start", self.on_start)
+
+            def publish_step(self) -> None:
+                t = self.k * self.dt
+                clock = Clock()
+                clock.clock = msgs.stamp_of(t)
+                self.pub_clock.publish(clock)
+                self.pub_true.publish(msgs.pack([("step", [self.k]), ("x", self.plant.state),
+                                                 ("theta", self.plant.theta)]))
+                self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
+
+            def on_start(self, request: Any, response: Any) -> Any:
+                if self.k >= 0:
+                    response.success = False
+                    response.message = "already running"
+                    return response
+                self.plant.reset()
+                self.k = 0
+                self.publish_step()
+                response.success = True
+                response.message = f"running {self.K} steps"
+                return response
+
+            def on_cmd(self, msg: Any) -> None:
+                try:
+                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
+                except msgs.MessageError as exc:
+                    self.rejected += 1
+                    self.get_logger().warn(f"rejected command: {exc}")
+                    return
+                if int(f["step"][0]) != self.k or self.k >= self.K:
+                    self.rejected += 1
+                    return
+                self.plant.step(f["u"], self.dt)
+                self.k += 1
+                if self.k < self.K:
+                    self.publish_step()
+
+        return _Plant()
