@@ -1,7 +1,9 @@
 """The five-node TRMS loop in lockstep equals the in-process simulation."""
 
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -12,7 +14,7 @@ rclpy = pytest.importorskip("rclpy")
 STEPS = 300
 
 
-def _in_process(scheme_name: str) -> np.ndarray:
+def _in_process(scheme_name: str, steps: int) -> np.ndarray:
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.mimo_runner import build_parts
     from mmtla_control.scenario import resolve_scenario
@@ -23,73 +25,123 @@ def _in_process(scheme_name: str) -> np.ndarray:
     spec = {s.name: s for s in scn.schemes}[scheme_name]
     parts = build_parts(scn, spec)
     res = simulate_mimo(make_plant(scn, "thesis"), parts.scheme, parts.controller,
-                        parts.reference, parts.order, STEPS * scn.control_period,
+                        parts.reference, parts.order, steps * scn.control_period,
                         scn.control_period, parts.observer, "nominal", parts.nominal,
                         record_every=1, freeze_when_saturated=scn.freeze_when_saturated,
                         outputs=parts.outputs)
     return res.u
 
 
-@pytest.mark.parametrize("scheme", ["mmtla", "single"])
-def test_lockstep_five_node_loop_equals_in_process(scheme):
-    domain = 20 + 2 * (os.getpid() % 30) + (0 if scheme == "mmtla" else 1)
-    os.environ.update({k: v for k, v in ros_env(domain).items()
-                       if k.startswith("ROS_")})
-    ns = "/trms"
-    procs = NodeProcesses(domain, ns, {"scenario": "trms_step", "scheme": scheme})
-    procs.start("plant", "trms-plant", {"horizon_steps": str(STEPS)})
-    for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
-                      ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
-        procs.start(name, exe)
-    from rclpy.context import Context
-    from std_msgs.msg import Float64MultiArray
-    from std_srvs.srv import Trigger
+class Loop:
+    """The five TRMS nodes as processes plus an observer node in this process."""
 
-    from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import lockstep_qos
+    def __init__(self, scheme: str, steps: int, domain: int) -> None:
+        self.domain, self.steps, self.ns = domain, steps, "/trms"
+        os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
+        self.procs = NodeProcesses(domain, self.ns, {"scenario": "trms_step", "scheme": scheme})
+        self.procs.start("plant", "trms-plant", {"horizon_steps": str(steps)})
+        for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
+                          ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
+            self.procs.start(name, exe)
+        from rclpy.context import Context
+        from rclpy.executors import SingleThreadedExecutor
+        from std_msgs.msg import Float64MultiArray
 
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("test_observer", namespace=ns, context=ctx)
-    from rclpy.executors import SingleThreadedExecutor
+        from mmtla_control.nodes.common import lockstep_qos
 
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    cmds: dict[int, np.ndarray] = {}
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("test_observer", namespace=self.ns, context=self.ctx)
+        self.ex = SingleThreadedExecutor(context=self.ctx)
+        self.ex.add_node(self.node)
+        self.cmds: dict[int, np.ndarray] = {}
+        self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, lockstep_qos())
 
-    def on_cmd(msg):
+    def _on_cmd(self, msg) -> None:
+        from mmtla_control import messages as msgs
+
         f = msgs.unpack(msg, [("step", 1), ("u", 2), ("saturated", 1)])
-        cmds[int(f["step"][0])] = f["u"].copy()
+        self.cmds[int(f["step"][0])] = f["u"].copy()
 
-    node.create_subscription(Float64MultiArray, "cmd", on_cmd, lockstep_qos())
-    try:
-        # wait for the graph, not a fixed sleep
+    def start(self) -> None:
+        from std_srvs.srv import Trigger
+
         need = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "theta_s": 1,
                 "cmd": 4}
-        client = node.create_client(Trigger, "start")
+        client = self.node.create_client(Trigger, "start")
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:
-            assert not procs.dead(), f"node died during start-up: {procs.dead()}"
-            ex.spin_once(timeout_sec=0.05)
-            ready = all(node.count_subscribers(f"{ns}/{t}") >= n for t, n in need.items())
+            assert not self.procs.dead(), f"node died during start-up: {self.procs.dead()}"
+            self.ex.spin_once(timeout_sec=0.05)
+            ready = all(self.node.count_subscribers(f"{self.ns}/{t}") >= n
+                        for t, n in need.items())
             if ready and client.service_is_ready():
                 break
         else:
             pytest.fail("graph not ready within 60 s")
         fut = client.call_async(Trigger.Request())
         while not fut.done():
-            ex.spin_once(timeout_sec=0.05)
+            self.ex.spin_once(timeout_sec=0.05)
         assert fut.result().success
-        deadline = time.monotonic() + 60.0
-        while len(cmds) < STEPS and time.monotonic() < deadline:
-            assert not procs.dead(), f"node died: {procs.dead()}"
-            ex.spin_once(timeout_sec=0.05)
-        assert sorted(cmds) == list(range(STEPS)), f"got {len(cmds)} of {STEPS} commands"
+
+    def spin_until(self, n: int, timeout: float = 60.0) -> None:
+        deadline = time.monotonic() + timeout
+        while len(self.cmds) < n and time.monotonic() < deadline:
+            assert not self.procs.dead(), f"node died: {self.procs.dead()}"
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def close(self) -> dict[str, int]:
+        self.node.destroy_node()
+        rclpy.try_shutdown(context=self.ctx)
+        return self.procs.stop()
+
+    def u(self) -> np.ndarray:
+        assert sorted(self.cmds) == list(range(self.steps)), \
+            f"got {len(self.cmds)} of {self.steps} commands"
+        return np.array([self.cmds[k] for k in range(self.steps)])
+
+
+def _domain(offset: int) -> int:
+    return 20 + 3 * (os.getpid() % 25) + offset
+
+
+@pytest.mark.parametrize("scheme", ["mmtla", "single"])
+def test_lockstep_five_node_loop_equals_in_process(scheme):
+    loop = Loop(scheme, STEPS, _domain(0 if scheme == "mmtla" else 1))
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        codes = procs.stop()
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes  # clean SIGINT shutdown
+    np.testing.assert_allclose(loop.u(), _in_process(scheme, STEPS), rtol=0, atol=1e-9)
+
+
+def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
+    import subprocess
+
+    steps = 4000
+    loop = Loop("mmtla", steps, _domain(2))
+    env = ros_env(loop.domain)
+    tune = str(Path(sys.executable).parent / "mmtla-tune")
+    try:
+        loop.start()
+        loop.spin_until(300)
+        bad = subprocess.run([tune, "/trms/controller", "gains_yaw", "[1.0, -2.0, 3.0]"],
+                             env=env, capture_output=True, text=True, timeout=60)
+        good = subprocess.run([tune, "/trms/controller", "gains_yaw", "[30.0, 60.0, 30.0]"],
+                              env=env, capture_output=True, text=True, timeout=60)
+        got = subprocess.run([tune, "/trms/controller", "gains_yaw", "--get"],
+                             env=env, capture_output=True, text=True, timeout=60)
+        k_changed = len(loop.cmds)
+        loop.spin_until(steps)
+    finally:
+        codes = loop.close()
+    assert bad.returncode == 1 and "not Hurwitz" in bad.stderr, bad.stderr
+    assert good.returncode == 0, good.stderr
+    assert "[30.0, 60.0, 30.0]" in got.stdout
+    assert k_changed < steps - 500, "the change came too late to be seen"
     assert all(c == 0 for c in codes.values()), codes
-    u_nodes = np.array([cmds[k] for k in range(STEPS)])
-    u_ref = _in_process(scheme)
-    np.testing.assert_allclose(u_nodes, u_ref, rtol=0, atol=1e-9)
+    u, ref = loop.u(), _in_process("mmtla", steps)
+    np.testing.assert_allclose(u[:300], ref[:300], rtol=0, atol=1e-9)  # before: identical
+    assert np.max(np.abs(u[-500:, 1] - ref[-500:, 1])) > 1e-3  # after: a different response
