@@ -68,7 +68,9 @@ def format_table(rows: list[dict[str, Any]], title: str) -> str:
             line += f"{_fmt(ours.get(k)):<{width}}{_fmt(th.get(k)):<{width}}"
         lines.append(line.rstrip())
     for r in rows:
-        ex = r["extra"]
+        ex = r.get("extra") or {}
+        if "hull" not in ex:
+            continue
         hull = ", ".join(f"{h['theta']}: {'inside' if h['inside'] else 'outside'}"
                          f" (distance {h['distance']:.3g})" for h in ex["hull"])
         lines.append(f"  {r['label']}: N = {ex['N']}; true theta vs model hull: "

@@ -1,0 +1,267 @@
+"""``mmtla-experiment``: run a MIMO scenario over ROS 2 nodes, record a bag, score it.
+
+Example::
+
+    mmtla-experiment --plant trms --scenario trms_step --scheme compare --out out/exp
+
+For each scheme it writes a params file per node, starts the plant, EKF,
+estimator-bank, weights and controller nodes as separate processes under the
+namespace ``/<plant>_<scheme>``, waits for the graph (every link matched, the
+``start`` service up: no fixed sleep), starts the lockstep run, records every
+topic into ``DIR/<scheme>/bag`` (MCAP; ``--storage sqlite3``), stops the nodes
+with SIGINT and checks their exit codes, then scores from the bag:
+``metrics.json`` (the ``mmtla-sim`` row format), ``report.md`` and PNG plots.
+A node that dies is named; the others are stopped, the bag is closed, and the
+exit code is non-zero. DDS stays on loopback (``ROS_AUTOMATIC_DISCOVERY_RANGE
+=LOCALHOST``) unless the caller set it otherwise.
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import yaml
+
+from ..core.metrics import METRIC_KEYS
+
+__all__ = ["main", "run_experiment"]
+
+EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
+NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
+         ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
+NEED = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "theta_s": 1, "cmd": 4}
+
+
+class ExperimentError(RuntimeError):
+    """A run that failed (a node died, the graph never became ready, a timeout)."""
+
+
+def _bin(name: str) -> str:
+    return str(Path(sys.executable).parent / name)
+
+
+def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesis",
+                   horizon: float | None = None, storage: str = "mcap",
+                   progress: bool = True, timeout: float = 600.0) -> dict[str, Any]:
+    """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``."""
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from std_srvs.srv import Trigger
+
+    from ..scenario import resolve_scenario
+    from ..scenario_mimo import load_mimo_scenario
+    from .recorder import Recorder
+    from .score import score_bag
+
+    path = resolve_scenario(scenario)
+    scn = load_mimo_scenario(path)
+    if scheme not in {s.name for s in scn.schemes}:
+        raise ExperimentError(f"scheme {scheme!r} is not in {scenario}")
+    dt = scn.control_period
+    K = int(round((horizon or scn.horizon) / dt))
+    ns = f"/{scn.plant}_{scheme}"
+    run_dir = out / scheme
+    if run_dir.exists() and any(run_dir.iterdir()):
+        raise ExperimentError(f"{run_dir} exists and is not empty: choose another --out")
+    (run_dir / "params").mkdir(parents=True, exist_ok=True)
+    common = {"scenario": str(path), "scheme": scheme}
+    files = {}
+    for node, extra in (("plant", {"fidelity": fidelity, "horizon_steps": K}),
+                        *((n, {}) for n, _ in NODES)):
+        params = dict(common) if node != "plant" else {"scenario": str(path), **extra}
+        f = run_dir / "params" / f"{node}.yaml"
+        f.write_text(yaml.safe_dump({f"{ns}/{node}": {"ros__parameters": params}}))
+        files[node] = f
+    env = dict(os.environ)
+    env.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+    env.setdefault("ROS_DOMAIN_ID", str(40 + os.getpid() % 50))
+    os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
+    procs: dict[str, subprocess.Popen[bytes]] = {}
+    logs = {}
+    for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
+        logs[node] = open(run_dir / f"{node}.log", "wb")
+        procs[node] = subprocess.Popen(
+            [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "--params-file", str(files[node])],
+            env=env, stdout=logs[node], stderr=subprocess.STDOUT)
+    ctx = Context()
+    rclpy.init(context=ctx)
+    rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(rnode)
+    bag = run_dir / "bag"
+    rec = Recorder(rnode, ns, bag, dt, storage)
+    codes: dict[str, int] = {}
+    failure = None
+    try:
+        def dead() -> list[str]:
+            return [n for n, p in procs.items() if p.poll() is not None]
+
+        client = rnode.create_client(Trigger, "start")
+        deadline = time.monotonic() + 60.0
+        while True:
+            if dead():
+                raise ExperimentError(f"node(s) {dead()} exited during start-up "
+                                      f"(see {run_dir}/*.log)")
+            ex.spin_once(timeout_sec=0.05)
+            if all(rnode.count_subscribers(f"{ns}/{t}") >= n for t, n in NEED.items()) \
+                    and client.service_is_ready():
+                break
+            if time.monotonic() > deadline:
+                raise ExperimentError("the node graph did not become ready within 60 s")
+        fut = client.call_async(Trigger.Request())
+        while not fut.done():
+            ex.spin_once(timeout_sec=0.05)
+        bar = None
+        if progress:
+            from tqdm import tqdm
+
+            bar = tqdm(total=K, desc=f"{scn.name}/{scheme}", unit="step", leave=False,
+                       mininterval=0.5, disable=not sys.stderr.isatty())
+        deadline = time.monotonic() + timeout
+        last = 0
+        while rec.counts["cmd"] < K:
+            ex.spin_once(timeout_sec=0.05)
+            if bar is not None and rec.counts["cmd"] > last:
+                bar.update(rec.counts["cmd"] - last)
+                last = rec.counts["cmd"]
+            if dead():
+                raise ExperimentError(f"node(s) {dead()} died at step {rec.counts['cmd']}")
+            if time.monotonic() > deadline:
+                raise ExperimentError(f"timed out at step {rec.counts['cmd']} of {K}")
+        if bar is not None:
+            bar.close()
+        # the last step's other messages (reference, ...) may still be in flight
+        tail = time.monotonic() + 5.0
+        while min(rec.counts.values()) < K and time.monotonic() < tail:
+            ex.spin_once(timeout_sec=0.05)
+        short = {t: c for t, c in rec.counts.items() if c < K}
+        if short:
+            raise ExperimentError(f"messages missing from the recording: {short} of {K}")
+    except (ExperimentError, KeyboardInterrupt) as exc:
+        failure = exc
+    finally:
+        rec.close()  # the bag is closed and readable whatever happened
+        rnode.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        for p in procs.values():
+            if p.poll() is None:
+                p.send_signal(signal.SIGINT)
+        for n, p in procs.items():
+            try:
+                codes[n] = p.wait(10.0)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                codes[n] = -9
+        for f in logs.values():
+            f.close()
+    if failure is not None:
+        raise failure
+    bad = {n: c for n, c in codes.items() if c != 0}
+    if bad:
+        raise ExperimentError(f"node(s) exited with non-zero codes {bad} (see {run_dir}/*.log)")
+    metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
+    rows = []
+    for o in scn.outputs:
+        th = (scn.thesis.get(scheme) or {}).get(o) if fidelity == "thesis" else None
+        rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
+                     "scheme": scheme, "label": next(s.label for s in scn.schemes
+                                                     if s.name == scheme),
+                     "output": o, "fidelity": fidelity,
+                     "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
+                     "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts)}})
+    (run_dir / "metrics.json").write_text(json.dumps(rows, indent=1))
+    return {"rows": rows, "bag": bag, "codes": codes}
+
+
+def _plot(bag: Path, out: Path, outputs: tuple[str, ...]) -> None:
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    from .score import read_bag
+
+    b = read_bag(bag)
+    fig, ax = plt.subplots(len(outputs) + 1, 1, figsize=(9, 7), sharex=True)
+    m = len(outputs)
+    yd = b["reference"]["data"][:, 1:].reshape(len(b["reference"]["t"]), m, -1)
+    for i, o in enumerate(outputs):
+        ax[i].plot(b["reference"]["t"], yd[:, i, 0], "k--", label="reference")
+        ax[i].plot(b["encoders"]["t"], b["encoders"]["data"][:, i], label=o)
+        ax[i].legend(fontsize=8)
+    ax[-1].plot(b["cmd"]["t"], b["cmd"]["data"][:, 1:1 + m])
+    ax[-1].set_ylabel("commands [V]")
+    ax[-1].set_xlabel("t [s]")
+    fig.tight_layout()
+    fig.savefig(out, dpi=100)
+    plt.close(fig)
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="mmtla-experiment", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--plant", choices=sorted(EXECUTABLES), required=True)
+    ap.add_argument("--scenario", required=True, help="MIMO scenario file or shipped name")
+    ap.add_argument("--scheme", default="compare", help="mmtla | single | compare")
+    ap.add_argument("--out", required=True, help="output directory")
+    ap.add_argument("--fidelity", choices=["thesis", "lab"], default="thesis")
+    ap.add_argument("--horizon", type=float, help="override the scenario horizon (s)")
+    ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
+    ap.add_argument("--no-progress", action="store_true")
+    args = ap.parse_args(argv)
+    from ..scenario import ScenarioError, resolve_scenario
+    from ..scenario_mimo import load_mimo_scenario
+    from .sim_cli import format_table
+
+    out = Path(args.out)
+    try:
+        out.mkdir(parents=True, exist_ok=True)
+        probe = out / ".write-test"
+        probe.write_text("")
+        probe.unlink()
+    except OSError as exc:
+        print(f"mmtla-experiment: cannot write to {out}: {exc.strerror}", file=sys.stderr)
+        return 2
+    try:
+        scn = load_mimo_scenario(resolve_scenario(args.scenario))
+        if scn.plant != args.plant:
+            raise ScenarioError(f"{args.scenario} is a {scn.plant} scenario, not {args.plant}")
+        schemes = [s.name for s in scn.schemes] if args.scheme == "compare" else [args.scheme]
+        rows: list[dict[str, Any]] = []
+        for sch in schemes:
+            res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
+                                 args.storage, not args.no_progress)
+            rows.extend(res["rows"])
+            _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
+    except ScenarioError as exc:
+        print(f"mmtla-experiment: scenario error: {exc}", file=sys.stderr)
+        return 2
+    except ExperimentError as exc:
+        print(f"mmtla-experiment: failed: {exc}", file=sys.stderr)
+        return 3
+    except KeyboardInterrupt:
+        print("mmtla-experiment: interrupted; nodes stopped, bag closed", file=sys.stderr)
+        return 130
+    (out / "metrics.json").write_text(json.dumps(rows, indent=1))
+    lines = [f"# {scn.title}", "", f"Fidelity `{args.fidelity}`; bags under `{out}/<scheme>/bag`.",
+             ""]
+    for o in scn.outputs:
+        text = format_table([r for r in rows if r["output"] == o], f"{scn.name}: {o}")
+        print(text)
+        print()
+        lines += ["```", text, "```", ""]
+    (out / "report.md").write_text("\n".join(lines))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())

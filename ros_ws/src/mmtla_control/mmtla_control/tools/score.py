@@ -1,0 +1,99 @@
+"""``mmtla-score BAG``: score a recorded experiment from its bag alone.
+
+Reads the reference, the encoder outputs and the commands with ``rosbags``
+(MCAP or sqlite3), computes the metrics of Appendix A.5 per output, and prints
+them (``--json`` writes the rows in the ``mmtla-sim`` format).
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from ..core.metrics import METRIC_KEYS, tracking_metrics
+
+__all__ = ["main", "read_bag", "score_bag"]
+
+OUTPUT_JOINTS = {2: ("pitch", "yaw")}
+
+
+def read_bag(path: str | Path) -> dict[str, Any]:
+    """Arrays of a lockstep bag: per topic, steps and values (sorted by step)."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    store = get_typestore(Stores.ROS2_JAZZY)
+    out: dict[str, Any] = {}
+    with AnyReader([Path(path)], default_typestore=store) as reader:
+        for conn, t_ns, raw in reader.messages():
+            msg = reader.deserialize(raw, conn.msgtype)
+            rel = conn.topic.split("/", 2)[-1]
+            d = out.setdefault(rel, {"t": [], "data": [], "names": None, "labels": None})
+            d["t"].append(t_ns * 1e-9)
+            if conn.msgtype.endswith("JointState"):
+                d["data"].append(np.asarray(msg.position, dtype=float))
+                d["names"] = list(msg.name)
+            else:
+                d["data"].append(np.asarray(msg.data, dtype=float))
+                d["labels"] = [(dim.label, int(dim.size)) for dim in msg.layout.dim]
+        ns = {c.topic.rsplit("/", 1)[0] for c in reader.connections if c.topic.endswith("/cmd")}
+    for d in out.values():
+        order = np.argsort(np.asarray(d["t"]), kind="stable")
+        d["t"] = np.asarray(d["t"])[order]
+        d["data"] = np.asarray(d["data"])[order]
+    out["_namespace"] = sorted(ns)[0] if ns else ""
+    return out
+
+
+def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None = None,
+              outputs: tuple[str, ...] = ("pitch", "yaw")) -> dict[str, dict[str, Any]]:
+    """Metrics per output from the bag's reference, encoders and commands."""
+    b = read_bag(path)
+    for need in ("reference", "encoders", "cmd"):
+        if need not in b:
+            raise ValueError(f"{path}: the bag has no {need!r} topic")
+    ref, enc, cmd = b["reference"], b["encoders"], b["cmd"]
+    n = min(len(ref["t"]), len(enc["t"]), len(cmd["t"]))
+    if n < 2:
+        raise ValueError(f"{path}: fewer than two complete steps recorded")
+    m = len(outputs)
+    yd = ref["data"][:n, 1:].reshape(n, m, -1)
+    names = enc["names"] or list(outputs)
+    idx = [names.index(o) for o in outputs]
+    y = enc["data"][:n][:, idx]
+    u = cmd["data"][:n, 1:1 + m]
+    t = cmd["t"][:n]
+    res = {}
+    for i, o in enumerate(outputs):
+        is_step = step_reference if step_reference is not None else \
+            bool(np.allclose(yd[:, i, 1:], 0.0))
+        res[o] = tracking_metrics(t, y[:, i], yd[:, i, 0], u[:, i], band=band, step=is_step)
+    return res
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(prog="mmtla-score", description=__doc__)
+    ap.add_argument("bag", help="bag directory (MCAP or sqlite3)")
+    ap.add_argument("--json", help="write the metric rows to this file")
+    args = ap.parse_args(argv)
+    try:
+        res = score_bag(args.bag)
+    except (ValueError, FileNotFoundError) as exc:
+        print(f"mmtla-score: {exc}", file=sys.stderr)
+        return 2
+    rows = [{"output": o, "metrics": {k: met[k] for k in METRIC_KEYS}} for o, met in res.items()]
+    for r in rows:
+        print(r["output"], " ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}"
+                                    for k, v in r["metrics"].items()))
+    if args.json:
+        Path(args.json).write_text(json.dumps(rows, indent=1))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
