@@ -14,14 +14,17 @@ rclpy = pytest.importorskip("rclpy")
 STEPS = 300
 
 
-def _in_process(scheme_name: str, steps: int) -> np.ndarray:
+def _in_process(scheme_name: str, steps: int, scenario: str = "trms_step") -> np.ndarray:
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.mimo_runner import build_parts
     from mmtla_control.scenario import resolve_scenario
     from mmtla_control.scenario_mimo import load_mimo_scenario
-    from trms_sim import make_plant
 
-    scn = load_mimo_scenario(resolve_scenario("trms_step"))
+    scn = load_mimo_scenario(resolve_scenario(scenario))
+    if scn.plant == "heli":
+        from heli_sim import make_plant
+    else:
+        from trms_sim import make_plant
     spec = {s.name: s for s in scn.schemes}[scheme_name]
     parts = build_parts(scn, spec)
     res = simulate_mimo(make_plant(scn, "thesis"), parts.scheme, parts.controller,
@@ -33,13 +36,14 @@ def _in_process(scheme_name: str, steps: int) -> np.ndarray:
 
 
 class Loop:
-    """The five TRMS nodes as processes plus an observer node in this process."""
+    """The five loop nodes as processes plus an observer node in this process."""
 
-    def __init__(self, scheme: str, steps: int, domain: int) -> None:
+    def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
+                 plant: str = "trms-plant") -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
-        self.procs = NodeProcesses(domain, self.ns, {"scenario": "trms_step", "scheme": scheme})
-        self.procs.start("plant", "trms-plant", {"horizon_steps": str(steps)})
+        self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
+        self.procs.start("plant", plant, {"horizon_steps": str(steps)})
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
             self.procs.start(name, exe)
@@ -47,7 +51,7 @@ class Loop:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
 
-        from mmtla_control.nodes.common import lockstep_qos
+        from mmtla_control.nodes.common import record_qos
 
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -55,7 +59,7 @@ class Loop:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.cmds: dict[int, np.ndarray] = {}
-        self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, lockstep_qos())
+        self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, record_qos())
 
     def _on_cmd(self, msg) -> None:
         from mmtla_control import messages as msgs
@@ -145,3 +149,15 @@ def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
     u, ref = loop.u(), _in_process("mmtla", steps)
     np.testing.assert_allclose(u[:300], ref[:300], rtol=0, atol=1e-9)  # before: identical
     assert np.max(np.abs(u[-500:, 1] - ref[-500:, 1])) > 1e-3  # after: a different response
+
+
+def test_lockstep_helicopter_loop_equals_in_process():
+    loop = Loop("mmtla", STEPS, _domain(3) + 60, scenario="heli_square", plant="heli-plant")
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes
+    np.testing.assert_allclose(loop.u(), _in_process("mmtla", STEPS, "heli_square"),
+                               rtol=0, atol=1e-9)

@@ -3,8 +3,8 @@
 Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/estimates``
 (``step:1, theta:N*p, errors:N*n``). On the estimate of step k it publishes the
 models and their errors; on the command of step k it integrates the bank to
-k + 1 (parameters frozen if the command was saturated). An estimate of step k
-that overtakes the command of step k - 1 waits for it.
+k + 1 (parameters frozen if the command was saturated), in the order
+estimate(k), command(k), ... whatever the order of arrival (:class:`StepSequencer`).
 """
 
 from __future__ import annotations
@@ -12,7 +12,7 @@ from __future__ import annotations
 from typing import Any
 
 from .. import messages as msgs
-from .common import TOPICS, Param, declare, load_parts, lockstep_qos, run
+from .common import TOPICS, Param, StepSequencer, declare, load_parts, lockstep_qos, run
 
 
 class BankNode:
@@ -33,11 +33,9 @@ class BankNode:
                 self.freeze = self.scn.freeze_when_saturated
                 self.dt = self.scn.control_period
                 self.xh = None
-                self.step = -1
                 self.rejected = 0
                 self.started = False
-                self.stepped = -1
-                self.waiting: dict[int, Any] = {}
+                self.seq = StepSequencer(self._publish, self._step)
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
@@ -51,21 +49,7 @@ class BankNode:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected state estimate: {exc}")
                     return
-                k = int(f["step"][0])
-                if k > 0 and self.stepped < k - 1:
-                    self.waiting[k] = f["xhat"].copy()
-                    return
-                self._publish(k, f["xhat"].copy())
-
-            def _publish(self, k: int, xh: Any) -> None:
-                if not self.started:  # zero initial state error (method notes)
-                    self.scheme.reset(xh)
-                    self.started = True
-                self.step = k
-                self.xh = xh
-                E = self.bank.errors(self.xh)
-                self.pub.publish(msgs.pack([("step", [self.step]),
-                                            ("theta", self.bank.theta), ("errors", E)]))
+                self.seq.push_a(int(f["step"][0]), f["xhat"].copy())
 
             def on_cmd(self, msg: Any) -> None:
                 try:
@@ -74,22 +58,27 @@ class BankNode:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected command: {exc}")
                     return
-                if int(f["step"][0]) != self.step or self.xh is None:
-                    self.rejected += 1
-                    return
-                frozen = self.freeze and f["saturated"][0] > 0.5
-                if frozen and self.bank.adapt:
+                self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
+
+            def _publish(self, k: int, xh: Any) -> None:
+                if not self.started:  # zero initial state error (method notes)
+                    self.scheme.reset(xh)
+                    self.started = True
+                self.xh = xh
+                E = self.bank.errors(xh)
+                self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta),
+                                            ("errors", E)]))
+
+            def _step(self, k: int, cmd: Any) -> None:
+                u, saturated = cmd
+                if self.freeze and saturated and self.bank.adapt:
                     self.bank.adapt = False
                     try:
-                        self.bank.step(self.xh, f["u"], self.dt)
+                        self.bank.step(self.xh, u, self.dt)
                     finally:
                         self.bank.adapt = True
                 else:
-                    self.bank.step(self.xh, f["u"], self.dt)
-                self.stepped = self.step
-                xh = self.waiting.pop(self.step + 1, None)
-                if xh is not None:
-                    self._publish(self.step + 1, xh)
+                    self.bank.step(self.xh, u, self.dt)
 
         return _Bank()
 

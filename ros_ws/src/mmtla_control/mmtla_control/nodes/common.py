@@ -110,3 +110,57 @@ def load_parts(node: Any) -> tuple[Any, Any]:
     if vals["scheme"] not in specs:
         raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")
     return scn, build_parts(scn, specs[vals["scheme"]])
+
+
+class StepSequencer:
+    """Apply two message streams in the lockstep order A(0), B(0), A(1), B(1), ...
+
+    Messages of different publishers can arrive in any order (and a replayed bag
+    stamps A(k) and B(k) alike); each one waits here until it is its turn.
+    ``on_a(k, payload)`` and ``on_b(k, payload)`` are called in order.
+    """
+
+    def __init__(self, on_a: Callable[[int, Any], None], on_b: Callable[[int, Any], None],
+                 first: int = 0) -> None:
+        self.on_a, self.on_b = on_a, on_b
+        self.k = first
+        self.phase = "a"
+        self.a: dict[int, Any] = {}
+        self.b: dict[int, Any] = {}
+        self.stale = 0
+
+    def push_a(self, k: int, payload: Any) -> None:
+        if k < self.k or (k == self.k and self.phase == "b"):
+            self.stale += 1
+            return
+        self.a[k] = payload
+        self._drain()
+
+    def push_b(self, k: int, payload: Any) -> None:
+        if k < self.k:
+            self.stale += 1
+            return
+        self.b[k] = payload
+        self._drain()
+
+    def _drain(self) -> None:
+        while True:
+            if self.phase == "a" and self.k in self.a:
+                self.on_a(self.k, self.a.pop(self.k))
+                self.phase = "b"
+            elif self.phase == "b" and self.k in self.b:
+                self.on_b(self.k, self.b.pop(self.k))
+                self.phase = "a"
+                self.k += 1
+            else:
+                return
+
+
+def record_qos() -> Any:
+    """For recorders and observers: reliable, keep-all, transient-local, so nothing is
+    dropped while the recorder is busy (the writers keep the last 1000 for late joiners)."""
+    from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+    return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)

@@ -3,8 +3,8 @@
 Subscribes ``encoders`` (JointState) and ``cmd``; publishes ``state_estimate``
 (``step:1, xhat:n``). On encoders of step k it corrects and publishes; on the
 command of step k it predicts to k + 1 with the nominal model. The two topics
-come from different publishers, so their order is not guaranteed: encoders of
-step k wait until the command of step k - 1 has been applied.
+come from different publishers (or a replayed bag), so their order is not
+guaranteed: a :class:`StepSequencer` applies them as encoders(k), command(k), ...
 """
 
 from __future__ import annotations
@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .. import messages as msgs
-from .common import TOPICS, load_parts, lockstep_qos, run
+from .common import TOPICS, StepSequencer, load_parts, lockstep_qos, run
 
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
@@ -36,9 +36,7 @@ class EKFNode:
                 self.joints = JOINTS[self.scn.plant]
                 self.dt = self.scn.control_period
                 self.rejected = 0
-                self.step = -1
-                self.predicted = -1  # last step whose command has been applied
-                self.waiting: dict[int, Any] = {}
+                self.seq = StepSequencer(self._correct, self._predict)
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
                 self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
@@ -52,16 +50,7 @@ class EKFNode:
                     self.get_logger().warn(f"rejected encoder message: {exc}")
                     return
                 t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-                k = int(round(t / self.dt))
-                if k > 0 and self.predicted < k - 1:
-                    self.waiting[k] = y  # the command of step k - 1 is still on its way
-                    return
-                self._correct(k, y)
-
-            def _correct(self, k: int, y: Any) -> None:
-                self.step = k
-                self.ekf.update(y)
-                self.pub.publish(msgs.pack([("step", [self.step]), ("xhat", self.ekf.x)]))
+                self.seq.push_a(int(round(t / self.dt)), y)
 
             def on_cmd(self, msg: Any) -> None:
                 try:
@@ -70,14 +59,14 @@ class EKFNode:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected command: {exc}")
                     return
-                if int(f["step"][0]) != self.step:
-                    self.rejected += 1
-                    return
-                self.ekf.predict(f["u"], np.asarray(self.nominal), self.dt)
-                self.predicted = self.step
-                y = self.waiting.pop(self.step + 1, None)
-                if y is not None:
-                    self._correct(self.step + 1, y)
+                self.seq.push_b(int(f["step"][0]), f["u"])
+
+            def _correct(self, k: int, y: Any) -> None:
+                self.ekf.update(y)
+                self.pub.publish(msgs.pack([("step", [k]), ("xhat", self.ekf.x)]))
+
+            def _predict(self, k: int, u: Any) -> None:
+                self.ekf.predict(u, np.asarray(self.nominal), self.dt)
 
         return _EKF()
 

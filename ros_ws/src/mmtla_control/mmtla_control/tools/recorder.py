@@ -43,7 +43,7 @@ class Recorder:
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
-        from ..nodes.common import lockstep_qos
+        from ..nodes.common import record_qos
 
         if storage not in ("mcap", "sqlite3"):
             raise ValueError("storage must be 'mcap' or 'sqlite3'")
@@ -61,7 +61,7 @@ class Recorder:
             self.counts[rel] = 0
             node.create_subscription(msgtype_of(tname), rel,
                                      lambda raw, rel=rel, tname=tname: self._on(rel, tname, raw),
-                                     lockstep_qos(), raw=True)
+                                     record_qos(), raw=True)
 
     def _on(self, rel: str, tname: str, raw: bytes) -> None:
         msg = self.typestore.deserialize_cdr(raw, tname)
