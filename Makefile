@@ -10,7 +10,7 @@ OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: demo test lint bench venv clean
+.PHONY: demo test lint bench experiment venv clean
 
 venv: $(STAMP)
 
@@ -24,6 +24,10 @@ $(STAMP): requirements.txt constraints.txt $(foreach p,$(PKGS),$(p)/setup.py)
 
 demo: $(STAMP)
 	$(VENV)/bin/mmtla-sim tables --json $(OUT)/tables.json --plots $(OUT)/plots
+
+experiment: $(STAMP)
+	rm -rf $(OUT)/experiment
+	$(VENV)/bin/mmtla-experiment --plant trms --scenario trms_step --scheme compare --out $(OUT)/experiment
 
 test: $(STAMP)
 	$(PY) -m pytest
