@@ -161,3 +161,33 @@ def test_lockstep_helicopter_loop_equals_in_process():
     assert all(c == 0 for c in codes.values()), codes
     np.testing.assert_allclose(loop.u(), _in_process("mmtla", STEPS, "heli_square"),
                                rtol=0, atol=1e-9)
+
+
+def test_every_node_reports_on_diagnostics():
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    loop = Loop("mmtla", STEPS, _domain(4) + 60)
+    seen: dict[str, object] = {}
+
+    def on_diag(arr):
+        for st in arr.status:
+            if st.name.startswith("/trms/"):
+                seen[st.name] = st
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    names = {f"/trms/{n}" for n in ("plant", "ekf", "estimator_bank", "second_level_weights",
+                                    "controller")}
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
+        deadline = time.monotonic() + 10.0
+        while not names <= set(seen) and time.monotonic() < deadline:
+            loop.ex.spin_once(timeout_sec=0.05)
+    finally:
+        codes = loop.close()
+    assert names <= set(seen), f"no diagnostics from {names - set(seen)}"
+    ctl = seen["/trms/controller"]
+    keys = {kv.key for kv in ctl.values}
+    assert {"saturated", "near_singular", "min_sigma", "non_finite", "rejected"} <= keys
+    assert ctl.level[0] in (0, 1) and ctl.message  # OK or WARN (saturation), with a reason
+    assert all(c == 0 for c in codes.values()), codes

@@ -12,7 +12,17 @@ from __future__ import annotations
 from typing import Any
 
 from .. import messages as msgs
-from .common import TOPICS, Param, StepSequencer, declare, load_parts, lockstep_qos, run
+from .common import (
+    TOPICS,
+    Param,
+    StepSequencer,
+    add_diagnostics,
+    declare,
+    level_of,
+    load_parts,
+    lockstep_qos,
+    run,
+)
 
 
 class BankNode:
@@ -41,6 +51,11 @@ class BankNode:
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                add_diagnostics(self, lambda: (
+                    level_of(self.rejected + self.seq.stale > 0)[0],
+                    f"rejected {self.rejected}, projections {self.bank.projection_count}",
+                    {"rejected": self.rejected, "stale": self.seq.stale,
+                     "projection_active": self.bank.projection_count, "step": self.seq.k}))
 
             def on_estimate(self, msg: Any) -> None:
                 try:

@@ -164,3 +164,35 @@ def record_qos() -> Any:
     return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, Any]]],
+                    period: float = 1.0) -> Any:
+    """Publish ``/diagnostics`` (DiagnosticArray) every ``period`` seconds.
+
+    ``report()`` returns ``(level, message, values)`` with level 0 OK, 1 WARN, 2 ERROR
+    (``diagnostic_msgs/DiagnosticStatus``) and the counters as key-value pairs.
+    """
+    from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
+
+    pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
+
+    def tick() -> None:
+        level, message, values = report()
+        st = DiagnosticStatus(level=bytes([int(level)]), name=node.get_fully_qualified_name(),
+                              message=message, hardware_id="mmtla")
+        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        arr = DiagnosticArray(status=[st])
+        arr.header.stamp = node.get_clock().now().to_msg()
+        pub.publish(arr)
+
+    return node.create_timer(period, tick)
+
+
+def level_of(warn: bool, error: bool = False) -> tuple[int, str]:
+    """Diagnostic level and word from two conditions."""
+    if error:
+        return 2, "ERROR"
+    if warn:
+        return 1, "WARN"
+    return 0, "OK"

@@ -14,7 +14,7 @@ import numpy as np
 
 from .. import messages as msgs
 from ..core.lyapunov import hurwitz_poly_check
-from .common import TOPICS, Param, declare, load_parts, lockstep_qos, run
+from .common import TOPICS, Param, add_diagnostics, declare, level_of, load_parts, lockstep_qos, run
 
 
 class ControllerNode:
@@ -49,6 +49,19 @@ class ControllerNode:
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q)
+                add_diagnostics(self, self.diagnose)
+
+            def diagnose(self) -> tuple[int, str, dict[str, Any]]:
+                info = self.ctl.info
+                level, word = level_of(self.rejected > 0 or info.near_singular > 0
+                                       or info.saturated > 0, info.non_finite > 0)
+                why = (f"{word}: saturated {info.saturated}, near-singular {info.near_singular}"
+                       f" (min sigma {info.min_sigma:.3g}), non-finite {info.non_finite}, "
+                       f"rejected messages {self.rejected}")
+                return level, why, {"saturated": info.saturated,
+                                    "near_singular": info.near_singular,
+                                    "min_sigma": info.min_sigma, "non_finite": info.non_finite,
+                                    "rejected": self.rejected}
 
             def on_set(self, params: list[Any]) -> Any:
                 new = list(self.ctl.c)

@@ -14,7 +14,7 @@ from typing import Any
 import numpy as np
 
 from .. import messages as msgs
-from .common import TOPICS, StepSequencer, load_parts, lockstep_qos, run
+from .common import TOPICS, StepSequencer, add_diagnostics, level_of, load_parts, lockstep_qos, run
 
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
@@ -41,6 +41,10 @@ class EKFNode:
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
                 self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                add_diagnostics(self, lambda: (
+                    level_of(self.rejected + self.seq.stale > 0)[0],
+                    f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
+                    {"rejected": self.rejected, "stale": self.seq.stale, "step": self.seq.k}))
 
             def on_encoders(self, msg: Any) -> None:
                 try:

@@ -13,7 +13,7 @@ from collections.abc import Callable
 from typing import Any
 
 from .. import messages as msgs
-from .common import TOPICS, Param, declare, lockstep_qos
+from .common import TOPICS, Param, add_diagnostics, declare, level_of, lockstep_qos
 
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
@@ -57,6 +57,10 @@ class PlantNode:
                 self.pub_clock = self.create_publisher(Clock, "/clock", 10)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
                 self.create_service(Trigger, "start", self.on_start)
+                add_diagnostics(self, lambda: (
+                    level_of(self.rejected > 0)[0],
+                    f"step {self.k} of {self.K}, rejected commands {self.rejected}",
+                    {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected}))
 
             def publish_step(self) -> None:
                 t = self.k * self.dt

@@ -10,7 +10,7 @@ from __future__ import annotations
 from typing import Any
 
 from .. import messages as msgs
-from .common import TOPICS, Param, declare, load_parts, lockstep_qos, run
+from .common import TOPICS, Param, add_diagnostics, declare, level_of, load_parts, lockstep_qos, run
 
 
 class WeightsNode:
@@ -42,6 +42,10 @@ class WeightsNode:
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["bank_estimates"],
                                          self.on_estimates, q)
+                add_diagnostics(self, lambda: (
+                    level_of(self.rejected > 0)[0], f"rejected {self.rejected}",
+                    {"rejected": self.rejected, "w": [round(float(v), 6)
+                                                      for v in self.weights.w]}))
 
             def on_set(self, params: list[Any]) -> Any:
                 for prm in params:

@@ -1,0 +1,50 @@
+#!/usr/bin/env python3
+"""Node-suite benchmark: lockstep loop rate of the five-process TRMS loop; prints figures.
+
+Starts the plant, EKF, estimator-bank (N = 4), weights and controller nodes as
+processes (SingleThreadedExecutor, loopback DDS, a private ROS_DOMAIN_ID), runs
+``--steps`` lockstep steps and reports control steps per second (target at least
+500 on this 2-core machine, stretch 1000), with and without a recorder.
+
+Usage: ``python scripts/bench_nodes.py [--steps 3000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+import numpy as np  # noqa: E402
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--steps", type=int, default=3000)
+    ap.add_argument("--scheme", default="mmtla")
+    args = ap.parse_args()
+    from test_nodes_lockstep import Loop  # the integration tests' harness
+
+    print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
+          f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1})")
+    loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40)
+    try:
+        loop.start()
+        t0 = time.perf_counter()
+        loop.spin_until(args.steps, timeout=600)
+        wall = time.perf_counter() - t0
+    finally:
+        codes = loop.close()
+    steps = len(loop.cmds)
+    print(f"lockstep loop rate: {steps / wall:.0f} steps/s ({wall:.2f} s for {steps} steps; "
+          f"target >= 500); exit codes {codes}")
+    u = np.array([loop.cmds[k] for k in sorted(loop.cmds)])
+    print(f"commands finite: {bool(np.all(np.isfinite(u)))}")
+
+
+if __name__ == "__main__":
+    main()
