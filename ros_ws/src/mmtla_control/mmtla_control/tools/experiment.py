@@ -120,6 +120,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         fut = client.call_async(Trigger.Request())
         while not fut.done():
             ex.spin_once(timeout_sec=0.05)
+        print(f"[mmtla-experiment] {scn.name}/{scheme}: running {K} steps under {ns}",
+              flush=True)
         bar = None
         if progress:
             from tqdm import tqdm

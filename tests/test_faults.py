@@ -1,0 +1,97 @@
+"""Faults over real processes: a node killed mid-run, the orchestrator interrupted."""
+
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+from rosproc import ros_env
+
+pytest.importorskip("rclpy")
+BIN = Path(sys.executable).parent
+
+
+def _children(pid: int) -> dict[str, int]:
+    out = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
+                         text=True).stdout
+    kids = {}
+    for line in out.splitlines():
+        p, _, cmd = line.strip().partition(" ")
+        # console scripts run as "python /path/to/mmtla-controller --ros-args ..."
+        names = [Path(tok).name for tok in cmd.split()]
+        exe = next((n for n in names if n.startswith("mmtla-") or n.endswith("-plant")), "")
+        if exe:
+            kids[exe] = int(p)
+    return kids
+
+
+def _start_experiment(out: Path, domain: int) -> subprocess.Popen:
+    return subprocess.Popen(
+        [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
+         "--scheme", "mmtla", "--out", str(out), "--horizon", "30", "--no-progress"],
+        env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+
+
+def _wait_running(proc: subprocess.Popen, bag: Path, timeout: float = 90.0) -> None:
+    """Wait for the orchestrator's "running" line, then let the loop run a while."""
+    import threading
+
+    started = threading.Event()
+
+    def watch() -> None:
+        for line in proc.stdout:
+            if "running" in line:
+                started.set()
+                return
+
+    threading.Thread(target=watch, daemon=True).start()
+    if not started.wait(timeout):
+        pytest.fail("experiment did not start")
+    time.sleep(1.5)
+    assert proc.poll() is None
+
+
+def test_killed_node_is_named_the_others_stop_and_the_bag_stays_readable(tmp_path):
+    from mmtla_control.tools.score import read_bag
+
+    out = tmp_path / "exp"
+    proc = _start_experiment(out, 50 + os.getpid() % 20)
+    bag = out / "mmtla" / "bag"
+    _wait_running(proc, bag)
+    kids = _children(proc.pid)
+    os.kill(kids["mmtla-controller"], signal.SIGKILL)
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert proc.returncode == 3
+    assert "controller" in err and "died" in err
+    time.sleep(0.5)
+    assert not any(_children(proc.pid).values())  # every other node was stopped
+    b = read_bag(bag)  # closed and readable
+    n_cmd = len(b["cmd"]["t"])
+    assert n_cmd > 10
+    # every message up to the fault is there: steps 0..n-1 of the commands, contiguous,
+    # and the plant published exactly one more step than it received commands for
+    steps = [int(d[0]) for d in b["cmd"]["data"]]
+    assert steps == list(range(n_cmd))
+    assert len(b["encoders"]["t"]) in (n_cmd, n_cmd + 1)
+
+
+def test_sigint_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path):
+    from mmtla_control.tools.score import read_bag
+
+    out = tmp_path / "exp"
+    proc = _start_experiment(out, 50 + os.getpid() % 20 + 1)
+    bag = out / "mmtla" / "bag"
+    _wait_running(proc, bag)
+    proc.send_signal(signal.SIGINT)
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    assert proc.returncode == 130, err
+    assert "interrupted" in err
+    b = read_bag(bag)
+    steps = [int(d[0]) for d in b["cmd"]["data"]]
+    assert steps == list(range(len(steps))) and len(steps) > 10
+    assert (bag / "metadata.yaml").exists()
