@@ -1,10 +1,17 @@
 """Lockstep ``plant`` node of a simulated MIMO rig (the simulator is injected).
 
 Publishes the encoder angles on ``encoders`` (JointState, stamped with the
-simulation time), the true state and parameters on ``debug/true_state`` and the
+simulation time), the true state and parameters on ``debug/true_state``, the
+voltage actually applied on ``debug/applied`` (``step, u, watchdog``) and the
 simulation time on ``/clock``; subscribes ``cmd``. After the ``start`` service
-(std_srvs/Trigger) it publishes step 0; each command of the current step k
-advances the rig one control period and publishes step k + 1, until the horizon.
+(std_srvs/Trigger):
+
+* ``mode: lockstep`` (default): it publishes step 0; each command of the current
+  step k advances the rig one control period and publishes step k + 1.
+* ``mode: realtime``: a wall-clock timer advances the rig every control period,
+  holding the latest command (zero-order hold); if no command has arrived for
+  longer than ``watchdog_timeout`` seconds it applies zero volts (a watchdog
+  trip, counted and reported on ``/diagnostics``) until commands return.
 """
 
 from __future__ import annotations
@@ -41,7 +48,20 @@ class PlantNode:
                     Param("fidelity", "thesis", "thesis | lab", read_only=True),
                     Param("horizon_steps", -1, "steps to run (-1: the scenario's horizon)",
                           read_only=True, low=-1, high=10**9),
+                    Param("mode", "lockstep", "lockstep | realtime", read_only=True),
+                    Param("watchdog_timeout", 0.05, "realtime: zero volts after this long "
+                          "without a command (s)", low=1e-4, high=10.0),
                 ])
+                if vals["mode"] not in ("lockstep", "realtime"):
+                    raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
+                                     f"got {vals['mode']!r}")
+                self.realtime = vals["mode"] == "realtime"
+                self.watchdog = float(vals["watchdog_timeout"])
+                self.trips = 0
+                self.tripped = False
+                self.last_u = None
+                self.last_cmd_time = None
+                self.timer = None
                 self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
                 self.joints = JOINTS[self.scn.plant]
@@ -54,13 +74,16 @@ class PlantNode:
                 q = lockstep_qos()
                 self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
                 self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
+                self.pub_applied = self.create_publisher(Float64MultiArray, "debug/applied", q)
                 self.pub_clock = self.create_publisher(Clock, "/clock", 10)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
                 self.create_service(Trigger, "start", self.on_start)
                 add_diagnostics(self, lambda: (
-                    level_of(self.rejected > 0)[0],
-                    f"step {self.k} of {self.K}, rejected commands {self.rejected}",
-                    {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected}))
+                    level_of(self.rejected > 0 or self.trips > 0)[0],
+                    f"step {self.k} of {self.K}, rejected commands {self.rejected}, "
+                    f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
+                    {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
+                     "watchdog_trips": self.trips, "watchdog_active": self.tripped}))
 
             def publish_step(self) -> None:
                 t = self.k * self.dt
@@ -79,9 +102,38 @@ class PlantNode:
                 self.plant.reset()
                 self.k = 0
                 self.publish_step()
+                if self.realtime:
+                    import time as _time
+
+                    self.last_cmd_time = _time.monotonic()
+                    self.timer = self.create_timer(self.dt, self.on_tick)
                 response.success = True
                 response.message = f"running {self.K} steps"
                 return response
+
+            def on_tick(self) -> None:
+                """Realtime: advance one period with the held command or zero volts."""
+                import time as _time
+
+                import numpy as np
+
+                if self.k >= self.K:
+                    if self.timer is not None:
+                        self.timer.cancel()
+                    return
+                stale = (self.last_u is None or self.last_cmd_time is None
+                         or _time.monotonic() - self.last_cmd_time > self.watchdog)
+                if stale and not self.tripped:
+                    self.trips += 1
+                    self.get_logger().warn("watchdog: no command for "
+                                           f"{self.watchdog:g} s, applying zero volts")
+                self.tripped = stale
+                u = np.zeros(self.m) if stale else self.last_u
+                self.plant.step(u, self.dt)
+                self.pub_applied.publish(msgs.pack([("step", [self.k]), ("u", u),
+                                                    ("watchdog", [1.0 if stale else 0.0])]))
+                self.k += 1
+                self.publish_step()
 
             def on_cmd(self, msg: Any) -> None:
                 try:
@@ -90,10 +142,18 @@ class PlantNode:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected command: {exc}")
                     return
+                if self.realtime:
+                    import time as _time
+
+                    self.last_u = f["u"].copy()
+                    self.last_cmd_time = _time.monotonic()
+                    return
                 if int(f["step"][0]) != self.k or self.k >= self.K:
                     self.rejected += 1
                     return
                 self.plant.step(f["u"], self.dt)
+                self.pub_applied.publish(msgs.pack([("step", [self.k]), ("u", f["u"]),
+                                                    ("watchdog", [0.0])]))
                 self.k += 1
                 if self.k < self.K:
                     self.publish_step()

@@ -23,6 +23,7 @@ RECORDED = {
     "theta_s": "std_msgs/msg/Float64MultiArray",
     "cmd": "std_msgs/msg/Float64MultiArray",
     "reference": "std_msgs/msg/Float64MultiArray",
+    "debug/applied": "std_msgs/msg/Float64MultiArray",
 }
 
 
