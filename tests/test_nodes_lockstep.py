@@ -191,3 +191,18 @@ def test_every_node_reports_on_diagnostics():
     assert {"saturated", "near_singular", "min_sigma", "non_finite", "rejected"} <= keys
     assert ctl.level[0] in (0, 1) and ctl.message  # OK or WARN (saturation), with a reason
     assert all(c == 0 for c in codes.values()), codes
+
+
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig):
+    import signal
+    import subprocess
+
+    env = ros_env(_domain(5) + 60)
+    p = subprocess.Popen([str(Path(sys.executable).parent / "mmtla-controller"), "--ros-args",
+                          "-p", "scenario:=trms_step"], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT)
+    time.sleep(3.0)
+    assert p.poll() is None, p.stdout.read()
+    p.send_signal(getattr(signal, sig))
+    assert p.wait(20) == 0

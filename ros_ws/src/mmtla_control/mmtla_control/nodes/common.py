@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import signal
 import sys
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
@@ -73,6 +74,11 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
 
     args = sys.argv if argv is None else argv
     rclpy.init(args=args)
+
+    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean exit as SIGINT
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     node = None
     try:
         node = make_node(remove_ros_args(args)[1:])
