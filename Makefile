@@ -24,6 +24,7 @@ $(STAMP): requirements.txt constraints.txt $(foreach p,$(PKGS),$(p)/setup.py)
 
 demo: $(STAMP)
 	$(VENV)/bin/mmtla-sim tables --json $(OUT)/tables.json --plots $(OUT)/plots
+	$(MAKE) --no-print-directory experiment
 
 experiment: $(STAMP)
 	rm -rf $(OUT)/experiment
