@@ -84,6 +84,9 @@ def project_simplex(w: ArrayLike) -> FloatArray:
     v = np.asarray(w, dtype=float)
     if not np.all(np.isfinite(v)):
         raise ValueError("cannot project non-finite weights onto the simplex")
+    # The projection is invariant to adding a constant to every entry: shifting the
+    # largest entry to 0 keeps the cumulative sums well conditioned for any magnitude.
+    v = v - np.max(v, axis=-1, keepdims=True)
     n = v.shape[-1]
     u = -np.sort(-v, axis=-1)
     css = np.cumsum(u, axis=-1) - 1.0
