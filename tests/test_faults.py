@@ -50,7 +50,7 @@ def _wait_running(proc: subprocess.Popen, bag: Path, timeout: float = 90.0) -> N
     threading.Thread(target=watch, daemon=True).start()
     if not started.wait(timeout):
         pytest.fail("experiment did not start")
-    time.sleep(1.5)
+    time.sleep(5.0)  # the first steps are slow (discovery completes, first-call imports)
     assert proc.poll() is None
 
 
