@@ -108,9 +108,8 @@ class Scheme:
             return self.weights.combine(b.theta, b.lower, b.upper)
         return b.theta[0].copy()
 
-    def advance(self, x: FloatArray, u: Any, E: FloatArray, dt: float,
-                freeze: bool = False) -> None:
-        """Step bank and weights; ``freeze`` holds every model's parameters (anti-windup)."""
+    def step_bank(self, x: FloatArray, u: Any, dt: float, freeze: bool = False) -> None:
+        """Step the bank; ``freeze`` holds every model's parameters (anti-windup)."""
         if freeze and self.bank.adapt:
             self.bank.adapt = False
             try:
@@ -120,6 +119,11 @@ class Scheme:
             self.frozen_steps += 1
         else:
             self.bank.step(x, u, dt)
+
+    def advance(self, x: FloatArray, u: Any, E: FloatArray, dt: float,
+                freeze: bool = False) -> None:
+        """Step bank and weights over one period."""
+        self.step_bank(x, u, dt, freeze)
         if self.weights is not None:
             self.weights.step(E, dt)
 
@@ -374,15 +378,7 @@ def simulate_mimo(
         plant.step(u, control_period)
         t5 = clock()
         freeze = freeze_when_saturated and bool(getattr(controller, "saturated_now", False))
-        if freeze and scheme.bank.adapt:
-            scheme.bank.adapt = False
-            try:
-                scheme.bank.step(xh, u, control_period)
-            finally:
-                scheme.bank.adapt = True
-            scheme.frozen_steps += 1
-        else:
-            scheme.bank.step(xh, u, control_period)
+        scheme.step_bank(xh, u, control_period, freeze)
         t6 = clock()
         if scheme.weights is not None:
             scheme.weights.step(E, control_period)

@@ -22,6 +22,7 @@ from .common import (
     load_parts,
     lockstep_qos,
     run,
+    unpack_cmd,
 )
 
 
@@ -67,11 +68,8 @@ class BankNode:
                 self.seq.push_a(int(f["step"][0]), f["xhat"].copy())
 
             def on_cmd(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected command: {exc}")
+                f = unpack_cmd(self, msg, self.m)
+                if f is None:
                     return
                 self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
 
@@ -86,14 +84,7 @@ class BankNode:
 
             def _step(self, k: int, cmd: Any) -> None:
                 u, saturated = cmd
-                if self.freeze and saturated and self.bank.adapt:
-                    self.bank.adapt = False
-                    try:
-                        self.bank.step(self.xh, u, self.dt)
-                    finally:
-                        self.bank.adapt = True
-                else:
-                    self.bank.step(self.xh, u, self.dt)
+                self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
 
         return _Bank()
 

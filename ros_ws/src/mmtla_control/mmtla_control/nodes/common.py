@@ -162,6 +162,18 @@ class StepSequencer:
                 return
 
 
+def unpack_cmd(node: Any, msg: Any, m: int) -> dict[str, Any] | None:
+    """The fields of a ``cmd`` message, or None (counted in ``node.rejected``, logged)."""
+    from .. import messages as msgs
+
+    try:
+        return msgs.unpack(msg, [("step", 1), ("u", m), ("saturated", 1)])
+    except msgs.MessageError as exc:
+        node.rejected += 1
+        node.get_logger().warn(f"rejected command: {exc}")
+        return None
+
+
 def record_qos() -> Any:
     """For recorders and observers: reliable, keep-all, transient-local, so nothing is
     dropped while the recorder is busy (the writers keep the last 1000 for late joiners)."""

@@ -14,7 +14,16 @@ from typing import Any
 import numpy as np
 
 from .. import messages as msgs
-from .common import TOPICS, StepSequencer, add_diagnostics, level_of, load_parts, lockstep_qos, run
+from .common import (
+    TOPICS,
+    StepSequencer,
+    add_diagnostics,
+    level_of,
+    load_parts,
+    lockstep_qos,
+    run,
+    unpack_cmd,
+)
 
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
@@ -57,11 +66,8 @@ class EKFNode:
                 self.seq.push_a(int(round(t / self.dt)), y)
 
             def on_cmd(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected command: {exc}")
+                f = unpack_cmd(self, msg, self.m)
+                if f is None:
                     return
                 self.seq.push_b(int(f["step"][0]), f["u"])
 

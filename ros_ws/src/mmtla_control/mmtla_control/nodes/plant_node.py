@@ -20,7 +20,15 @@ from collections.abc import Callable
 from typing import Any
 
 from .. import messages as msgs
-from .common import TOPICS, Param, add_diagnostics, declare, level_of, lockstep_qos
+from .common import (
+    TOPICS,
+    Param,
+    add_diagnostics,
+    declare,
+    level_of,
+    lockstep_qos,
+    unpack_cmd,
+)
 
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
@@ -136,11 +144,8 @@ class PlantNode:
                 self.publish_step()
 
             def on_cmd(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack(msg, [("step", 1), ("u", self.m), ("saturated", 1)])
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected command: {exc}")
+                f = unpack_cmd(self, msg, self.m)
+                if f is None:
                     return
                 if self.realtime:
                     import time as _time
