@@ -83,10 +83,10 @@ class Loop:
                 break
         else:
             pytest.fail("graph not ready within 60 s")
-        fut = client.call_async(Trigger.Request())
-        while not fut.done():
-            self.ex.spin_once(timeout_sec=0.05)
-        assert fut.result().success
+        from mmtla_control.nodes.common import call_start
+
+        call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
+                   lambda: len(self.cmds) > 0)
 
     def spin_until(self, n: int, timeout: float = 60.0) -> None:
         deadline = time.monotonic() + timeout
@@ -206,3 +206,39 @@ def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig):
     assert p.poll() is None, p.stdout.read()
     p.send_signal(getattr(signal, sig))
     assert p.wait(20) == 0
+
+
+def test_tunable_parameters_reject_bad_values_with_a_reason():
+    """Covariances, adaptation gain, weight gain: bad values rejected, node unchanged."""
+    import subprocess
+
+    loop = Loop("mmtla", 200, _domain(6) + 60)
+    env = ros_env(loop.domain)
+    tune = str(Path(sys.executable).parent / "mmtla-tune")
+
+    def run(*args):
+        return subprocess.run([tune, *args], env=env, capture_output=True, text=True,
+                              timeout=60)
+
+    try:
+        loop.start()
+        loop.spin_until(200)
+        bad_q = run("/trms/ekf", "Q", "[1.0, -1.0, 1.0, 1.0, 1.0, 1.0]")
+        bad_q_size = run("/trms/ekf", "Q", "[1.0, 1.0]")
+        good_r = run("/trms/ekf", "R", "[0.02, 0.02]")
+        bad_gain = run("/trms/estimator_bank", "adaptation_gain", "-3.0")
+        good_gain = run("/trms/estimator_bank", "adaptation_gain", "50.0")
+        bad_w = run("/trms/second_level_weights", "gamma", "-1.0")
+        read_only = run("/trms/estimator_bank", "N", "7")
+        q_now = run("/trms/ekf", "Q", "--get")
+    finally:
+        codes = loop.close()
+    assert bad_q.returncode == 1 and "> 0" in bad_q.stderr, bad_q.stderr
+    assert bad_q_size.returncode == 1 and "needs 6" in bad_q_size.stderr
+    assert good_r.returncode == 0, good_r.stderr
+    assert bad_gain.returncode == 1, bad_gain.stderr
+    assert good_gain.returncode == 0, good_gain.stderr
+    assert bad_w.returncode == 1, bad_w.stderr
+    assert read_only.returncode == 1  # structural parameters are read-only
+    assert "-1.0" not in q_now.stdout  # the rejected value left the node unchanged
+    assert all(c == 0 for c in codes.values()), codes

@@ -43,9 +43,9 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
         while not (client.service_is_ready() and pub.get_subscription_count() >= 1):
             assert not procs.dead() and time.monotonic() < deadline
             ex.spin_once(timeout_sec=0.05)
-        fut = client.call_async(Trigger.Request())
-        while not fut.done():
-            ex.spin_once(timeout_sec=0.01)
+        from mmtla_control.nodes.common import call_start
+
+        call_start(client, lambda: ex.spin_once(timeout_sec=0.01), lambda: len(applied) > 0)
         t_first = time.monotonic()
         while time.monotonic() - t_first < 0.8:  # commands at about 200 Hz
             pub.publish(msgs.pack([("step", [0]), ("u", [1.0, 0.5]), ("saturated", [0.0])]))

@@ -96,6 +96,17 @@ class ContinuousDiscreteEKF:
         self._h = 0.0
         self._eye = np.eye(self.n)
 
+    def set_noise(self, Q: ArrayLike | None = None, R: ArrayLike | None = None) -> None:
+        """Replace Q and/or R (validated); the sampled versions follow at once."""
+        if Q is not None:
+            self.Qc = _cov(Q, self.n, "EKF process noise Q")
+        if R is not None:
+            self.Rc = _cov(R, self.m, "EKF measurement noise R")
+        h = self._h
+        if h:
+            self._Qd = self.Qc * h if self.noise_time == "continuous" else self.Qc
+            self._Rd = self.Rc / h if self.noise_time == "continuous" else self.Rc
+
     @property
     def x(self) -> FloatArray:
         """Current estimate, shape (n,)."""

@@ -17,6 +17,7 @@ from .common import (
     Param,
     StepSequencer,
     add_diagnostics,
+    add_tunables,
     declare,
     level_of,
     load_parts,
@@ -38,9 +39,16 @@ class BankNode:
                 self.scheme = parts.scheme
                 self.bank = parts.scheme.bank
                 self.m = parts.model.m
-                declare(self, [Param("N", int(self.bank.N), "number of models", read_only=True),
-                               Param("p", int(self.bank.p), "parameters per model",
-                                     read_only=True)])
+                g0 = float(self.bank.Gamma[0, 0]) if self.bank.adapt else 0.0
+                vals = declare(self, [
+                    Param("N", int(self.bank.N), "number of models", read_only=True),
+                    Param("p", int(self.bank.p), "parameters per model", read_only=True),
+                    Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
+                          low=0.0, high=1e6)])
+                if vals["adaptation_gain"] != g0:
+                    self._gain(vals["adaptation_gain"])()
+
+                add_tunables(self, {"adaptation_gain": self._gain})
                 self.freeze = self.scn.freeze_when_saturated
                 self.dt = self.scn.control_period
                 self.xh = None
@@ -57,6 +65,18 @@ class BankNode:
                     f"rejected {self.rejected}, projections {self.bank.projection_count}",
                     {"rejected": self.rejected, "stale": self.seq.stale,
                      "projection_active": self.bank.projection_count, "step": self.seq.k}))
+
+            def _gain(self, v: Any) -> Any:
+                from ..core.bank import check_gain
+
+                if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+                    raise ValueError(f"must be a number >= 0, got {v!r}")
+                G = check_gain(float(v), self.bank.p)
+
+                def apply() -> None:
+                    self.bank.Gamma = G
+
+                return apply
 
             def on_estimate(self, msg: Any) -> None:
                 try:

@@ -214,3 +214,64 @@ def level_of(warn: bool, error: bool = False) -> tuple[int, str]:
     if warn:
         return 1, "WARN"
     return 0, "OK"
+
+
+def add_tunables(node: Any, checks: dict[str, Callable[[Any], Callable[[], None]]]) -> None:
+    """On-set callback for tunable parameters, all-or-nothing.
+
+    ``checks[name](value)`` validates a new value and returns the action that applies
+    it, or raises ``ValueError`` with the reason; if any check fails nothing changes
+    and the reason is returned to the caller (``mmtla-tune``, ``ros2 param set``).
+    Applied values take effect at the next control step.
+    """
+    from rcl_interfaces.msg import SetParametersResult
+
+    def on_set(params: list[Any]) -> Any:
+        actions = []
+        for prm in params:
+            if prm.name not in checks:
+                continue
+            try:
+                actions.append(checks[prm.name](prm.value))
+            except (ValueError, TypeError) as exc:
+                return SetParametersResult(successful=False, reason=f"{prm.name}: {exc}")
+        for act in actions:
+            act()
+        return SetParametersResult(successful=True)
+
+    node.add_on_set_parameters_callback(on_set)
+
+
+def positive_float(v: Any, what: str = "value") -> float:
+    if isinstance(v, bool) or not isinstance(v, (int, float)) or not (v > 0 and v < float("inf")):
+        raise ValueError(f"{what} must be a finite number > 0, got {v!r}")
+    return float(v)
+
+
+def call_start(client: Any, spin_once: Callable[[], None], started: Callable[[], bool],
+               timeout: float = 60.0, retry_after: float = 3.0) -> None:
+    """Call the plant's ``start`` service until it answers or the loop is seen running.
+
+    A service response can be lost when the server has not yet matched the client's
+    response reader (a known discovery race), so an unanswered call is repeated;
+    "already running" from a repeated call counts as started. Raises
+    ``TimeoutError`` if nothing starts within ``timeout`` seconds.
+    """
+    import time as _time
+
+    from std_srvs.srv import Trigger
+
+    deadline = _time.monotonic() + timeout
+    while _time.monotonic() < deadline:
+        fut = client.call_async(Trigger.Request())
+        again = _time.monotonic() + retry_after
+        while not fut.done() and _time.monotonic() < again:
+            spin_once()
+            if started():
+                return
+        if fut.done():
+            res = fut.result()
+            if res.success or "already running" in res.message:
+                return
+            raise RuntimeError(f"start refused: {res.message}")
+    raise TimeoutError(f"the plant did not start within {timeout:g} s")

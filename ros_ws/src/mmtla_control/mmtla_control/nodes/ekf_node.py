@@ -16,8 +16,11 @@ import numpy as np
 from .. import messages as msgs
 from .common import (
     TOPICS,
+    Param,
     StepSequencer,
     add_diagnostics,
+    add_tunables,
+    declare,
     level_of,
     load_parts,
     lockstep_qos,
@@ -46,6 +49,15 @@ class EKFNode:
                 self.dt = self.scn.control_period
                 self.rejected = 0
                 self.seq = StepSequencer(self._correct, self._predict)
+                vals = declare(self, [
+                    Param("Q", [float(v) for v in np.diag(self.ekf.Qc)],
+                          "process noise (diagonal, continuous-time density), > 0"),
+                    Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
+                          "measurement noise (diagonal), > 0")])
+                for name in ("Q", "R"):
+                    self._cov(name, vals[name])()
+                add_tunables(self, {"Q": lambda v: self._cov("Q", v),
+                                    "R": lambda v: self._cov("R", v)})
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
                 self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
@@ -54,6 +66,18 @@ class EKFNode:
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
                     {"rejected": self.rejected, "stale": self.seq.stale, "step": self.seq.k}))
+
+            def _cov(self, name: str, v: Any) -> Any:
+                a = np.asarray(v, dtype=float).reshape(-1)
+                size = self.ekf.n if name == "Q" else self.ekf.m
+                if a.size != size or not np.all(np.isfinite(a)) or np.any(a <= 0):
+                    raise ValueError(f"needs {size} finite entries > 0 (a positive definite "
+                                     f"diagonal), got {list(v)}")
+
+                def apply() -> None:
+                    self.ekf.set_noise(**{name: a})
+
+                return apply
 
             def on_encoders(self, msg: Any) -> None:
                 try:

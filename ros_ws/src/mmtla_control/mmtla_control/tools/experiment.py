@@ -57,6 +57,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
+    from ..nodes.common import call_start
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder
@@ -117,9 +118,11 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 break
             if time.monotonic() > deadline:
                 raise ExperimentError("the node graph did not become ready within 60 s")
-        fut = client.call_async(Trigger.Request())
-        while not fut.done():
-            ex.spin_once(timeout_sec=0.05)
+        try:
+            call_start(client, lambda: ex.spin_once(timeout_sec=0.05),
+                       lambda: rec.counts["encoders"] > 0)
+        except (TimeoutError, RuntimeError) as exc:
+            raise ExperimentError(str(exc)) from None
         print(f"[mmtla-experiment] {scn.name}/{scheme}: running {K} steps under {ns}",
               flush=True)
         bar = None
@@ -220,6 +223,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--no-progress", action="store_true")
     args = ap.parse_args(argv)
+    got: list[int] = []
+
+    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: stop as cleanly as on SIGINT
+        got.append(signum)
+        raise KeyboardInterrupt
+
+    signal.signal(signal.SIGTERM, on_term)
     from ..scenario import ScenarioError, resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .sim_cli import format_table
@@ -252,7 +262,7 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     except KeyboardInterrupt:
         print("mmtla-experiment: interrupted; nodes stopped, bag closed", file=sys.stderr)
-        return 130
+        return 143 if got else 130
     (out / "metrics.json").write_text(json.dumps(rows, indent=1))
     lines = [f"# {scn.title}", "", f"Fidelity `{args.fidelity}`; bags under `{out}/<scheme>/bag`.",
              ""]
