@@ -18,11 +18,10 @@ from .core.linearizing import DynamicExtensionController, MIMOLinearizingControl
 from .core.loop import MIMOResult, Scheme, simulate_mimo
 from .core.metrics import METRIC_KEYS, tracking_metrics
 from .core.placement import hull_distance
-from .core.weights import SecondLevelWeights
 from .plants.heli import NOMINAL_THETA as HELI_NOMINAL
 from .plants.heli import HeliModel
 from .plants.trms import NOMINAL_THETA, TRMSModel
-from .runner import _clean, build_models
+from .runner import _clean, build_models, build_weights
 from .scenario import ScenarioError
 from .scenario_mimo import MIMOScenario
 
@@ -51,11 +50,7 @@ def _build(scn: MIMOScenario, spec: Any, model: Any) -> Scheme:
                              project=spec.project_models)
         weights = None
         if spec.kind == "mmtla":
-            w = spec.weights
-            weights = SecondLevelWeights(
-                bank.N, float(w.get("gamma", 1.0)), w.get("w0"), bool(w.get("normalized", True)),
-                float(w.get("eps", 1e-6)), str(w.get("method", "gradient")),
-                float(w.get("forgetting", 1.0)), int(w.get("iterations", 20)))
+            weights = build_weights(bank.N, spec.weights)
         elif models0.shape[0] != 1:
             raise ValueError("a single model needs exactly one initial vector")
     except ValueError as exc:

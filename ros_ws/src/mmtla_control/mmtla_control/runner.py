@@ -59,6 +59,14 @@ def build_models(scn: Scenario, spec: SchemeSpec) -> np.ndarray:
     raise ScenarioError(f"{scn.source}: scheme {spec.name!r}: unknown placement {kind!r}")
 
 
+def build_weights(N: int, w: dict[str, Any]) -> SecondLevelWeights:
+    """Second-level weights from a scheme's ``weights`` mapping (defaults as documented)."""
+    return SecondLevelWeights(
+        N, float(w.get("gamma", 1.0)), w.get("w0"), bool(w.get("normalized", True)),
+        float(w.get("eps", 1e-6)), str(w.get("method", "gradient")),
+        float(w.get("forgetting", 1.0)), int(w.get("iterations", 20)))
+
+
 def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
     """The bank plus weights or selector of one scheme."""
     models0 = build_models(scn, spec)
@@ -86,11 +94,7 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
                                           project=project)
         weights = selector = None
         if spec.kind == "mmtla":
-            w = spec.weights
-            weights = SecondLevelWeights(
-                bank.N, float(w.get("gamma", 1.0)), w.get("w0"), bool(w.get("normalized", True)),
-                float(w.get("eps", 1e-6)), str(w.get("method", "gradient")),
-                float(w.get("forgetting", 1.0)), int(w.get("iterations", 20)))
+            weights = build_weights(bank.N, spec.weights)
         elif spec.kind == "switching":
             sw = spec.switching
             selector = SwitchingSelector(
