@@ -92,14 +92,24 @@ def _run_one(args: tuple[str, int]) -> Any:
     return run_one(scn, scn.schemes[args[1]])
 
 
+def _map(fn: Any, tasks: list[Any], jobs: int) -> list[Any]:
+    """``fn`` over ``tasks`` in order, in ``jobs`` worker processes (in-process for 1)."""
+    if jobs <= 1:
+        return [fn(t) for t in tasks]
+    with ProcessPoolExecutor(max_workers=jobs) as ex:
+        return list(ex.map(fn, tasks))
+
+
+def _write_json(path: str | None, rows: list[dict[str, Any]]) -> None:
+    if path:
+        Path(path).parent.mkdir(parents=True, exist_ok=True)
+        Path(path).write_text(json.dumps(rows, indent=1))
+
+
 def _run_many(paths: list[str], jobs: int) -> list[tuple[Any, list[Any]]]:
     scns = [load_scenario(p) for p in paths]
     tasks = [(p, i) for p, s in zip(paths, scns) for i in range(len(s.schemes))]
-    if jobs <= 1:
-        results = [_run_one(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            results = list(ex.map(_run_one, tasks))
+    results = _map(_run_one, tasks, jobs)
     out, k = [], 0
     for s in scns:
         out.append((s, results[k:k + len(s.schemes)]))
@@ -122,9 +132,7 @@ def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[d
             from .plots import plot_runs
 
             plot_runs(scn, runs, args.plots)
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(all_rows, indent=1))
+    _write_json(args.json, all_rows)
     return all_rows
 
 
@@ -162,11 +170,7 @@ def _run_mimo_many(paths: list[str], jobs: int, horizon: float | None,
     fids: tuple[str | None, ...] = fidelities or (None,)
     tasks = [(p, i, f, horizon) for p, s in zip(paths, scns) for f in fids
              for i in range(len(s.schemes))]
-    if jobs <= 1:
-        results = [_mimo_task(t) for t in tasks]
-    else:
-        with ProcessPoolExecutor(max_workers=jobs) as ex:
-            results = list(ex.map(_mimo_task, tasks))
+    results = _map(_mimo_task, tasks, jobs)
     out, k = [], 0
     for s in scns:
         n = len(s.schemes) * len(fids)
@@ -197,9 +201,7 @@ def _emit_mimo(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> N
             from .plots import plot_mimo_runs
 
             plot_mimo_runs(scn, runs, args.plots)
-    if args.json:
-        Path(args.json).parent.mkdir(parents=True, exist_ok=True)
-        Path(args.json).write_text(json.dumps(all_rows, indent=1))
+    _write_json(args.json, all_rows)
 
 
 def main(argv: list[str] | None = None) -> int:
