@@ -15,16 +15,25 @@ BIN = Path(sys.executable).parent
 
 
 def _children(pid: int) -> dict[str, int]:
-    out = subprocess.run(["ps", "-o", "pid=,args=", "--ppid", str(pid)], capture_output=True,
-                         text=True).stdout
+    """The node processes of an orchestrator, by console-script name.
+
+    Read from /proc rather than ``ps``: ``ps`` cuts its last column at the terminal width
+    (``COLUMNS``), which under a long checkout path hides the script name.
+    """
     kids = {}
-    for line in out.splitlines():
-        p, _, cmd = line.strip().partition(" ")
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            fields = stat.read_text().rsplit(")", 1)[1].split()
+            cmdline = (stat.parent / "cmdline").read_bytes().split(b"\0")
+        except (OSError, IndexError):
+            continue  # the process ended while we looked
+        if int(fields[1]) != pid or fields[0] == "Z":
+            continue
         # console scripts run as "python /path/to/mmtla-controller --ros-args ..."
-        names = [Path(tok).name for tok in cmd.split()]
+        names = [Path(tok.decode(errors="replace")).name for tok in cmdline if tok]
         exe = next((n for n in names if n.startswith("mmtla-") or n.endswith("-plant")), "")
         if exe:
-            kids[exe] = int(p)
+            kids[exe] = int(stat.parent.name)
     return kids
 
 
@@ -82,15 +91,17 @@ def test_killed_node_is_named_the_others_stop_and_the_bag_stays_readable(tmp_pat
     try:
         _wait_running(proc, bag)
         kids = _children(proc.pid)
+        assert len(kids) == 5, kids
         os.kill(kids["mmtla-controller"], signal.SIGKILL)
         err = proc.stderr.read()
         proc.wait(timeout=60)
+        time.sleep(0.5)
+        alive = [n for n, p in kids.items() if _alive(p)]  # before the clean-up kills them
     finally:
         _cleanup(proc)
     assert proc.returncode == 3
     assert "controller" in err and "died" in err
-    time.sleep(0.5)
-    assert not any(_children(proc.pid).values())  # every other node was stopped
+    assert not alive, f"nodes left running: {alive}"  # every other node was stopped
     b = read_bag(bag)  # closed and readable
     n_cmd = len(b["cmd"]["t"])
     assert n_cmd > 10
