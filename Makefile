@@ -20,6 +20,7 @@ $(STAMP): requirements.txt constraints.txt $(foreach p,$(PKGS),$(p)/setup.py)
 	$(PY) -m pip install --quiet --upgrade pip
 	$(PY) -m pip install --quiet -r requirements.txt -c constraints.txt
 	$(PY) -m pip install --quiet --no-deps $(foreach p,$(PKGS),-e $(p))
+	$(PY) -m mmtla_control.compile
 	touch $(STAMP)
 
 demo: $(STAMP)

@@ -23,6 +23,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 __all__ = ["FIDELITIES", "HeliParams", "HeliPlant", "heli_rhs"]
@@ -91,24 +92,48 @@ class HeliParams:
                                             for k, v in factors.items()})
 
 
-def heli_rhs(x: list[float], vf: float, vb: float, par: HeliParams) -> list[float]:
+_PACKED = ("J_e", "J_p", "J_t", "eta_e", "eta_p", "eta_t", "La", "Lc", "Ld", "Le", "Lh",
+           "Mf", "Mb", "Mc", "Km", "g")
+
+
+def _packed(par: HeliParams) -> FloatArray:
+    """The constants of ``par`` as a vector in the order of :data:`_PACKED`."""
+    return np.array([float(getattr(par, k)) for k in _PACKED])
+
+
+def heli_rhs(x: FloatArray, vf: float, vb: float, par: HeliParams) -> FloatArray:
     """Torque balances about elevation, pitch and travel for motor voltages Vf, Vb."""
-    e, de, p, dp, _, dt_ = x
-    thrust = par.Km * (vf + vb)  # total rotor force, N
-    m = par.Mf + par.Mb
+    return _rhs(np.asarray(x, dtype=float).reshape(6), float(vf), float(vb), _packed(par))
+
+
+@njit(cache=True)
+def _rhs(x, vf, vb, c):  # pragma: no cover - compiled
+    J_e, J_p, J_t, eta_e, eta_p, eta_t, La, Lc, Ld, Le, Lh, Mf, Mb, Mc, Km, g = c[0:16]
+    e, de, p, dp, dt_ = x[0], x[1], x[2], x[3], x[5]
+    thrust = Km * (vf + vb)  # total rotor force, N
+    m = Mf + Mb
     # elevation: rotor arm La (offset Ld + Le below the axis), counterweight arm Lc (offset Ld)
-    tau_e = (par.La * thrust * math.cos(p)
-             - m * par.g * par.La * (math.cos(e) + (par.Ld + par.Le) / par.La * math.sin(e))
-             + par.Mc * par.g * par.Lc * (math.cos(e) - par.Ld / par.Lc * math.sin(e))
-             - par.eta_e * de)
+    tau_e = (La * thrust * math.cos(p)
+             - m * g * La * (math.cos(e) + (Ld + Le) / La * math.sin(e))
+             + Mc * g * Lc * (math.cos(e) - Ld / Lc * math.sin(e))
+             - eta_e * de)
     # pitch: differential thrust on arms Lh; front/back masses offset Le below the pitch axis
-    tau_p = (par.Lh * par.Km * (vf - vb)
-             - (par.Mf - par.Mb) * par.g * par.Lh * math.cos(p)
-             - m * par.g * par.Le * math.sin(p)
-             - par.eta_p * dp)
+    tau_p = Lh * Km * (vf - vb) - (Mf - Mb) * g * Lh * math.cos(p) - m * g * Le * math.sin(p) \
+        - eta_p * dp
     # travel: the horizontal component of the tilted thrust on the arm La
-    tau_t = -par.La * thrust * math.sin(p) - par.eta_t * dt_
-    return [de, tau_e / par.J_e, dp, tau_p / par.J_p, dt_, tau_t / par.J_t]
+    tau_t = -La * thrust * math.sin(p) - eta_t * dt_
+    out = np.empty(6)
+    out[0], out[1], out[2], out[3] = de, tau_e / J_e, dp, tau_p / J_p
+    out[4], out[5] = dt_, tau_t / J_t
+    return out
+
+
+@njit(cache=True)
+def _rk4(x, vf, vb, c, h):  # pragma: no cover - compiled
+    k1 = _rhs(x, vf, vb, c)
+    k2 = _rhs(x + 0.5 * h * k1, vf, vb, c)
+    k3 = _rhs(x + 0.5 * h * k2, vf, vb, c)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _rhs(x + h * k3, vf, vb, c))
 
 
 @dataclass
@@ -144,6 +169,8 @@ class HeliPlant:
         self.x = np.zeros(6) if self.x0 is None else np.asarray(self.x0, dtype=float).copy()
         self.t = 0.0
         self.current = self.params
+        self._packed_for: HeliParams | None = None
+        self._c = _packed(self.params)
         self._next = 0
         self._pending = np.zeros(2)
         self.motor = np.zeros(2)  # lagged (Vf, Vb), lab only
@@ -171,9 +198,10 @@ class HeliPlant:
         if self.lab:
             uu, self._pending = self._pending, uu
         vf, vb = self.motor_voltages(uu)
-        par = self.current
+        if self.current is not self._packed_for:
+            self._packed_for, self._c = self.current, _packed(self.current)
         h = dt / self.substeps
-        xs = self.x.tolist()
+        x = self.x
         for _ in range(self.substeps):
             if self.lab:  # first-order motor lag, exact for the held command
                 a = math.exp(-h / self.motor_tau)
@@ -181,19 +209,13 @@ class HeliPlant:
                 mf, mb = float(self.motor[0]), float(self.motor[1])
             else:
                 mf, mb = vf, vb
-            k1 = heli_rhs(xs, mf, mb, par)
-            k2 = heli_rhs([a_ + 0.5 * h * b for a_, b in zip(xs, k1)], mf, mb, par)
-            k3 = heli_rhs([a_ + 0.5 * h * b for a_, b in zip(xs, k2)], mf, mb, par)
-            k4 = heli_rhs([a_ + h * b for a_, b in zip(xs, k3)], mf, mb, par)
-            xs = [a_ + (h / 6.0) * (b + 2 * c + 2 * d + e)
-                  for a_, b, c, d, e in zip(xs, k1, k2, k3, k4)]
-        x = np.array(xs)
+            x = _rk4(x, mf, mb, self._c, h)
         if self.lab:
             for i, (lo, hi) in ((0, self.elevation_limits), (2, self.pitch_limits)):
                 if x[i] < lo or x[i] > hi:
                     x[i] = min(max(x[i], lo), hi)
                     x[i + 1] = 0.0
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(float(x.sum())):
             raise FloatingPointError(f"helicopter state became non-finite at t = {self.t:.4f} s")
         self.x = x
         self.t += dt

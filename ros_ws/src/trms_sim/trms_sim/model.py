@@ -31,6 +31,7 @@ from dataclasses import dataclass, field
 from typing import Any
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 __all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "trms_rhs"]
@@ -100,39 +101,66 @@ class TRMSParams:
                                             for k, v in factors.items()})
 
 
+#: Order of the constants in the packed vector the compiled right-hand side reads.
+_PACKED = ("a1", "b1", "a2", "b2", "Mg", "B1v", "fric", "kgy", "l1", "T0", "Tp", "kc",
+           "B1h", "l2", "km", "T10", "T11", "kt", "T20", "T21")
+
+
+def _packed(par: TRMSParams) -> FloatArray:
+    """The constants of ``par`` as a vector (order :data:`_PACKED`) plus the cross sign."""
+    sign = 1.0 if par.cross_sign == "thesis" else -1.0
+    return np.array([float(getattr(par, k)) for k in _PACKED] + [sign])
+
+
 def trms_rhs(x: FloatArray, u: FloatArray, par: TRMSParams, lead_lag: bool = False) -> FloatArray:
-    """Right-hand side of the momentum equations as an array (see :func:`_rhs_list`)."""
-    return np.array(_rhs_list(list(map(float, x)), list(map(float, u)), par, lead_lag))
+    """Right-hand side of the momentum equations (see :func:`_rhs`)."""
+    n = 7 if lead_lag else 6
+    return _rhs(np.asarray(x, dtype=float).reshape(n), np.asarray(u, dtype=float).reshape(2),
+                _packed(par), lead_lag)
 
 
-def _rhs_list(x: list[float], u: list[float], par: TRMSParams,
-              lead_lag: bool = False) -> list[float]:
-    """Right-hand side of the momentum equations.
+@njit(cache=True)
+def _rhs(x, u, c, lead_lag):  # pragma: no cover - compiled
+    """Right-hand side of the momentum equations (A.6.1)-(A.6.5).
 
     ``x`` has 6 states, or 7 with ``lead_lag`` (the low-pass state ``z`` of the
     cross reaction, ``Tp z' = M1 - z``, so that ``M_R = k_c (T0/Tp M1 + (1 - T0/Tp) z)``).
+    ``c`` holds the constants in the order of :data:`_PACKED`, then the cross sign.
     """
+    a1, b1, a2, b2, Mg, B1v, fric, kgy, l1, T0, Tp, kc = c[0:12]
+    B1h, l2, km, T10, T11, kt, T20, T21, sign = c[12:21]
     av, dav, dah, s1, s2 = x[0], x[1], x[3], x[4], x[5]
-    uv, uh = u[0], u[1]
-    M1 = par.a1 * s1 * s1 + par.b1 * s1  # main-rotor static characteristic (A.6.1)
-    M2 = par.a2 * s2 * s2 + par.b2 * s2
-    M_fg = par.Mg * math.sin(av)
-    M_b = par.B1v * dav - 0.5 * par.fric * math.sin(2.0 * av) * dah * dah
-    M_g = par.kgy * M1 * dah * math.cos(av)
-    ddav = (M1 - M_fg - M_b - M_g) / par.l1
-    hf = par.T0 / par.Tp
+    M1 = a1 * s1 * s1 + b1 * s1  # main-rotor static characteristic (A.6.1)
+    M2 = a2 * s2 * s2 + b2 * s2
+    M_fg = Mg * math.sin(av)
+    M_b = B1v * dav - 0.5 * fric * math.sin(2.0 * av) * dah * dah
+    M_g = kgy * M1 * dah * math.cos(av)
+    hf = T0 / Tp
+    out = np.empty(x.size)
     if lead_lag:
-        M_R = par.kc * (hf * M1 + (1.0 - hf) * x[6])
+        M_R = kc * (hf * M1 + (1.0 - hf) * x[6])
+        out[6] = (M1 - x[6]) / Tp
     else:
-        M_R = par.kc * hf * M1
-    sign = 1.0 if par.cross_sign == "thesis" else -1.0
+        M_R = kc * hf * M1
+    out[0] = dav
+    out[1] = (M1 - M_fg - M_b - M_g) / l1
+    out[2] = dah
     # (5.51)/(A.6.6) carry -th11 x5^2 - th12 x5 = +1.75 kc M1 / l2.
-    ddah = (M2 - par.B1h * dah + sign * M_R) / par.l2
-    ds1 = (par.km * uv - par.T10 * s1) / par.T11
-    ds2 = (par.kt * uh - par.T20 * s2) / par.T21
-    if lead_lag:
-        return [dav, ddav, dah, ddah, ds1, ds2, (M1 - x[6]) / par.Tp]
-    return [dav, ddav, dah, ddah, ds1, ds2]
+    out[3] = (M2 - B1h * dah + sign * M_R) / l2
+    out[4] = (km * u[0] - T10 * s1) / T11
+    out[5] = (kt * u[1] - T20 * s2) / T21
+    return out
+
+
+@njit(cache=True)
+def _integrate(x, u, c, lead_lag, h, substeps):  # pragma: no cover - compiled
+    """``substeps`` classical RK4 steps of :func:`_rhs` with ``u`` held."""
+    for _ in range(substeps):
+        k1 = _rhs(x, u, c, lead_lag)
+        k2 = _rhs(x + 0.5 * h * k1, u, c, lead_lag)
+        k3 = _rhs(x + 0.5 * h * k2, u, c, lead_lag)
+        x = x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _rhs(x + h * k3, u, c, lead_lag))
+    return x
 
 
 @dataclass
@@ -189,6 +217,8 @@ class TRMSPlant:
         self.x = x
         self.t = 0.0
         self.current = self.params
+        self._packed_for: TRMSParams | None = None
+        self._c = _packed(self.params)
         self._next_change = 0
         self._pending = np.zeros(2)
         self.rng = np.random.default_rng(self.seed)
@@ -216,25 +246,15 @@ class TRMSPlant:
         if self.lab:
             uu = np.clip(uu, -self.u_max, self.u_max)
             uu, self._pending = self._pending, uu
-        par, ll = self.current, self.lab
-        h = dt / self.substeps
-        # RK4 on plain floats: the state is small and this is the simulator's hot path.
-        xs = self.x.tolist()
-        ul = uu.tolist()
-        for _ in range(self.substeps):
-            k1 = _rhs_list(xs, ul, par, ll)
-            k2 = _rhs_list([a + 0.5 * h * b for a, b in zip(xs, k1)], ul, par, ll)
-            k3 = _rhs_list([a + 0.5 * h * b for a, b in zip(xs, k2)], ul, par, ll)
-            k4 = _rhs_list([a + h * b for a, b in zip(xs, k3)], ul, par, ll)
-            xs = [a + (h / 6.0) * (b + 2.0 * c + 2.0 * d + e)
-                  for a, b, c, d, e in zip(xs, k1, k2, k3, k4)]
-        x = np.array(xs)
+        if self.current is not self._packed_for:
+            self._packed_for, self._c = self.current, _packed(self.current)
+        x = _integrate(self.x, uu, self._c, self.lab, dt / self.substeps, self.substeps)
         if self.lab:
             lo, hi = self.pitch_limits
             if x[0] < lo or x[0] > hi:  # inelastic stop
                 x[0] = min(max(x[0], lo), hi)
                 x[1] = 0.0
-        if not np.all(np.isfinite(x)):
+        if not math.isfinite(float(x.sum())):
             raise FloatingPointError(f"TRMS state became non-finite at t = {self.t + dt:.4f} s")
         self.x = x
         self.t += dt

@@ -29,6 +29,7 @@ import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
 from .integrate import rk4_step2
+from .kernels import affine_bank_step
 from .lyapunov import check_pd, is_hurwitz, lyapunov_P
 from .projection import check_box, project_rate
 
@@ -247,15 +248,21 @@ class EstimatorBank(_BankBase):
         return eye + hM @ S, h * (S @ b)
 
     def step(self, x: ArrayLike, u: ArrayLike | float, dt: float, substeps: int = 1) -> None:
-        """Advance every model by ``dt`` with ``x`` and ``u`` held (RK4), then project."""
+        """Advance every model by ``dt`` with ``x`` and ``u`` held (RK4), then project.
+
+        The arithmetic of :meth:`transition` and the box projection, compiled
+        (:func:`~mmtla_control.core.kernels.affine_bank_step`).
+        """
         xv = np.asarray(x, dtype=float)
         f0, W = self.model.regressor(xv, u)
-        Phi, psi = self.transition(xv, f0, W, dt / substeps)
-        Z = np.concatenate([self.xhat, self.theta], axis=1)
-        PhiT = Phi.T
-        for _ in range(substeps):
-            Z = Z @ PhiT + psi
-        self._finish(Z[:, : self.n], Z[:, self.n:])
+        xhat, theta, moved, ok = affine_bank_step(
+            self.xhat, self.theta, xv, np.asarray(f0, dtype=float), np.asarray(W, dtype=float),
+            self.A, self.P, self.Gamma, self.adapt, dt / substeps, substeps, self.lower,
+            self.upper, self.project)
+        if not ok:
+            raise FloatingPointError("estimator bank state became non-finite")
+        self.projection_count += moved
+        self.xhat, self.theta = xhat, theta
 
 
 class NonlinearEstimatorBank(_BankBase):

@@ -3,8 +3,11 @@
 A continuous-discrete EKF: between samples the state is propagated by RK4 of
 the nonlinear model ``x' = f(x, u, theta)`` with ``u`` held, the covariance by
 the discretized Jacobian ``F_d = I + F h + (F h)^2 / 2`` of ``F = df/dx`` (A.4.2);
-at a sample the encoder angles update it through filterpy's
-``ExtendedKalmanFilter.update``.
+at a sample the encoder angles update it with the Joseph-form update of filterpy's
+``ExtendedKalmanFilter.update``. The filter state lives in a filterpy
+``ExtendedKalmanFilter``; since ``H`` only selects states, both steps run as
+compiled kernels (:mod:`.kernels`), tested against filterpy's own update
+(:meth:`ContinuousDiscreteEKF.update_filterpy`).
 
 The thesis gives ``Q = 1/3``, ``R = 0.1/3`` and ``Gamma(0) = I`` for the
 continuous-time filter (A.4.3). With ``noise_time="continuous"`` (default) they
@@ -23,6 +26,7 @@ import numpy as np
 from filterpy.kalman import ExtendedKalmanFilter
 from numpy.typing import ArrayLike, NDArray
 
+from .kernels import ekf_predict_covariance, ekf_update_selected
 from .lyapunov import check_pd
 
 __all__ = ["ContinuousDiscreteEKF", "StateModel"]
@@ -34,6 +38,7 @@ class StateModel(Protocol):
     n: int
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
+    # optional: ``rk4(x, u, th, h)``, one RK4 step of ``f`` (a faster equivalent)
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
 
 
@@ -80,6 +85,7 @@ class ContinuousDiscreteEKF:
         self.n, self.m = n, idx.size
         self.H = np.zeros((idx.size, n))
         self.H[np.arange(idx.size), idx] = 1.0
+        self._idx = idx.astype(np.int64)
         self.Qc = _cov(Q, n, "EKF process noise Q")
         self.Rc = _cov(R, idx.size, "EKF measurement noise R")
         self.P0 = _cov(P0, n, "EKF initial covariance P0")
@@ -121,16 +127,9 @@ class ContinuousDiscreteEKF:
         uu = np.asarray(u, dtype=float)
         th = np.asarray(theta, dtype=float)
         x = self.kf.x[:, 0]
-        fl = getattr(self.model, "f_list", None)
-        if fl is not None:
-            # RK4 on plain floats: the state is small and this runs every period.
-            xs, ul, tl = x.tolist(), uu.tolist(), th.tolist()
-            k1 = fl(xs, ul, tl)
-            k2 = fl([a + 0.5 * dt * b for a, b in zip(xs, k1)], ul, tl)
-            k3 = fl([a + 0.5 * dt * b for a, b in zip(xs, k2)], ul, tl)
-            k4 = fl([a + dt * b for a, b in zip(xs, k3)], ul, tl)
-            xn = np.array([a + (dt / 6.0) * (b + 2.0 * c + 2.0 * d + e)
-                           for a, b, c, d, e in zip(xs, k1, k2, k3, k4)])
+        step = getattr(self.model, "rk4", None)
+        if step is not None:  # the model's own (compiled) RK4 step
+            xn = np.asarray(step(x, uu, th, dt), dtype=float)
         else:
             f = self.model.f
             k1 = f(x, uu, th)
@@ -138,16 +137,15 @@ class ContinuousDiscreteEKF:
             k3 = f(x + 0.5 * dt * k2, uu, th)
             k4 = f(x + dt * k3, uu, th)
             xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
-        Fh = self.model.jacobian(x, uu, th) * dt
-        Fd = self._eye + Fh + 0.5 * (Fh @ Fh)
         if dt != self._h:
             self._Qd = self.Qc * dt if self.noise_time == "continuous" else self.Qc
             self._Rd = self.Rc / dt if self.noise_time == "continuous" else self.Rc
-        P = Fd @ self.kf.P @ Fd.T + self._Qd
+        J = np.asarray(self.model.jacobian(x, uu, th), dtype=float)
+        P = ekf_predict_covariance(self.kf.P, J, float(dt), self._Qd)
         if not math.isfinite(float(xn.sum()) + float(P.sum())):
             raise FloatingPointError("EKF prediction became non-finite")
         self.kf.x = xn.reshape(-1, 1)
-        self.kf.P = 0.5 * (P + P.T)
+        self.kf.P = P
         self._h = dt
 
     def update(self, y: ArrayLike) -> bool:
@@ -157,14 +155,19 @@ class ContinuousDiscreteEKF:
             self.rejected += 1
             return False
         R = self._Rd if self._h else self.Rc
-        self.kf.update(z, HJacobian=self._hjac, Hx=self._hx, R=R)
+        x, P = ekf_update_selected(self.kf.x[:, 0], self.kf.P, self._idx, z[:, 0], R)
+        self.kf.x = x.reshape(-1, 1)
+        self.kf.P = P
         return True
 
-    def _hjac(self, _x: FloatArray) -> FloatArray:
-        return self.H
+    def update_filterpy(self, y: ArrayLike) -> None:
+        """The same correction through filterpy's ``ExtendedKalmanFilter.update``.
 
-    def _hx(self, x: FloatArray) -> FloatArray:
-        return self.H @ x
+        The reference the compiled :meth:`update` is tested against.
+        """
+        z = np.asarray(y, dtype=float).reshape(-1, 1)
+        R = self._Rd if self._h else self.Rc
+        self.kf.update(z, HJacobian=lambda _x: self.H, Hx=lambda x: self.H @ x, R=R)
 
     def x_view(self) -> FloatArray:
         """The current estimate without a copy (do not modify)."""

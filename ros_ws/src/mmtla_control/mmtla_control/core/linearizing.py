@@ -43,7 +43,7 @@ FloatArray = NDArray[np.float64]
 def virtual_input(c: FloatArray, yd: FloatArray, y: FloatArray) -> float:
     """Virtual input (3.11): ``yd`` has gamma + 1 entries, ``y`` has gamma."""
     g = c.size
-    return float(yd[g] + np.dot(c, yd[:g] - y[:g]))
+    return float(yd[g]) + float(c @ (yd[:g] - y[:g]))
 
 
 class LinearParamModel(Protocol):
@@ -251,28 +251,32 @@ class MIMOLinearizingController:
         rhs = v - B
         smin = _sigma_min(A)
         self.sigma_now = smin
-        self.info.min_sigma = min(self.info.min_sigma, smin)
+        if smin < self.info.min_sigma:
+            self.info.min_sigma = smin
         lim = self.u_limit
         self.saturated_now = False
-        if smin < self.sigma_min:
+        sm = self.sigma_min
+        if smin < sm:
             self.info.near_singular += 1
         if A.shape == (2, 2) and A[0, 1] == 0.0:
             # Lower-triangular decoupling (the TRMS): solve row by row, each input
             # regularized near its own singular pivot and saturated, and the second
             # computed from the first input as applied, so a saturated or singular
             # first channel does not corrupt the second.
-            u = np.empty(2)
-            for i in range(2):
-                r = rhs[i] - (A[1, 0] * u[0] if i == 1 else 0.0)
-                a = A[i, i]
-                ui = a * r / (a * a + self.sigma_min**2) if abs(a) < self.sigma_min else r / a
+            (a00, _, a10, a11), (r0, r1) = A.ravel().tolist(), rhs.tolist()
+            out = []
+            for i, (a, r) in enumerate(((a00, r0), (a11, r1))):
+                if i == 1:
+                    r -= a10 * out[0]
+                ui = a * r / (a * a + sm * sm) if abs(a) < sm else r / a
                 if not math.isfinite(ui):
                     self.info.non_finite += 1
                     ui = float(self.last_u[i])
                 if lim is not None and abs(ui) > lim:
                     ui = math.copysign(lim, ui)
                     self.saturated_now = True
-                u[i] = ui
+                out.append(ui)
+            u = np.array(out)
             if self.saturated_now:
                 self.info.saturated += 1
         else:
@@ -294,10 +298,10 @@ class MIMOLinearizingController:
 
 def _sigma_min(A: FloatArray) -> float:
     """Smallest singular value (closed form for 2 x 2); 0 for a non-finite matrix."""
-    if not np.all(np.isfinite(A)):
+    if not math.isfinite(float(A.sum())):
         return 0.0
     if A.shape == (2, 2):
-        a, b, c, d = (float(v) for v in A.ravel())
+        a, b, c, d = A.ravel().tolist()
         T = a * a + b * b + c * c + d * d
         D = abs(a * d - b * c)
         disc = max(T * T - 4.0 * D * D, 0.0)

@@ -86,7 +86,9 @@ def project_simplex(w: ArrayLike) -> FloatArray:
         raise ValueError("cannot project non-finite weights onto the simplex")
     # The projection is invariant to adding a constant to every entry: shifting the
     # largest entry to 0 keeps the cumulative sums well conditioned for any magnitude.
-    v = v - np.max(v, axis=-1, keepdims=True)
+    # Then tau >= -1, so entries below -1 project to 0 whatever they are: flooring them
+    # at -2 changes nothing and keeps the sums from overflowing.
+    v = np.maximum(v - np.max(v, axis=-1, keepdims=True), -2.0)
     n = v.shape[-1]
     u = -np.sort(-v, axis=-1)
     css = np.cumsum(u, axis=-1) - 1.0

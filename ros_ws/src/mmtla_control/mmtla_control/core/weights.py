@@ -25,9 +25,12 @@ by projected-gradient iterations warm-started at the previous weights.
 
 from __future__ import annotations
 
+import math
+
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
+from .kernels import weights_gradient_step
 from .projection import project_box, project_simplex
 
 __all__ = ["SecondLevelWeights", "simplex_qp"]
@@ -81,6 +84,8 @@ class SecondLevelWeights:
         self.forgetting = float(forgetting)
         self.iterations = int(iterations)
         self.R = np.zeros((self.N, self.N))
+        #: Periods in which the law was too stiff for RK4 and was solved exactly.
+        self.exact_steps = 0
         if w0 is None:
             w = np.full(self.N, 1.0 / self.N)
         else:
@@ -95,6 +100,7 @@ class SecondLevelWeights:
         """Return to the initial weights."""
         self.w = self.w0.copy()
         self.R = np.zeros((self.N, self.N))
+        self.exact_steps = 0
 
     def derivative(self, w: FloatArray, E: FloatArray) -> FloatArray:
         """Right-hand side of the weight law for errors ``E`` of shape (N, n)."""
@@ -113,53 +119,21 @@ class SecondLevelWeights:
         """Advance by ``dt`` with ``E`` held (RK4), then project onto the simplex.
 
         With ``E`` held the law is linear, ``w' = L w``; an RK4 step is
-        ``w + h L (w + h/2 L (w + h/3 L (w + h/4 L w)))``.
+        ``w + h L (w + h/2 L (w + h/3 L (w + h/4 L w)))``; when ``h ||L||`` is too large
+        for RK4 the held law is solved exactly (counted in ``exact_steps``). Compiled:
+        :func:`~mmtla_control.core.kernels.weights_gradient_step`.
         """
         if self.N == 1:
             return
         Ev = np.asarray(E, dtype=float)
-        if not np.all(np.isfinite(Ev)):
+        if not math.isfinite(float(Ev.sum())):
             raise FloatingPointError("non-finite identification errors")
         if self.method == "algebraic":
             self._algebraic_step(Ev, dt)
             return
-        scale = self.gamma
-        if self.normalized:
-            scale /= self.eps + float(np.sum(Ev * Ev))
-        C = (Ev[:-1] - Ev[-1]) @ Ev.T  # Ebar^T E, shape (N-1, N)
-        L = np.empty((self.N, self.N))
-        L[:-1] = -scale * C
-        L[-1] = scale * C.sum(axis=0)
-        h = dt / substeps
-        if h * float(np.max(np.abs(L).sum(axis=1))) > 2.5:
-            # Too stiff for RK4 at this step: integrate the held linear law exactly.
-            self.w = self._exact_step(Ev, scale, dt)
-            return
-        w = self.w
-        for _ in range(substeps):
-            v = w + (h / 4.0) * (L @ w)
-            v = w + (h / 3.0) * (L @ v)
-            v = w + (h / 2.0) * (L @ v)
-            w = w + h * (L @ v)
-        # The law preserves sum(w) exactly; only negative entries need the projection.
-        self.w = project_simplex(w) if float(w.min()) < 0.0 else w / float(w.sum())
-
-    def _exact_step(self, E: FloatArray, scale: float, dt: float) -> FloatArray:
-        """Exact solution over ``dt`` of ``psi' = -scale (G psi + g)``, G = Ebar'Ebar >= 0."""
-        Eb = E[:-1] - E[-1]
-        G = Eb @ Eb.T
-        g = Eb @ E[-1]
-        lam, V = np.linalg.eigh(G)
-        lam = np.maximum(lam, 0.0)
-        p0 = V.T @ self.w[:-1]
-        gt = V.T @ g
-        decay = np.exp(-scale * lam * dt)
-        small = lam * scale * dt < 1e-12
-        safe = np.where(small, 1.0, lam)
-        p1 = np.where(small, p0 - scale * dt * gt, decay * p0 + (decay - 1.0) / safe * gt)
-        psi = V @ p1
-        w = np.concatenate([psi, [1.0 - float(psi.sum())]])
-        return project_simplex(w)
+        self.w, exact = weights_gradient_step(self.w, Ev, self.gamma, self.normalized,
+                                              self.eps, float(dt), int(substeps))
+        self.exact_steps += int(exact)
 
     def _algebraic_step(self, E: FloatArray, dt: float) -> None:
         lam = self.forgetting
@@ -170,7 +144,6 @@ class SecondLevelWeights:
         if tr <= self.eps:
             return  # no information yet: keep the weights
         self.w = simplex_qp(R + (1e-9 * tr) * np.eye(self.N), self.w)
-
 
     def combine(self, theta: ArrayLike, lower: ArrayLike, upper: ArrayLike) -> FloatArray:
         """Second-level estimate ``theta_s = Proj_box(sum_j w_j theta_j)`` (eq. 3.61)."""

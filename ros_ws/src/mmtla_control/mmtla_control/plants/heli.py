@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 __all__ = [
@@ -45,6 +46,62 @@ BOX_LOWER = THESIS_MODELS[0].copy()
 BOX_UPPER = THESIS_MODELS[3].copy()
 
 
+@njit(cache=True)
+def _f(x, u, t):  # pragma: no cover - compiled
+    """(6.19) at parameter ``t``."""
+    x1, x2, x3, x4, x6 = x[0], x[1], x[2], x[3], x[5]
+    c3, s3 = math.cos(x3), math.sin(x3)
+    out = np.empty(6)
+    out[0] = x2
+    out[1] = t[0] * math.cos(x1) + t[1] * math.sin(x1) + t[2] * x2 + t[3] * c3 * u[0]
+    out[2] = x4
+    out[3] = t[4] * c3 + t[5] * s3 + t[6] * x4 + t[7] * u[1]
+    out[4] = x6
+    out[5] = t[8] * x6 + t[9] * s3 * u[0]
+    return out
+
+
+@njit(cache=True)
+def _rk4(x, u, t, h):  # pragma: no cover - compiled
+    k1 = _f(x, u, t)
+    k2 = _f(x + 0.5 * h * k1, u, t)
+    k3 = _f(x + 0.5 * h * k2, u, t)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _f(x + h * k3, u, t))
+
+
+@njit(cache=True)
+def _jacobian(x, u, t):  # pragma: no cover - compiled
+    x1, x3, u1 = x[0], x[2], u[0]
+    J = np.zeros((6, 6))
+    J[0, 1] = J[2, 3] = J[4, 5] = 1.0
+    J[1, 0] = -t[0] * math.sin(x1) + t[1] * math.cos(x1)
+    J[1, 1] = t[2]
+    J[1, 2] = -t[3] * math.sin(x3) * u1
+    J[3, 2] = -t[4] * math.sin(x3) + t[5] * math.cos(x3)
+    J[3, 3] = t[6]
+    J[5, 2] = t[9] * math.cos(x3) * u1
+    J[5, 5] = t[8]
+    return J
+
+
+@njit(cache=True)
+def _regressor(x, u):  # pragma: no cover - compiled
+    x1, x2, x3, x4, x6 = x[0], x[1], x[2], x[3], x[5]
+    u1, u2 = u[0], u[1]
+    f0 = np.zeros(6)
+    f0[0], f0[2], f0[4] = x2, x4, x6
+    W = np.zeros((6, 10))
+    c3, s3 = math.cos(x3), math.sin(x3)
+    W[1, 0], W[1, 1], W[1, 2], W[1, 3] = math.cos(x1), math.sin(x1), x2, c3 * u1
+    W[3, 4], W[3, 5], W[3, 6], W[3, 7] = c3, s3, x4, u2
+    W[5, 8], W[5, 9] = x6, s3 * u1
+    return f0, W
+
+
+def _vec(v: object, n: int) -> FloatArray:
+    return np.asarray(v, dtype=float).reshape(n)
+
+
 class HeliModel:
     """Regressor, dynamics, Jacobian and the dynamic-extension linearization terms."""
 
@@ -53,41 +110,20 @@ class HeliModel:
     n, p, m = 6, 10, 2
 
     def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        x1, x2, x3, x4, _, x6 = x.tolist()
-        u1, u2 = float(u[0]), float(u[1])
-        f0 = np.array([x2, 0.0, x4, 0.0, x6, 0.0])
-        W = np.zeros((6, 10))
-        c3, s3 = math.cos(x3), math.sin(x3)
-        W[1, :4] = (math.cos(x1), math.sin(x1), x2, c3 * u1)
-        W[3, 4:8] = (c3, s3, x4, u2)
-        W[5, 8:10] = (x6, s3 * u1)
-        return f0, W
-
-    @staticmethod
-    def f_list(x: list[float], u: list[float], t: list[float]) -> list[float]:
-        x1, x2, x3, x4, _, x6 = x
-        c3, s3 = math.cos(x3), math.sin(x3)
-        return [x2, t[0] * math.cos(x1) + t[1] * math.sin(x1) + t[2] * x2 + t[3] * c3 * u[0],
-                x4, t[4] * c3 + t[5] * s3 + t[6] * x4 + t[7] * u[1],
-                x6, t[8] * x6 + t[9] * s3 * u[0]]
+        """``(f0, W)`` of the regressor form of (6.19) (compiled)."""
+        return _regressor(_vec(x, 6), _vec(u, 2))
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
-        return np.array(self.f_list(x.tolist(), [float(u[0]), float(u[1])], th.tolist()))
+        """Dynamics (6.19) at parameter ``th``."""
+        return _f(_vec(x, 6), _vec(u, 2), _vec(th, 10))
+
+    def rk4(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float) -> FloatArray:
+        """One RK4 step of (6.19) with ``u`` held (the EKF's prediction, compiled)."""
+        return _rk4(_vec(x, 6), _vec(u, 2), _vec(th, 10), float(h))
 
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
-        x1, _, x3, _, _, _ = x.tolist()
-        t = th.tolist() if isinstance(th, np.ndarray) else th
-        u1 = float(u[0])
-        J = np.zeros((6, 6))
-        J[0, 1] = J[2, 3] = J[4, 5] = 1.0
-        J[1, 0] = -t[0] * math.sin(x1) + t[1] * math.cos(x1)
-        J[1, 1] = t[2]
-        J[1, 2] = -t[3] * math.sin(x3) * u1
-        J[3, 2] = -t[4] * math.sin(x3) + t[5] * math.cos(x3)
-        J[3, 3] = t[6]
-        J[5, 2] = t[9] * math.cos(x3) * u1
-        J[5, 5] = t[8]
-        return J
+        """``df/dx`` of (6.19) (the EKF's F)."""
+        return _jacobian(_vec(x, 6), _vec(u, 2), _vec(th, 10))
 
     @staticmethod
     def hover_thrust(x: FloatArray, th: FloatArray) -> float:

@@ -17,6 +17,7 @@ from __future__ import annotations
 import math
 
 import numpy as np
+from numba import njit
 from numpy.typing import NDArray
 
 __all__ = [
@@ -62,6 +63,81 @@ def decoupling_matrix(x: FloatArray, th: FloatArray) -> FloatArray:
     return np.array([[a11, 0.0], [a21, a22]])
 
 
+@njit(cache=True)
+def _f(x, u, t):  # pragma: no cover - compiled
+    """(5.51) at parameter ``t``."""
+    x1, x2, x4, x5, x6 = x[0], x[1], x[3], x[4], x[5]
+    c1 = math.cos(x1)
+    out = np.empty(6)
+    out[0] = x2
+    out[1] = (t[0] * x5 * x5 + t[1] * x5 - t[2] * math.sin(x1) - t[3] * x2
+              + t[4] * x4 * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * x4 * c1)
+    out[2] = x4
+    out[3] = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
+    out[4] = -t[12] * x5 + t[13] * u[0]
+    out[5] = -t[14] * x6 + t[15] * u[1]
+    return out
+
+
+@njit(cache=True)
+def _rk4(x, u, t, h):  # pragma: no cover - compiled
+    k1 = _f(x, u, t)
+    k2 = _f(x + 0.5 * h * k1, u, t)
+    k3 = _f(x + 0.5 * h * k2, u, t)
+    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _f(x + h * k3, u, t))
+
+
+@njit(cache=True)
+def _jacobian(x, t):  # pragma: no cover - compiled
+    x1, x4, x5, x6 = x[0], x[3], x[4], x[5]
+    s1, c1 = math.sin(x1), math.cos(x1)
+    J = np.zeros((6, 6))
+    J[0, 1] = 1.0
+    J[1, 0] = (-t[2] * c1 + 2 * t[4] * x4 * x4 * math.cos(2 * x1)
+               + (t[5] * x5 * x5 + t[6] * x5) * x4 * s1)
+    J[1, 1] = -t[3]
+    J[1, 3] = 2 * t[4] * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * c1
+    J[1, 4] = 2 * t[0] * x5 + t[1] - (2 * t[5] * x5 + t[6]) * x4 * c1
+    J[2, 3] = 1.0
+    J[3, 3] = -t[9]
+    J[3, 4] = -2 * t[10] * x5 - t[11]
+    J[3, 5] = 2 * t[7] * x6 + t[8]
+    J[4, 4] = -t[12]
+    J[5, 5] = -t[14]
+    return J
+
+
+@njit(cache=True)
+def _regressor(x, u):  # pragma: no cover - compiled
+    x1, x2, x4, x5, x6 = x[0], x[1], x[3], x[4], x[5]
+    f0 = np.zeros(6)
+    f0[0] = x2
+    f0[2] = x4
+    W = np.zeros((6, 16))
+    c1 = math.cos(x1)
+    W[1, 0] = x5 * x5
+    W[1, 1] = x5
+    W[1, 2] = -math.sin(x1)
+    W[1, 3] = -x2
+    W[1, 4] = x4 * x4 * math.sin(2 * x1)
+    W[1, 5] = -x4 * x5 * x5 * c1
+    W[1, 6] = -x4 * x5 * c1
+    W[3, 7] = x6 * x6
+    W[3, 8] = x6
+    W[3, 9] = -x4
+    W[3, 10] = -x5 * x5
+    W[3, 11] = -x5
+    W[4, 12] = -x5
+    W[4, 13] = u[0]
+    W[5, 14] = -x6
+    W[5, 15] = u[1]
+    return f0, W
+
+
+def _vec(v: object, n: int) -> FloatArray:
+    return np.asarray(v, dtype=float).reshape(n)
+
+
 class TRMSModel:
     """Regressor, dynamics, Jacobian and linearization terms of (5.51)."""
 
@@ -71,40 +147,16 @@ class TRMSModel:
     gamma = (3, 3)
 
     def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        x1, x2, _, x4, x5, x6 = x.tolist()
-        uv, uh = float(u[0]), float(u[1])
-        f0 = np.array([x2, 0.0, x4, 0.0, 0.0, 0.0])
-        W = np.zeros((6, 16))
-        c1 = math.cos(x1)
-        W[1, :7] = (x5 * x5, x5, -math.sin(x1), -x2, x4 * x4 * math.sin(2 * x1),
-                    -x4 * x5 * x5 * c1, -x4 * x5 * c1)
-        W[3, 7:12] = (x6 * x6, x6, -x4, -x5 * x5, -x5)
-        W[4, 12:14] = (-x5, uv)
-        W[5, 14:16] = (-x6, uh)
-        return f0, W
+        """``(f0, W)`` of (5.20) at the state and input (compiled)."""
+        return _regressor(_vec(x, 6), _vec(u, 2))
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """Dynamics (5.51) at parameter ``th``."""
-        x1, x2, _, x4, x5, x6 = x.tolist()
-        t = th.tolist() if isinstance(th, np.ndarray) else list(th)
-        c1 = math.cos(x1)
-        F2 = (t[0] * x5 * x5 + t[1] * x5 - t[2] * math.sin(x1) - t[3] * x2
-              + t[4] * x4 * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * x4 * c1)
-        F4 = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
-        return np.array([x2, F2, x4, F4, -t[12] * x5 + t[13] * float(u[0]),
-                         -t[14] * x6 + t[15] * float(u[1])])
+        return _f(_vec(x, 6), _vec(u, 2), _vec(th, 16))
 
-    @staticmethod
-    def f_list(x: list[float], u: list[float], t: list[float]) -> list[float]:
-        """(5.51) on plain floats (the EKF's prediction hot path)."""
-        x1, x2, _, x4, x5, x6 = x
-        c1 = math.cos(x1)
-        return [x2,
-                t[0] * x5 * x5 + t[1] * x5 - t[2] * math.sin(x1) - t[3] * x2
-                + t[4] * x4 * x4 * math.sin(2 * x1) - (t[5] * x5 * x5 + t[6] * x5) * x4 * c1,
-                x4,
-                t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5,
-                -t[12] * x5 + t[13] * u[0], -t[14] * x6 + t[15] * u[1]]
+    def rk4(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float) -> FloatArray:
+        """One RK4 step of (5.51) with ``u`` held (the EKF's prediction, compiled)."""
+        return _rk4(_vec(x, 6), _vec(u, 2), _vec(th, 16), float(h))
 
     @staticmethod
     def _F2(x: FloatArray, th: FloatArray) -> float:
@@ -121,23 +173,7 @@ class TRMSModel:
 
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (5.51) (the EKF's F, eq. A.4.2)."""
-        x1, _, _, x4, x5, x6 = x.tolist()
-        th = th.tolist() if isinstance(th, np.ndarray) else th
-        s1, c1 = math.sin(x1), math.cos(x1)
-        J = np.zeros((6, 6))
-        J[0, 1] = 1.0
-        J[1, 0] = (-th[2] * c1 + 2 * th[4] * x4 * x4 * math.cos(2 * x1)
-                   + (th[5] * x5 * x5 + th[6] * x5) * x4 * s1)
-        J[1, 1] = -th[3]
-        J[1, 3] = 2 * th[4] * x4 * math.sin(2 * x1) - (th[5] * x5 * x5 + th[6] * x5) * c1
-        J[1, 4] = 2 * th[0] * x5 + th[1] - (2 * th[5] * x5 + th[6]) * x4 * c1
-        J[2, 3] = 1.0
-        J[3, 3] = -th[9]
-        J[3, 4] = -2 * th[10] * x5 - th[11]
-        J[3, 5] = 2 * th[7] * x6 + th[8]
-        J[4, 4] = -th[12]
-        J[5, 5] = -th[14]
-        return J
+        return _jacobian(_vec(x, 6), _vec(th, 16))
 
     def lie_terms(self, x: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(B, A)`` with ``y''' = B + A u`` (eq. 5.8-5.9)."""
