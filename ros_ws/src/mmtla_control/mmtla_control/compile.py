@@ -27,6 +27,10 @@ def compile_all() -> list[str]:
         model.f(x, u, th)
         model.rk4(x, u, th, 1e-3)
         model.jacobian(x, u, th)
+        if name == "trms":
+            model.control_terms(x, th)
+        else:
+            model.extension_terms(x, u, th)
         done.append(f"{name} model")
     for mod, cls in (("trms_sim.model", "TRMSPlant"), ("heli_sim.model", "HeliPlant")):
         try:

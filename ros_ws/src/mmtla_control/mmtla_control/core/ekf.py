@@ -38,7 +38,8 @@ class StateModel(Protocol):
     n: int
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
-    # optional: ``rk4(x, u, th, h)``, one RK4 step of ``f`` (a faster equivalent)
+    # optional: ``rk4(x, u, th, h)``, one RK4 step of ``f`` (a faster equivalent), and
+    # ``ekf_predict(x, u, th, h, P, Qd)``, that step plus the covariance prediction
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
 
 
@@ -126,22 +127,26 @@ class ContinuousDiscreteEKF:
         """Propagate over ``dt`` with ``u`` held, using the model at ``theta``."""
         uu = np.asarray(u, dtype=float)
         th = np.asarray(theta, dtype=float)
-        x = self.kf.x[:, 0]
-        step = getattr(self.model, "rk4", None)
-        if step is not None:  # the model's own (compiled) RK4 step
-            xn = np.asarray(step(x, uu, th, dt), dtype=float)
-        else:
-            f = self.model.f
-            k1 = f(x, uu, th)
-            k2 = f(x + 0.5 * dt * k1, uu, th)
-            k3 = f(x + 0.5 * dt * k2, uu, th)
-            k4 = f(x + dt * k3, uu, th)
-            xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
         if dt != self._h:
             self._Qd = self.Qc * dt if self.noise_time == "continuous" else self.Qc
             self._Rd = self.Rc / dt if self.noise_time == "continuous" else self.Rc
-        J = np.asarray(self.model.jacobian(x, uu, th), dtype=float)
-        P = ekf_predict_covariance(self.kf.P, J, float(dt), self._Qd)
+        x = self.kf.x[:, 0]
+        fused = getattr(self.model, "ekf_predict", None)
+        if fused is not None:  # the model's compiled RK4 + covariance step
+            xn, P = fused(x, uu, th, float(dt), self.kf.P, self._Qd)
+        else:
+            step = getattr(self.model, "rk4", None)
+            if step is not None:
+                xn = np.asarray(step(x, uu, th, dt), dtype=float)
+            else:
+                f = self.model.f
+                k1 = f(x, uu, th)
+                k2 = f(x + 0.5 * dt * k1, uu, th)
+                k3 = f(x + 0.5 * dt * k2, uu, th)
+                k4 = f(x + dt * k3, uu, th)
+                xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+            J = np.asarray(self.model.jacobian(x, uu, th), dtype=float)
+            P = ekf_predict_covariance(self.kf.P, J, float(dt), self._Qd)
         if not math.isfinite(float(xn.sum()) + float(P.sum())):
             raise FloatingPointError("EKF prediction became non-finite")
         self.kf.x = xn.reshape(-1, 1)
@@ -150,12 +155,12 @@ class ContinuousDiscreteEKF:
 
     def update(self, y: ArrayLike) -> bool:
         """Correct with the measured angles; a non-finite measurement is rejected."""
-        z = np.asarray(y, dtype=float).reshape(-1, 1)
-        if z.shape[0] != self.m or not np.all(np.isfinite(z)):
+        z = np.asarray(y, dtype=float).reshape(-1)
+        if z.size != self.m or not math.isfinite(float(z.sum())):
             self.rejected += 1
             return False
         R = self._Rd if self._h else self.Rc
-        x, P = ekf_update_selected(self.kf.x[:, 0], self.kf.P, self._idx, z[:, 0], R)
+        x, P = ekf_update_selected(self.kf.x[:, 0], self.kf.P, self._idx, z, R)
         self.kf.x = x.reshape(-1, 1)
         self.kf.P = P
         return True

@@ -374,8 +374,10 @@ class DynamicExtensionController:
         rhs = v - B
         smin = _sigma_min(A)
         self.sigma_now = smin
-        self.info.min_sigma = min(self.info.min_sigma, smin)
-        low = abs(float(self.z[0])) < self.z1_min
+        if smin < self.info.min_sigma:
+            self.info.min_sigma = smin
+        z1, z2 = self.z.tolist()
+        low = abs(z1) < self.z1_min
         if low:
             self.low_thrust += 1
         if low or smin < self.sigma_min:
@@ -383,14 +385,13 @@ class DynamicExtensionController:
             lam = max(self.sigma_min, float(np.max(np.abs(A))) * self.z1_min)
             w = A.T @ np.linalg.solve(A @ A.T + lam * lam * np.eye(2), rhs)
         else:
-            a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
+            (a, b, c, d), (r0, r1) = A.ravel().tolist(), rhs.tolist()
             det = a * d - b * c
-            w = np.array([(d * rhs[0] - b * rhs[1]) / det, (a * rhs[1] - c * rhs[0]) / det])
-        if not np.all(np.isfinite(w)):
+            w = np.array([(d * r0 - b * r1) / det, (a * r1 - c * r0) / det])
+        ubar1, u2 = w.tolist()
+        if not (math.isfinite(ubar1) and math.isfinite(u2)):
             self.info.non_finite += 1
-            w = np.zeros(2)
-        ubar1, u2 = float(w[0]), float(w[1])
-        z1, z2 = float(self.z[0]), float(self.z[1])
+            ubar1 = u2 = 0.0
         lim = 2.0 * self.v_max
         sat = False
         room = max(lim - abs(z1), 0.0)  # both motors within +-v_max

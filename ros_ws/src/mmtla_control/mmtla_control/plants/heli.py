@@ -20,6 +20,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ..core.kernels import ekf_predict_covariance
+
 __all__ = [
     "BOX_LOWER",
     "BOX_UPPER",
@@ -98,6 +100,45 @@ def _regressor(x, u):  # pragma: no cover - compiled
     return f0, W
 
 
+@njit(cache=True)
+def _extension_terms(x, z, t):  # pragma: no cover - compiled
+    """See :meth:`HeliModel.extension_terms`."""
+    x1, x2, x3, x4, x5, x6 = x[0], x[1], x[2], x[3], x[4], x[5]
+    z1, z2 = z[0], z[1]
+    s1, c1, s3, c3 = math.sin(x1), math.cos(x1), math.sin(x3), math.cos(x3)
+    F1 = t[0] * c1 + t[1] * s1 + t[2] * x2 + t[3] * c3 * z1
+    F2 = t[8] * x6 + t[9] * s3 * z1
+    q1 = -t[0] * s1 + t[1] * c1
+    g1 = q1 * x2 + t[2] * F1 + t[3] * (-s3 * x4 * z1 + c3 * z2)
+    g2 = t[8] * F2 + t[9] * (c3 * x4 * z1 + s3 * z2)
+    x4d0 = t[4] * c3 + t[5] * s3 + t[6] * x4  # pitch acceleration without u2
+    dg1_dx1 = (-t[0] * c1 - t[1] * s1) * x2 + t[2] * q1
+    dg1_dx2 = q1 + t[2] * t[2]
+    dg1_dx3 = -t[2] * t[3] * s3 * z1 + t[3] * (-c3 * x4 * z1 - s3 * z2)
+    dg1_dx4 = -t[3] * s3 * z1
+    dg1_dz1 = t[2] * t[3] * c3 - t[3] * s3 * x4
+    B1 = dg1_dx1 * x2 + dg1_dx2 * F1 + dg1_dx3 * x4 + dg1_dx4 * x4d0 + dg1_dz1 * z2
+    dg2_dx3 = t[8] * t[9] * c3 * z1 + t[9] * (-s3 * x4 * z1 + c3 * z2)
+    dg2_dx4 = t[9] * c3 * z1
+    dg2_dx6 = t[8] * t[8]
+    dg2_dz1 = t[8] * t[9] * s3 + t[9] * c3 * x4
+    B2 = dg2_dx3 * x4 + dg2_dx4 * x4d0 + dg2_dx6 * F2 + dg2_dz1 * z2
+    A = np.empty((2, 2))
+    A[0, 0], A[0, 1], A[1, 0], A[1, 1] = t[3] * c3, dg1_dx4 * t[7], t[9] * s3, dg2_dx4 * t[7]
+    yh = np.empty((2, 4))
+    yh[0, 0], yh[0, 1], yh[0, 2], yh[0, 3] = x1, x2, F1, g1
+    yh[1, 0], yh[1, 1], yh[1, 2], yh[1, 3] = x5, x6, F2, g2
+    B = np.empty(2)
+    B[0], B[1] = B1, B2
+    return B, A, yh
+
+
+@njit(cache=True)
+def _ekf_predict(x, u, t, h, P, Qd):  # pragma: no cover - compiled
+    """The EKF's prediction: RK4 of the state, covariance through the Jacobian (A.4.2)."""
+    return _rk4(x, u, t, h), ekf_predict_covariance(P, _jacobian(x, u, t), h, Qd)
+
+
 def _vec(v: object, n: int) -> FloatArray:
     return np.asarray(v, dtype=float).reshape(n)
 
@@ -121,6 +162,11 @@ class HeliModel:
         """One RK4 step of (6.19) with ``u`` held (the EKF's prediction, compiled)."""
         return _rk4(_vec(x, 6), _vec(u, 2), _vec(th, 10), float(h))
 
+    def ekf_predict(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float,
+                    P: FloatArray, Qd: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`rk4` of the state and the covariance prediction in one compiled call."""
+        return _ekf_predict(_vec(x, 6), _vec(u, 2), _vec(th, 10), float(h), P, Qd)
+
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (6.19) (the EKF's F)."""
         return _jacobian(_vec(x, 6), _vec(u, 2), _vec(th, 10))
@@ -139,27 +185,4 @@ class HeliModel:
         ``yhat`` is (2, 4): each output and its first three derivatives along the
         extended system at the estimate ``th`` (certainty equivalence).
         """
-        x1, x2, x3, x4, x5, x6 = (float(v) for v in x)
-        z1, z2 = float(z[0]), float(z[1])
-        t = th.tolist()
-        s1, c1, s3, c3 = math.sin(x1), math.cos(x1), math.sin(x3), math.cos(x3)
-        F1 = t[0] * c1 + t[1] * s1 + t[2] * x2 + t[3] * c3 * z1
-        F2 = t[8] * x6 + t[9] * s3 * z1
-        q1 = -t[0] * s1 + t[1] * c1
-        g1 = q1 * x2 + t[2] * F1 + t[3] * (-s3 * x4 * z1 + c3 * z2)
-        g2 = t[8] * F2 + t[9] * (c3 * x4 * z1 + s3 * z2)
-        x4d0 = t[4] * c3 + t[5] * s3 + t[6] * x4  # pitch acceleration without u2
-        dg1_dx1 = (-t[0] * c1 - t[1] * s1) * x2 + t[2] * q1
-        dg1_dx2 = q1 + t[2] * t[2]
-        dg1_dx3 = -t[2] * t[3] * s3 * z1 + t[3] * (-c3 * x4 * z1 - s3 * z2)
-        dg1_dx4 = -t[3] * s3 * z1
-        dg1_dz1 = t[2] * t[3] * c3 - t[3] * s3 * x4
-        B1 = dg1_dx1 * x2 + dg1_dx2 * F1 + dg1_dx3 * x4 + dg1_dx4 * x4d0 + dg1_dz1 * z2
-        dg2_dx3 = t[8] * t[9] * c3 * z1 + t[9] * (-s3 * x4 * z1 + c3 * z2)
-        dg2_dx4 = t[9] * c3 * z1
-        dg2_dx6 = t[8] * t[8]
-        dg2_dz1 = t[8] * t[9] * s3 + t[9] * c3 * x4
-        B2 = dg2_dx3 * x4 + dg2_dx4 * x4d0 + dg2_dx6 * F2 + dg2_dz1 * z2
-        A = np.array([[t[3] * c3, dg1_dx4 * t[7]], [t[9] * s3, dg2_dx4 * t[7]]])
-        yh = np.array([[x1, x2, F1, g1], [x5, x6, F2, g2]])
-        return np.array([B1, B2]), A, yh
+        return _extension_terms(_vec(x, 6), _vec(z, 2), _vec(th, 10))

@@ -20,6 +20,8 @@ import numpy as np
 from numba import njit
 from numpy.typing import NDArray
 
+from ..core.kernels import ekf_predict_covariance
+
 __all__ = [
     "BOX_LOWER",
     "BOX_UPPER",
@@ -134,6 +136,38 @@ def _regressor(x, u):  # pragma: no cover - compiled
     return f0, W
 
 
+@njit(cache=True)
+def _control_terms(x, t):  # pragma: no cover - compiled
+    """See :meth:`TRMSModel.control_terms`."""
+    x1, x2, x3, x4, x5, x6 = x[0], x[1], x[2], x[3], x[4], x[5]
+    s1, c1 = math.sin(x1), math.cos(x1)
+    s2x, c2x = math.sin(2 * x1), math.cos(2 * x1)
+    g = t[5] * x5 * x5 + t[6] * x5
+    F2 = (t[0] * x5 * x5 + t[1] * x5 - t[2] * s1 - t[3] * x2 + t[4] * x4 * x4 * s2x
+          - g * x4 * c1)
+    F4 = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
+    d1 = -t[2] * c1 + 2 * t[4] * x4 * x4 * c2x + g * x4 * s1
+    d4 = 2 * t[4] * x4 * s2x - g * c1
+    d5 = 2 * t[0] * x5 + t[1] - (2 * t[5] * x5 + t[6]) * x4 * c1
+    e5 = -2 * t[10] * x5 - t[11]
+    e6 = 2 * t[7] * x6 + t[8]
+    B = np.empty(2)
+    B[0] = d1 * x2 - t[3] * F2 + d4 * F4 - d5 * t[12] * x5
+    B[1] = -t[9] * F4 - e5 * t[12] * x5 - e6 * t[14] * x6
+    A = np.empty((2, 2))
+    A[0, 0], A[0, 1], A[1, 0], A[1, 1] = t[13] * d5, 0.0, t[13] * e5, t[15] * e6
+    yh = np.empty((2, 3))
+    yh[0, 0], yh[0, 1], yh[0, 2] = x1, x2, F2
+    yh[1, 0], yh[1, 1], yh[1, 2] = x3, x4, F4
+    return B, A, yh
+
+
+@njit(cache=True)
+def _ekf_predict(x, u, t, h, P, Qd):  # pragma: no cover - compiled
+    """The EKF's prediction: RK4 of the state, covariance through the Jacobian (A.4.2)."""
+    return _rk4(x, u, t, h), ekf_predict_covariance(P, _jacobian(x, t), h, Qd)
+
+
 def _vec(v: object, n: int) -> FloatArray:
     return np.asarray(v, dtype=float).reshape(n)
 
@@ -171,6 +205,11 @@ class TRMSModel:
         x4, x5, x6 = x[3], x[4], x[5]
         return (th[7] * x6 * x6 + th[8] * x6 - th[9] * x4 - th[10] * x5 * x5 - th[11] * x5)
 
+    def ekf_predict(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float,
+                    P: FloatArray, Qd: FloatArray) -> tuple[FloatArray, FloatArray]:
+        """:meth:`rk4` of the state and the covariance prediction in one compiled call."""
+        return _ekf_predict(_vec(x, 6), _vec(u, 2), _vec(th, 16), float(h), P, Qd)
+
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (5.51) (the EKF's F, eq. A.4.2)."""
         return _jacobian(_vec(x, 6), _vec(th, 16))
@@ -194,24 +233,7 @@ class TRMSModel:
     def control_terms(self, x: FloatArray, th: FloatArray
                       ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(B, A, yhat)`` of :meth:`lie_terms` and :meth:`output_derivatives` in one pass."""
-        x1, x2, x3, x4, x5, x6 = (float(v) for v in x)
-        t = th.tolist()
-        s1, c1 = math.sin(x1), math.cos(x1)
-        s2x, c2x = math.sin(2 * x1), math.cos(2 * x1)
-        g = t[5] * x5 * x5 + t[6] * x5
-        F2 = (t[0] * x5 * x5 + t[1] * x5 - t[2] * s1 - t[3] * x2 + t[4] * x4 * x4 * s2x
-              - g * x4 * c1)
-        F4 = t[7] * x6 * x6 + t[8] * x6 - t[9] * x4 - t[10] * x5 * x5 - t[11] * x5
-        d1 = -t[2] * c1 + 2 * t[4] * x4 * x4 * c2x + g * x4 * s1
-        d4 = 2 * t[4] * x4 * s2x - g * c1
-        d5 = 2 * t[0] * x5 + t[1] - (2 * t[5] * x5 + t[6]) * x4 * c1
-        e5 = -2 * t[10] * x5 - t[11]
-        e6 = 2 * t[7] * x6 + t[8]
-        B = np.array([d1 * x2 - t[3] * F2 + d4 * F4 - d5 * t[12] * x5,
-                      -t[9] * F4 - e5 * t[12] * x5 - e6 * t[14] * x6])
-        A = np.array([[t[13] * d5, 0.0], [t[13] * e5, t[15] * e6]])
-        yh = np.array([[x1, x2, F2], [x3, x4, F4]])
-        return B, A, yh
+        return _control_terms(_vec(x, 6), _vec(th, 16))
 
     def output_derivatives(self, x: FloatArray, th: FloatArray) -> FloatArray:
         """``[[y1, y1', y1''], [y2, y2', y2'']]`` at the estimate (certainty equivalence)."""
