@@ -2,7 +2,7 @@
 """Node-suite benchmark: lockstep loop rate of the five-process TRMS loop; prints figures.
 
 Starts the plant, EKF, estimator-bank (N = 4), weights and controller nodes as
-processes (SingleThreadedExecutor, loopback DDS, a private ROS_DOMAIN_ID), runs
+processes (``--executor single|events``, loopback DDS, a private ROS_DOMAIN_ID), runs
 ``--steps`` lockstep steps and reports control steps per second (target at least
 500 on this 2-core machine, stretch 1000), with and without a recorder.
 
@@ -26,11 +26,18 @@ def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--steps", type=int, default=3000)
     ap.add_argument("--scheme", default="mmtla")
+    ap.add_argument("--executor", choices=["single", "events"], default=None,
+                    help="rclpy executor of the node processes (default: the nodes' default)")
     args = ap.parse_args()
+    if args.executor:
+        os.environ["MMTLA_EXECUTOR"] = args.executor
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
+    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+
+    kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
-          f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1})")
+          f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor)")
     loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40)
     try:
         loop.start()

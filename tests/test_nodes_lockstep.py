@@ -109,9 +109,12 @@ def _domain(offset: int) -> int:
     return 20 + 3 * (os.getpid() % 25) + offset
 
 
-@pytest.mark.parametrize("scheme", ["mmtla", "single"])
-def test_lockstep_five_node_loop_equals_in_process(scheme):
-    loop = Loop(scheme, STEPS, _domain(0 if scheme == "mmtla" else 1))
+@pytest.mark.parametrize("scheme,executor", [("mmtla", "events"), ("single", "events"),
+                                             ("mmtla", "single")])
+def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch):
+    monkeypatch.setenv("MMTLA_EXECUTOR", executor)  # the node processes inherit it
+    loop = Loop(scheme, STEPS, _domain(0 if scheme == "mmtla" else 1) + (61 if executor ==
+                                                                          "single" else 0))
     try:
         loop.start()
         loop.spin_until(STEPS)
@@ -193,12 +196,14 @@ def test_every_node_reports_on_diagnostics():
     assert all(c == 0 for c in codes.values()), codes
 
 
+@pytest.mark.parametrize("executor", ["events", "single"])
 @pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
-def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig):
+def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig, executor):
     import signal
     import subprocess
 
     env = ros_env(_domain(5) + 60)
+    env["MMTLA_EXECUTOR"] = executor
     p = subprocess.Popen([str(Path(sys.executable).parent / "mmtla-controller"), "--ros-args",
                           "-p", "scenario:=trms_step"], env=env, stdout=subprocess.PIPE,
                          stderr=subprocess.STDOUT)
@@ -206,6 +211,16 @@ def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig):
     assert p.poll() is None, p.stdout.read()
     p.send_signal(getattr(signal, sig))
     assert p.wait(20) == 0
+
+
+def test_an_unknown_executor_is_refused_with_its_name():
+    import subprocess
+
+    env = ros_env(_domain(5) + 62)
+    env["MMTLA_EXECUTOR"] = "multi"
+    p = subprocess.run([str(Path(sys.executable).parent / "mmtla-bank")], env=env,
+                       capture_output=True, text=True, timeout=60)
+    assert p.returncode != 0 and "MMTLA_EXECUTOR" in p.stderr and "'multi'" in p.stderr
 
 
 def test_tunable_parameters_reject_bad_values_with_a_reason():

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import os
 import signal
 import sys
 from collections.abc import Callable, Sequence
@@ -62,6 +63,27 @@ def declare(node: Any, table: Sequence[Param]) -> dict[str, Any]:
     return values
 
 
+#: The executor the nodes spin in unless ``MMTLA_EXECUTOR`` says otherwise: rclpy's
+#: EventsExecutor measured faster than the SingleThreadedExecutor on the lockstep loop
+#: (``scripts/bench_nodes.py --executor single|events``, README "Benchmarks").
+DEFAULT_EXECUTOR = "events"
+EXECUTORS = ("single", "events")
+
+
+def make_executor(kind: str | None = None, context: Any = None) -> Any:
+    """An rclpy executor by name (``MMTLA_EXECUTOR``: ``single`` or ``events``)."""
+    kind = kind or os.environ.get("MMTLA_EXECUTOR", "") or DEFAULT_EXECUTOR
+    if kind == "single":
+        from rclpy.executors import SingleThreadedExecutor
+
+        return SingleThreadedExecutor(context=context)
+    if kind == "events":
+        from rclpy.experimental import EventsExecutor
+
+        return EventsExecutor(context=context)
+    raise SystemExit(f"MMTLA_EXECUTOR must be one of {EXECUTORS}, got {kind!r}")
+
+
 def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
@@ -79,10 +101,15 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
+    executor = make_executor()
     node = None
     try:
         node = make_node(remove_ros_args(args)[1:])
-        rclpy.spin(node)
+        executor.add_node(node)
+        # spin_once with a timeout rather than spin(): the EventsExecutor's spin() blocks
+        # inside C++ and never lets Python's SIGINT / SIGTERM handlers run.
+        while rclpy.ok():
+            executor.spin_once(timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:

@@ -54,10 +54,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``."""
     import rclpy
     from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
     from std_srvs.srv import Trigger
 
-    from ..nodes.common import call_start
+    from ..nodes.common import call_start, make_executor
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder
@@ -96,7 +95,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     ctx = Context()
     rclpy.init(context=ctx)
     rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
+    ex = make_executor(context=ctx)
     ex.add_node(rnode)
     bag = run_dir / "bag"
     rec = Recorder(rnode, ns, bag, dt, storage)
