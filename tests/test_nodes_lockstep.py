@@ -39,11 +39,11 @@ class Loop:
     """The five loop nodes as processes plus an observer node in this process."""
 
     def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
-                 plant: str = "trms-plant") -> None:
+                 plant: str = "trms-plant", plant_params: dict[str, str] | None = None) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
-        self.procs.start("plant", plant, {"horizon_steps": str(steps)})
+        self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})})
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
             self.procs.start(name, exe)

@@ -67,3 +67,18 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
     assert share > 0.8, share  # a loaded machine may delay a few commands past the timeout
     # ... and once they stop, the watchdog applies zero volts
     assert all(np.allclose(f["u"], 0.0) and f["watchdog"][0] == 1.0 for f in after)
+
+
+def test_realtime_stats_match_hand_computed_figures():
+    from mmtla_control.nodes.plant_node import RealtimeStats
+
+    st = RealtimeStats(keep=1000)
+    assert np.isnan(st.summary()["latency_p50_ms"])  # nothing timed yet: no figure
+    for ms in range(1, 101):  # 1 .. 100 ms
+        st.add(ms * 1e-3)
+    st.periods, st.missed = 200, 3
+    s = st.summary()
+    assert s["latency_p50_ms"] == pytest.approx(50.5)  # numpy's linear interpolation
+    assert s["latency_p99_ms"] == pytest.approx(99.01)
+    assert s["latency_max_ms"] == pytest.approx(100.0)
+    assert (s["commands_timed"], s["periods"], s["missed_periods"]) == (100, 200, 3)

@@ -33,6 +33,30 @@ from .common import (
 JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
 
 
+
+class RealtimeStats:
+    """Latency from a sample's publication to its command's arrival, and missed periods."""
+
+    def __init__(self, keep: int = 200_000) -> None:
+        from collections import deque
+
+        self.samples: deque[float] = deque(maxlen=keep)
+        self.periods = 0
+        self.missed = 0
+
+    def add(self, seconds: float) -> None:
+        self.samples.append(seconds)
+
+    def summary(self) -> dict[str, float | int]:
+        import numpy as np
+
+        lat = np.asarray(self.samples, dtype=float) * 1e3
+        p50, p99, mx = (np.percentile(lat, [50, 99]).tolist() + [float(lat.max())]
+                        if lat.size else [float("nan")] * 3)
+        return {"latency_p50_ms": round(p50, 4), "latency_p99_ms": round(p99, 4),
+                "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
+                "periods": self.periods, "missed_periods": self.missed}
+
 class PlantNode:
     """Build with ``PlantNode(argv, make_plant)``; ``make_plant(scenario, fidelity)``
     returns the simulator (``trms_sim.make_plant``, ``heli_sim.make_plant``)."""
@@ -59,6 +83,9 @@ class PlantNode:
                     Param("mode", "lockstep", "lockstep | realtime", read_only=True),
                     Param("watchdog_timeout", 0.05, "realtime: zero volts after this long "
                           "without a command (s)", low=1e-4, high=10.0),
+                    Param("stats_warmup", 1.0, "realtime: seconds at the start left out of "
+                          "the latency and missed-period statistics", read_only=True,
+                          low=0.0, high=3600.0),
                 ])
                 if vals["mode"] not in ("lockstep", "realtime"):
                     raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
@@ -70,10 +97,15 @@ class PlantNode:
                 self.last_u = None
                 self.last_cmd_time = None
                 self.timer = None
+                # realtime accounting: sample stamp -> command arrival, missed periods
+                self.sent_at: dict[int, float] = {}
+                self.latency = RealtimeStats()
+                self.last_cmd_step = -1
                 self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
                 self.joints = JOINTS[self.scn.plant]
                 self.dt = self.scn.control_period
+                self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
                 K = int(vals["horizon_steps"])
                 self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
                 self.k = -1
@@ -91,7 +123,8 @@ class PlantNode:
                     f"step {self.k} of {self.K}, rejected commands {self.rejected}, "
                     f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
                     {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
-                     "watchdog_trips": self.trips, "watchdog_active": self.tripped}))
+                     "watchdog_trips": self.trips, "watchdog_active": self.tripped,
+                     **(self.latency.summary() if self.realtime else {})}))
 
             def publish_step(self) -> None:
                 t = self.k * self.dt
@@ -101,6 +134,11 @@ class PlantNode:
                 self.pub_true.publish(msgs.pack([("step", [self.k]), ("x", self.plant.state),
                                                  ("theta", self.plant.theta)]))
                 self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
+                if self.realtime:
+                    import time as _time
+
+                    self.sent_at[self.k] = _time.monotonic()
+                    self.sent_at.pop(self.k - 1000, None)  # commands that never came
 
             def on_start(self, request: Any, response: Any) -> Any:
                 if self.k >= 0:
@@ -128,7 +166,15 @@ class PlantNode:
                 if self.k >= self.K:
                     if self.timer is not None:
                         self.timer.cancel()
+                        self.timer = None
+                        self.get_logger().info("realtime summary: " + " ".join(
+                            f"{k}={v}" for k, v in self.latency.summary().items()))
                     return
+                # the command for this period had to arrive within it
+                if self.k >= self.warmup_steps:
+                    self.latency.periods += 1
+                    if self.last_cmd_step < self.k:
+                        self.latency.missed += 1
                 stale = (self.last_u is None or self.last_cmd_time is None
                          or _time.monotonic() - self.last_cmd_time > self.watchdog)
                 if stale and not self.tripped:
@@ -150,8 +196,17 @@ class PlantNode:
                 if self.realtime:
                     import time as _time
 
+                    now = _time.monotonic()
+                    step = int(f["step"][0])
+                    sent = self.sent_at.pop(step, None)
+                    if sent is not None and step >= self.warmup_steps:
+                        self.latency.add(now - sent)
+                    if step < self.last_cmd_step:  # out of order: keep the newer command
+                        self.rejected += 1
+                        return
+                    self.last_cmd_step = step
                     self.last_u = f["u"].copy()
-                    self.last_cmd_time = _time.monotonic()
+                    self.last_cmd_time = now
                     return
                 if int(f["step"][0]) != self.k or self.k >= self.K:
                     self.rejected += 1

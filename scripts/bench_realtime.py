@@ -1,0 +1,85 @@
+#!/usr/bin/env python3
+"""Real-time benchmark of the five-node TRMS loop; prints figures (not a timed test).
+
+The plant runs on the wall clock (``mode: realtime``) at ``--rate`` Hz holding the last
+command; the EKF, bank (N = 4), weights and controller nodes follow it. The plant
+measures, for every sample, the time from publishing the encoder angles to the arrival
+of the command computed from them (p50 / p99 / max), and counts the periods whose
+command had not arrived when the next tick came (missed periods). Targets at 200 Hz:
+p99 under 2 ms, misses under 0.1 %.
+
+Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200]
+[--executor events|single]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import re
+import sys
+import tempfile
+import time
+from pathlib import Path
+
+import yaml
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--seconds", type=float, default=60.0)
+    ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--executor", choices=["single", "events"], default=None)
+    ap.add_argument("--warmup", type=float, default=1.0,
+                    help="seconds at the start left out of the statistics (discovery, first "
+                         "calls into each node)")
+    args = ap.parse_args()
+    if args.executor:
+        os.environ["MMTLA_EXECUTOR"] = args.executor
+    from test_nodes_lockstep import Loop  # the integration tests' harness
+
+    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+    from mmtla_control.scenario import resolve_scenario
+
+    spec = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
+    spec.update(name="trms_step_realtime", horizon=float(args.seconds),
+                control_period=1.0 / args.rate)
+    spec["metrics"]["rate_hz"] = float(args.rate)
+    steps = int(round(args.seconds * args.rate))
+    kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
+    print(f"{os.cpu_count()} cores; five-node TRMS loop (mmtla, N = 4) in real time at "
+          f"{args.rate:g} Hz for {args.seconds:g} s ({steps} periods, {kind} executor; the first "
+          f"{args.warmup:g} s left out of the statistics)")
+    with tempfile.TemporaryDirectory() as tmp:
+        scn = Path(tmp) / "trms_step_realtime.yaml"
+        scn.write_text(yaml.safe_dump(spec, sort_keys=False))
+        loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
+                    plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
+                                  "stats_warmup": str(args.warmup)})
+        try:
+            loop.start()
+            deadline = time.monotonic() + args.seconds + 30.0
+            while len(loop.cmds) < steps and time.monotonic() < deadline:
+                loop.spin_until(steps, timeout=1.0)
+            time.sleep(0.5)  # the plant's last tick and its summary line
+        finally:
+            codes = loop.close()
+        log = loop.procs.output("plant")
+    m = re.search(r"realtime summary: (.*)", log)
+    if not m:
+        sys.exit(f"no summary from the plant (exit codes {codes}):\n{log[-2000:]}")
+    vals = dict(kv.split("=") for kv in m.group(1).split())
+    periods = int(vals["periods"])
+    missed = int(vals["missed_periods"])
+    print(f"latency sample -> command: p50 {float(vals['latency_p50_ms']):.3f} ms, "
+          f"p99 {float(vals['latency_p99_ms']):.3f} ms, max {float(vals['latency_max_ms']):.3f}"
+          f" ms (target p99 < 2 ms) over {vals['commands_timed']} commands")
+    print(f"missed periods: {missed} of {periods} = {100.0 * missed / max(periods, 1):.3f} % "
+          f"(target < 0.1 %); commands received by the observer {len(loop.cmds)}; "
+          f"exit codes {codes}")
+
+
+if __name__ == "__main__":
+    main()
