@@ -52,7 +52,7 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     b = read_bag(bag)
     steps = int(round(HORIZON / 1e-3))
     for topic in ("encoders", "debug/true_state", "state_estimate", "bank/estimates",
-                  "theta_s", "cmd", "reference"):
+                  "bank/errors", "theta_s", "cmd", "reference"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
     ours = score_bag(bag)
     ref = _in_process_metrics("mmtla")

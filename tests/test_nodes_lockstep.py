@@ -46,7 +46,7 @@ class Loop:
         self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})})
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
-            self.procs.start(name, exe)
+            self.procs.start(name, exe, {"horizon_steps": str(steps)} if name == "bank" else None)
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
@@ -70,8 +70,8 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        need = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "theta_s": 1,
-                "cmd": 4}
+        need = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 1,
+                "theta_s": 1, "cmd": 4}
         client = self.node.create_client(Trigger, "start")
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:

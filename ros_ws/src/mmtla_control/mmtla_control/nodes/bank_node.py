@@ -1,10 +1,14 @@
 """``estimator_bank`` node: the first level (eq. 5.20-5.22), lockstep.
 
-Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/estimates``
-(``step:1, theta:N*p, errors:N*n``). On the estimate of step k it publishes the
-models and their errors; on the command of step k it integrates the bank to
-k + 1 (parameters frozen if the command was saturated), in the order
-estimate(k), command(k), ... whatever the order of arrival (:class:`StepSequencer`).
+Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/errors``
+(``step:1, errors:N*n``) and ``bank/estimates`` (``step:1, theta:N*p``). On the
+estimate of step k it publishes the identification errors of step k; on the command
+of step k it integrates the bank to k + 1 (parameters frozen if the command was
+saturated) and publishes the models of step k + 1 (the models of step 0 go out with
+the first estimate), in the order estimate(k), command(k), ... whatever the order of
+arrival (:class:`StepSequencer`). Publishing theta_{k+1} as soon as u_k is known lets
+the second level and the controller prepare step k + 1 while the plant and the EKF
+produce its estimate: three serial hops per control step instead of five.
 """
 
 from __future__ import annotations
@@ -44,7 +48,12 @@ class BankNode:
                     Param("N", int(self.bank.N), "number of models", read_only=True),
                     Param("p", int(self.bank.p), "parameters per model", read_only=True),
                     Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
-                          low=0.0, high=1e6)])
+                          low=0.0, high=1e6),
+                    Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
+                          " no models are published past it", read_only=True, low=-1,
+                          high=10**9)])
+                K = int(vals["horizon_steps"])
+                self.K = K if K >= 0 else int(round(self.scn.horizon / self.scn.control_period))
                 if vals["adaptation_gain"] != g0:
                     self._gain(vals["adaptation_gain"])()
 
@@ -57,6 +66,7 @@ class BankNode:
                 self.seq = StepSequencer(self._publish, self._step)
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
+                self.pub_err = self.create_publisher(Float64MultiArray, TOPICS["bank_errors"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
@@ -97,14 +107,15 @@ class BankNode:
                 if not self.started:  # zero initial state error (method notes)
                     self.scheme.reset(xh)
                     self.started = True
+                    self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta)]))
                 self.xh = xh
-                E = self.bank.errors(xh)
-                self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta),
-                                            ("errors", E)]))
+                self.pub_err.publish(msgs.pack([("step", [k]), ("errors", self.bank.errors(xh))]))
 
             def _step(self, k: int, cmd: Any) -> None:
                 u, saturated = cmd
                 self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
+                if k + 1 < self.K:
+                    self.pub.publish(msgs.pack([("step", [k + 1]), ("theta", self.bank.theta)]))
 
         return _Bank()
 

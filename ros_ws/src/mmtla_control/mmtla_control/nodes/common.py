@@ -18,6 +18,7 @@ TOPICS = {
     "true_state": "debug/true_state",
     "state_estimate": "state_estimate",
     "bank_estimates": "bank/estimates",
+    "bank_errors": "bank/errors",
     "theta_s": "theta_s",
     "cmd": "cmd",
     "reference": "reference",

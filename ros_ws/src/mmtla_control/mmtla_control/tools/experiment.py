@@ -37,7 +37,8 @@ __all__ = ["main", "run_experiment"]
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
          ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
-NEED = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "theta_s": 1, "cmd": 4}
+NEED = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 1,
+        "theta_s": 1, "cmd": 4}
 
 
 class ExperimentError(RuntimeError):
@@ -76,8 +77,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     common = {"scenario": str(path), "scheme": scheme}
     files = {}
     for node, extra in (("plant", {"fidelity": fidelity, "horizon_steps": K}),
-                        *((n, {}) for n, _ in NODES)):
-        params = dict(common) if node != "plant" else {"scenario": str(path), **extra}
+                        *((n, {"horizon_steps": K} if n == "estimator_bank" else {})
+                          for n, _ in NODES)):
+        params = {**common, **extra} if node != "plant" else {"scenario": str(path), **extra}
         f = run_dir / "params" / f"{node}.yaml"
         f.write_text(yaml.safe_dump({f"{ns}/{node}": {"ros__parameters": params}}))
         files[node] = f

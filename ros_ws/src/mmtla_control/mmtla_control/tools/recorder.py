@@ -20,6 +20,7 @@ RECORDED = {
     "debug/true_state": "std_msgs/msg/Float64MultiArray",
     "state_estimate": "std_msgs/msg/Float64MultiArray",
     "bank/estimates": "std_msgs/msg/Float64MultiArray",
+    "bank/errors": "std_msgs/msg/Float64MultiArray",
     "theta_s": "std_msgs/msg/Float64MultiArray",
     "cmd": "std_msgs/msg/Float64MultiArray",
     "reference": "std_msgs/msg/Float64MultiArray",
