@@ -107,6 +107,12 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     try:
         node = make_node(remove_ros_args(args)[1:])
         executor.add_node(node)
+        prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
+        if prof_dir:
+            import cProfile
+
+            profiler = cProfile.Profile()
+            profiler.enable()
         # spin_once with a timeout rather than spin(): the EventsExecutor's spin() blocks
         # inside C++ and never lets Python's SIGINT / SIGTERM handlers run.
         while rclpy.ok():
@@ -114,6 +120,9 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        if prof_dir and node is not None:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
         if node is not None:
             node.destroy_node()
         rclpy.try_shutdown()
