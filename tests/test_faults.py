@@ -138,3 +138,47 @@ def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path
     steps = [int(d[0]) for d in b["cmd"]["data"]]
     assert steps == list(range(len(steps))) and len(steps) > 10
     assert (bag / "metadata.yaml").exists()
+
+
+STARTUP_CASES = [  # (executable, node name, parameter, bad value)
+    ("mmtla-bank", "estimator_bank", "adaptation_gain", -1.0),
+    ("mmtla-bank", "estimator_bank", "N", 5),
+    ("mmtla-weights", "second_level_weights", "gamma", -3.0),
+    ("mmtla-weights", "second_level_weights", "N", 2),
+    ("mmtla-controller", "controller", "gains_pitch", [1.0, -2.0, 3.0]),
+    ("mmtla-controller", "controller", "gains_yaw", [1.0, 2.0]),
+    ("mmtla-ekf", "ekf", "Q", [-1.0, 1.0, 1.0, 1.0, 1.0, 1.0]),
+    ("mmtla-ekf", "ekf", "R", [0.1]),
+    ("trms-plant", "plant", "watchdog_timeout", -1.0),
+    ("trms-plant", "plant", "mode", "fast"),
+]
+
+
+def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(tmp_path):
+    """Each bad value: exit code 2 and one line naming the parameter; nothing spins."""
+    import yaml
+
+    env = ros_env(140 + os.getpid() % 15)
+    procs = []
+    for i, (exe, node, name, value) in enumerate(STARTUP_CASES):
+        f = tmp_path / f"params_{i}.yaml"
+        f.write_text(yaml.safe_dump({f"/t/{node}": {"ros__parameters": {name: value}}}))
+        procs.append(subprocess.Popen(
+            [str(BIN / exe), "--ros-args", "-r", "__ns:=/t", "--params-file", str(f)],
+            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+    rows = []
+    try:
+        for (exe, _, name, value), p in zip(STARTUP_CASES, procs):
+            _, err = p.communicate(timeout=120)
+            rows.append((exe, name, value, p.returncode, err.strip().splitlines()[-1]))
+    finally:
+        for p in procs:
+            if p.poll() is None:
+                p.kill()
+    print("\nstart-up parameter rejection:")
+    for exe, name, value, code, line in rows:
+        setting = f"{name}={value!r}"
+        print(f"  {exe:17s} {setting:42s} exit {code}: {line[:110]}")
+    for exe, name, _value, code, line in rows:
+        assert code == 2, (exe, name, line)
+        assert "not started" in line and name in line, (exe, name, line)

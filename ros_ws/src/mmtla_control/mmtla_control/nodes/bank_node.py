@@ -22,10 +22,12 @@ from .common import (
     StepSequencer,
     add_diagnostics,
     add_tunables,
+    checked,
     declare,
     level_of,
     load_parts,
     lockstep_qos,
+    require_structure,
     run,
     unpack_cmd,
 )
@@ -52,10 +54,11 @@ class BankNode:
                     Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
                           " no models are published past it", read_only=True, low=-1,
                           high=10**9)])
+                require_structure(vals, N=self.bank.N, p=self.bank.p)
                 K = int(vals["horizon_steps"])
                 self.K = K if K >= 0 else int(round(self.scn.horizon / self.scn.control_period))
                 if vals["adaptation_gain"] != g0:
-                    self._gain(vals["adaptation_gain"])()
+                    checked("adaptation_gain", lambda: self._gain(vals["adaptation_gain"]))()
 
                 add_tunables(self, {"adaptation_gain": self._gain})
                 self.freeze = self.scn.freeze_when_saturated

@@ -85,13 +85,32 @@ def make_executor(kind: str | None = None, context: Any = None) -> Any:
     raise SystemExit(f"MMTLA_EXECUTOR must be one of {EXECUTORS}, got {kind!r}")
 
 
+def checked(name: str, fn: Callable[[], Any]) -> Any:
+    """Run a start-up validation of parameter ``name``; a ValueError names the parameter."""
+    try:
+        return fn()
+    except ValueError as exc:
+        raise ValueError(f"parameter {name}: {exc}") from None
+
+
+def require_structure(vals: dict[str, Any], **actual: int) -> None:
+    """Structural read-only parameters (N, p) must agree with the scenario's models."""
+    for name, want in actual.items():
+        if int(vals[name]) != int(want):
+            raise ValueError(f"parameter {name} = {vals[name]} disagrees with the scenario, "
+                             f"whose model list gives {name} = {want}")
+
+
 def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
+    A node whose parameters (command line or params file) or scenario are invalid is
+    not started: one line on stderr names the parameter and the reason, exit code 2.
     Any other exception propagates, so the process exits non-zero and the
     orchestrator sees the failure.
     """
     import rclpy
+    from rclpy.exceptions import ParameterException
     from rclpy.executors import ExternalShutdownException
     from rclpy.utilities import remove_ros_args
 
@@ -102,12 +121,18 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
-    executor = make_executor()
+    prog = os.path.basename(args[0]) if args else "node"
+    prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
+    profiler = None
     node = None
     try:
-        node = make_node(remove_ros_args(args)[1:])
+        executor = make_executor()
+        try:
+            node = make_node(remove_ros_args(args)[1:])
+        except (ParameterException, ValueError, OSError) as exc:
+            print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
+            return 2
         executor.add_node(node)
-        prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
         if prof_dir:
             import cProfile
 
@@ -120,7 +145,7 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        if prof_dir and node is not None:
+        if profiler is not None and node is not None:
             profiler.disable()
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
         if node is not None:

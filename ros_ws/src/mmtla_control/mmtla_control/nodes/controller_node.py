@@ -37,8 +37,8 @@ class ControllerNode:
                                f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
                          for o, c in zip(self.scn.outputs, self.ctl.c)]
                 vals = declare(self, table)
-                self.ctl.c = [np.asarray(vals[f"gains_{o}"], dtype=float)
-                              for o in self.scn.outputs]
+                self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
+                              for o, c in zip(self.scn.outputs, self.ctl.c)]
                 self.add_on_set_parameters_callback(self.on_set)
                 self.pending: dict[int, dict[str, Any]] = {}
                 self.rejected = 0
@@ -71,19 +71,25 @@ class ControllerNode:
                     out = prm.name[len("gains_"):]
                     if out not in self.scn.outputs:
                         return SetParametersResult(successful=False, reason=f"no output {out}")
-                    c = np.asarray(prm.value, dtype=float).reshape(-1)
                     i = self.scn.outputs.index(out)
-                    if c.size != new[i].size:
-                        return SetParametersResult(
-                            successful=False,
-                            reason=f"{prm.name} needs {new[i].size} gains, got {c.size}")
                     try:
-                        hurwitz_poly_check(c)
+                        new[i] = self._gains(prm.name, prm.value, new[i].size)
                     except ValueError as exc:
                         return SetParametersResult(successful=False, reason=str(exc))
-                    new[i] = c
                 self.ctl.c = new  # takes effect at the next control step
                 return SetParametersResult(successful=True)
+
+            @staticmethod
+            def _gains(name: str, value: Any, size: int) -> Any:
+                """Gains of one output, checked: the size, finite, Hurwitz."""
+                c = np.asarray(value, dtype=float).reshape(-1)
+                if c.size != size:
+                    raise ValueError(f"parameter {name} needs {size} gains, got {c.size}")
+                try:
+                    hurwitz_poly_check(c)
+                except ValueError as exc:
+                    raise ValueError(f"parameter {name}: {exc}") from None
+                return c
 
             def _slot(self, k: int) -> dict[str, Any]:
                 return self.pending.setdefault(k, {})

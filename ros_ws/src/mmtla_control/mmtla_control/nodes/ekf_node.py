@@ -20,6 +20,7 @@ from .common import (
     StepSequencer,
     add_diagnostics,
     add_tunables,
+    checked,
     declare,
     level_of,
     load_parts,
@@ -55,7 +56,7 @@ class EKFNode:
                     Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
                           "measurement noise (diagonal), > 0")])
                 for name in ("Q", "R"):
-                    self._cov(name, vals[name])()
+                    checked(name, lambda: self._cov(name, vals[name]))()
                 add_tunables(self, {"Q": lambda v: self._cov("Q", v),
                                     "R": lambda v: self._cov("R", v)})
                 q = lockstep_qos()

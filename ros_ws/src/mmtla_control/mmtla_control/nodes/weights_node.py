@@ -21,6 +21,7 @@ from .common import (
     level_of,
     load_parts,
     lockstep_qos,
+    require_structure,
     run,
 )
 
@@ -46,6 +47,7 @@ class WeightsNode:
                     Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
                           low=0.0, high=1e6),
                 ])
+                require_structure(vals, N=self.N)
                 self.weights.gamma = float(vals["gamma"])
                 self.add_on_set_parameters_callback(self.on_set)
                 self.dt = self.scn.control_period
