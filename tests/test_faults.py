@@ -1,12 +1,14 @@
 """Faults over real processes: a node killed mid-run, the orchestrator interrupted."""
 
 import os
+import re
 import signal
 import subprocess
 import sys
 import time
 from pathlib import Path
 
+import numpy as np
 import pytest
 from rosproc import ros_env
 
@@ -182,3 +184,37 @@ def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(t
     for exe, name, _value, code, line in rows:
         assert code == 2, (exe, name, line)
         assert "not started" in line and name in line, (exe, name, line)
+
+
+@pytest.mark.parametrize("victim,exe", [("weights", "mmtla-weights"), ("bank", "mmtla-bank")])
+def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victim, exe):
+    """Kill a node mid-run: the controller holds its last combined estimate (WARN,
+    degraded) and the loop goes on; restart it: fresh estimates return, the mode ends."""
+    from test_nodes_lockstep import Loop, _in_process
+
+    steps, kill_at = 3000, 400
+    loop = Loop("mmtla", steps, 155 + (os.getpid() + (victim == "bank")) % 4)
+    try:
+        loop.start()
+        loop.spin_until(kill_at, timeout=120)
+        loop.procs.procs[victim].kill()
+        loop.procs.procs[victim].wait(10)
+        k_dead = len(loop.cmds)
+        loop.spin_until(k_dead + 300, timeout=120, allow_dead=(victim,))  # degraded
+        assert len(loop.cmds) >= k_dead + 300, "the loop stalled without the node"
+        loop.procs.start(victim, exe, {"horizon_steps": str(steps)} if victim == "bank" else None)
+        loop.spin_until(steps, timeout=240)
+    finally:
+        codes = loop.close()
+    log = loop.procs.output("controller")
+    u = loop.u()  # every step has its command
+    assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 2.5)
+    assert "degraded mode" in log, log[-2000:]
+    m = re.search(r"left degraded mode after (\d+) steps", log)
+    assert m, log[-2000:]
+    held = int(m.group(1))
+    assert 300 <= held < steps - k_dead, held  # resumed well before the end
+    # up to the fault the run is the undisturbed lockstep run
+    ref = _in_process("mmtla", kill_at)
+    np.testing.assert_allclose(u[: kill_at - 5], ref[: kill_at - 5], rtol=0, atol=1e-9)
+    assert codes["controller"] == 0 and codes[victim] == 0, codes

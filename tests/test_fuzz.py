@@ -96,3 +96,24 @@ def test_weight_settings_only_raise_value_error(N, gamma, w0):
     except ValueError:
         return
     assert np.all(np.isfinite(w.w)) and abs(w.w.sum() - 1.0) < 1e-9
+
+
+def test_step_sequencer_rejoins_at_the_first_model_step_and_skips_evicted_commands():
+    from mmtla_control.nodes.common import StepSequencer
+
+    log = []
+    seq = StepSequencer(lambda k, p: log.append(("a", k)), lambda k, p: log.append(("b", k)),
+                        first=None)
+    seq.push_b(3, None)  # older than where it will join: stale
+    seq.push_a(5, None)  # joins at 5
+    seq.push_b(6, None)  # B(5) was evicted from the history
+    seq.push_a(6, None)
+    seq.push_a(7, None)
+    seq.push_b(7, None)
+    assert log == [("a", 5), ("a", 6), ("b", 6), ("a", 7), ("b", 7)]
+    assert (seq.stale, seq.skipped, seq.k) == (1, 1, 8)
+    strict = StepSequencer(lambda k, p: log.append(("A", k)), lambda k, p: log.append(("B", k)))
+    strict.push_a(0, None)
+    strict.push_b(1, None)
+    strict.push_a(1, None)
+    assert log[-1] == ("A", 0) and strict.skipped == 0  # lockstep never skips: it waits

@@ -88,10 +88,11 @@ class Loop:
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
                    lambda: len(self.cmds) > 0)
 
-    def spin_until(self, n: int, timeout: float = 60.0) -> None:
+    def spin_until(self, n: int, timeout: float = 60.0, allow_dead: tuple[str, ...] = ()) -> None:
         deadline = time.monotonic() + timeout
         while len(self.cmds) < n and time.monotonic() < deadline:
-            assert not self.procs.dead(), f"node died: {self.procs.dead()}"
+            dead = [d for d in self.procs.dead() if d not in allow_dead]
+            assert not dead, f"node died: {dead}"
             self.ex.spin_once(timeout_sec=0.02)
 
     def close(self) -> dict[str, int]:

@@ -66,7 +66,7 @@ class BankNode:
                 self.xh = None
                 self.rejected = 0
                 self.started = False
-                self.seq = StepSequencer(self._publish, self._step)
+                self.seq = StepSequencer(self._publish, self._step, first=None)  # rejoins
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
                 self.pub_err = self.create_publisher(Float64MultiArray, TOPICS["bank_errors"], q)
@@ -77,6 +77,7 @@ class BankNode:
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, projections {self.bank.projection_count}",
                     {"rejected": self.rejected, "stale": self.seq.stale,
+                     "skipped": self.seq.skipped,
                      "projection_active": self.bank.projection_count, "step": self.seq.k}))
 
             def _gain(self, v: Any) -> Any:

@@ -185,19 +185,32 @@ class StepSequencer:
 
     Messages of different publishers can arrive in any order (and a replayed bag
     stamps A(k) and B(k) alike); each one waits here until it is its turn.
-    ``on_a(k, payload)`` and ``on_b(k, payload)`` are called in order.
+    ``on_a(k, payload)`` and ``on_b(k, payload)`` are called in order. With
+    ``first=None`` the sequence joins at the step of the first A message (a node
+    restarted mid-run: the transient-local history it receives starts wherever the
+    publishers' history does); earlier B messages count as stale, and while joining a
+    B message that is missing although later ones are there (evicted from the history)
+    is skipped and counted in ``skipped``.
     """
 
     def __init__(self, on_a: Callable[[int, Any], None], on_b: Callable[[int, Any], None],
-                 first: int = 0) -> None:
+                 first: int | None = 0) -> None:
         self.on_a, self.on_b = on_a, on_b
         self.k = first
         self.phase = "a"
         self.a: dict[int, Any] = {}
         self.b: dict[int, Any] = {}
         self.stale = 0
+        self.skipped = 0
+        self.rejoins = first is None
 
     def push_a(self, k: int, payload: Any) -> None:
+        if self.k is None:  # join here
+            self.k = k
+            old = [j for j in self.b if j < k]
+            for j in old:
+                del self.b[j]
+            self.stale += len(old)
         if k < self.k or (k == self.k and self.phase == "b"):
             self.stale += 1
             return
@@ -205,11 +218,12 @@ class StepSequencer:
         self._drain()
 
     def push_b(self, k: int, payload: Any) -> None:
-        if k < self.k:
+        if self.k is not None and k < self.k:
             self.stale += 1
             return
         self.b[k] = payload
-        self._drain()
+        if self.k is not None:
+            self._drain()
 
     def _drain(self) -> None:
         while True:
@@ -218,6 +232,11 @@ class StepSequencer:
                 self.phase = "b"
             elif self.phase == "b" and self.k in self.b:
                 self.on_b(self.k, self.b.pop(self.k))
+                self.phase = "a"
+                self.k += 1
+            elif (self.phase == "b" and self.rejoins and self.b
+                  and min(self.b) > self.k and self.k + 1 in self.a):
+                self.skipped += 1  # B(k) never comes (evicted history): go on with A(k+1)
                 self.phase = "a"
                 self.k += 1
             else:

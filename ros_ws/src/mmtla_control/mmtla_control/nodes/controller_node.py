@@ -4,6 +4,13 @@ Subscribes ``state_estimate`` and ``theta_s``; when both of step k have arrived
 it publishes ``cmd`` (``step:1, u:m, saturated:1``) and ``reference``
 (``step:1, yd:m*(order+1)``). Gains per output are tunable parameters, checked
 Hurwitz by the on-set callback; a rejected value leaves the controller unchanged.
+
+Degraded mode: if the state estimate of step k is there but its combined estimate
+has not come within ``estimate_timeout`` seconds (the bank or the weights node died
+or is restarting), the controller holds the last combined estimate it had and goes
+on, WARN on ``/diagnostics`` with the step it holds since; while degraded it waits
+only a few milliseconds per step (until fresh estimates are seen again, even a step
+late), and it leaves the mode at the first step whose fresh estimate arrives in time.
 """
 
 from __future__ import annotations
@@ -36,7 +43,17 @@ class ControllerNode:
                 table = [Param(f"gains_{o}", [float(v) for v in c],
                                f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
                          for o, c in zip(self.scn.outputs, self.ctl.c)]
+                table.append(Param("estimate_timeout", 1.0, "seconds to wait for the "
+                                   "combined estimate of a step before holding the last one "
+                                   "(degraded mode)", low=1e-3, high=60.0))
                 vals = declare(self, table)
+                self.estimate_timeout = float(vals["estimate_timeout"])
+                self.degraded = False
+                self.stream_back = False
+                self.degraded_steps = 0
+                self.held_from = -1  # step whose combined estimate is being held
+                self.last_theta: Any = None
+                self.next_k = 0
                 self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
                               for o, c in zip(self.scn.outputs, self.ctl.c)]
                 self.add_on_set_parameters_callback(self.on_set)
@@ -50,22 +67,36 @@ class ControllerNode:
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q)
                 add_diagnostics(self, self.diagnose)
+                self.create_timer(0.002, self._watch)
 
             def diagnose(self) -> tuple[int, str, dict[str, Any]]:
                 info = self.ctl.info
                 level, word = level_of(self.rejected > 0 or info.near_singular > 0
-                                       or info.saturated > 0, info.non_finite > 0)
+                                       or info.saturated > 0 or self.degraded,
+                                       info.non_finite > 0)
                 why = (f"{word}: saturated {info.saturated}, near-singular {info.near_singular}"
                        f" (min sigma {info.min_sigma:.3g}), non-finite {info.non_finite}, "
                        f"rejected messages {self.rejected}")
+                if self.degraded:
+                    why = (f"degraded: no fresh combined estimate, holding the one of step "
+                           f"{self.held_from} ({self.degraded_steps} steps so far); " + why)
                 return level, why, {"saturated": info.saturated,
                                     "near_singular": info.near_singular,
                                     "min_sigma": info.min_sigma, "non_finite": info.non_finite,
-                                    "rejected": self.rejected}
+                                    "rejected": self.rejected, "degraded": self.degraded,
+                                    "degraded_steps": self.degraded_steps,
+                                    "held_from": self.held_from}
 
             def on_set(self, params: list[Any]) -> Any:
                 new = list(self.ctl.c)
+                timeout = self.estimate_timeout
                 for prm in params:
+                    if prm.name == "estimate_timeout":
+                        v = prm.value
+                        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
+                            return SetParametersResult(
+                                successful=False, reason="estimate_timeout must be > 0 s")
+                        timeout = float(v)
                     if not prm.name.startswith("gains_"):
                         continue
                     out = prm.name[len("gains_"):]
@@ -77,6 +108,7 @@ class ControllerNode:
                     except ValueError as exc:
                         return SetParametersResult(successful=False, reason=str(exc))
                 self.ctl.c = new  # takes effect at the next control step
+                self.estimate_timeout = timeout
                 return SetParametersResult(successful=True)
 
             @staticmethod
@@ -102,7 +134,13 @@ class ControllerNode:
                     self.get_logger().warn(f"rejected state estimate: {exc}")
                     return
                 k = int(f["step"][0])
-                self._slot(k)["x"] = f["xhat"].copy()
+                if k < self.next_k:
+                    return  # already computed (held estimate); nothing to do
+                import time as _time
+
+                slot = self._slot(k)
+                slot["x"] = f["xhat"].copy()
+                slot["t"] = _time.monotonic()
                 self._try(k)
 
             def on_theta(self, msg: Any) -> None:
@@ -113,22 +151,63 @@ class ControllerNode:
                     self.get_logger().warn(f"rejected theta_s: {exc}")
                     return
                 k = int(f["step"][0])
+                if k < self.next_k:  # late: that step was computed with the held estimate
+                    if self.degraded and k >= self.next_k - 2:
+                        # the stream is back, one step behind: hold the freshest estimate
+                        # and wait for the next step's as in normal operation
+                        self.last_theta = f["theta_s"].copy()
+                        self.stream_back = True
+                    return
                 self._slot(k)["theta"] = f["theta_s"].copy()
                 self._try(k)
 
             def _try(self, k: int) -> None:
                 s = self.pending.get(k, {})
-                if "x" not in s or "theta" not in s:
+                if k != self.next_k or "x" not in s or "theta" not in s:
                     return
-                del self.pending[k]
+                if self.degraded:
+                    self.get_logger().info(f"fresh combined estimates again at step {k}: "
+                                           f"left degraded mode after {self.degraded_steps} "
+                                           "steps")
+                    self.degraded = False
+                    self.stream_back = False
+                self._compute(k, s["x"], s["theta"])
+
+            def _watch(self) -> None:
+                """Degraded mode: hold the last combined estimate when none comes in time."""
+                import time as _time
+
+                s = self.pending.get(self.next_k)
+                if s is None or "x" not in s or "theta" in s or self.last_theta is None:
+                    return
+                wait = 0.005 if self.degraded and not self.stream_back else self.estimate_timeout
+                if _time.monotonic() - s["t"] < wait:
+                    return
+                if not self.degraded:
+                    self.degraded = True
+                    self.held_from = self.next_k - 1
+                    self.get_logger().warn(
+                        f"no combined estimate for step {self.next_k} within "
+                        f"{self.estimate_timeout:g} s: holding the one of step "
+                        f"{self.held_from} (degraded mode)")
+                self.degraded_steps += 1
+                self._compute(self.next_k, s["x"], self.last_theta)
+
+            def _compute(self, k: int, x: Any, theta: Any) -> None:
+                for j in [j for j in self.pending if j <= k]:
+                    del self.pending[j]
+                self.next_k = k + 1
                 if not self.prepared and hasattr(self.ctl, "prepare"):
-                    self.ctl.prepare(s["theta"], s["x"])
+                    self.ctl.prepare(theta, x)
                 self.prepared = True
+                self.last_theta = theta
                 yd = self.reference.derivatives(k * self.dt, self.order)
-                u = self.ctl(s["x"], s["theta"], yd)
+                u = self.ctl(x, theta, yd)
                 sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
                 self.pub_cmd.publish(msgs.pack([("step", [k]), ("u", u), ("saturated", [sat])]))
                 self.pub_ref.publish(msgs.pack([("step", [k]), ("yd", yd)]))
+                if self.next_k in self.pending:  # its estimate may already be here
+                    self._try(self.next_k)
 
         return _Controller()
 

@@ -52,7 +52,7 @@ class WeightsNode:
                 self.add_on_set_parameters_callback(self.on_set)
                 self.dt = self.scn.control_period
                 self.rejected = 0
-                self.seq = StepSequencer(self._combine, self._advance)
+                self.seq = StepSequencer(self._combine, self._advance, first=None)  # rejoins
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["bank_estimates"],
@@ -62,7 +62,9 @@ class WeightsNode:
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, stale {self.seq.stale}",
-                    {"rejected": self.rejected, "stale": self.seq.stale, "step": self.seq.k,
+                    {"rejected": self.rejected, "stale": self.seq.stale,
+                     "skipped": self.seq.skipped,
+                     "step": self.seq.k,
                      "w": [round(float(v), 6) for v in self.weights.w]}))
 
             def on_set(self, params: list[Any]) -> Any:
