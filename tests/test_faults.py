@@ -39,10 +39,10 @@ def _children(pid: int) -> dict[str, int]:
     return kids
 
 
-def _start_experiment(out: Path, domain: int) -> subprocess.Popen:
+def _start_experiment(out: Path, domain: int, horizon: str = "30") -> subprocess.Popen:
     return subprocess.Popen(
         [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
-         "--scheme", "mmtla", "--out", str(out), "--horizon", "30", "--no-progress"],
+         "--scheme", "mmtla", "--out", str(out), "--horizon", horizon, "--no-progress"],
         env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
         start_new_session=True)
 
@@ -65,7 +65,8 @@ def _alive(pid: int) -> bool:
     return stat.exists() and stat.read_text().split()[2] != "Z"
 
 
-def _wait_running(proc: subprocess.Popen, bag: Path, timeout: float = 90.0) -> None:
+def _wait_running(proc: subprocess.Popen, bag: Path, timeout: float = 90.0,
+                  settle: float = 5.0) -> None:
     """Wait for the orchestrator's "running" line, then let the loop run a while."""
     import threading
 
@@ -80,7 +81,7 @@ def _wait_running(proc: subprocess.Popen, bag: Path, timeout: float = 90.0) -> N
     threading.Thread(target=watch, daemon=True).start()
     if not started.wait(timeout):
         pytest.fail("experiment did not start")
-    time.sleep(5.0)  # the first steps are slow (discovery completes, first-call imports)
+    time.sleep(settle)  # the first steps are slow (discovery completes, first-call imports)
     assert proc.poll() is None
 
 
@@ -218,3 +219,60 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     ref = _in_process("mmtla", kill_at)
     np.testing.assert_allclose(u[: kill_at - 5], ref[: kill_at - 5], rtol=0, atol=1e-9)
     assert codes["controller"] == 0 and codes[victim] == 0, codes
+
+
+@pytest.fixture
+def small_disk(tmp_path):
+    """A tmpfs of a given size (root only); skipped where mounting is not allowed."""
+    mounts = []
+
+    def make(size: str) -> Path:
+        d = tmp_path / f"disk{len(mounts)}"
+        d.mkdir()
+        r = subprocess.run(["mount", "-t", "tmpfs", "-o", f"size={size}", "tmpfs", str(d)],
+                           capture_output=True, text=True)
+        if r.returncode != 0:
+            pytest.skip(f"cannot mount a small tmpfs here: {r.stderr.strip()}")
+        mounts.append(d)
+        return d
+
+    yield make
+    for d in mounts:
+        subprocess.run(["umount", "-l", str(d)], capture_output=True)
+
+
+def test_an_output_disk_too_small_is_refused_before_anything_starts(small_disk):
+    out = small_disk("1m") / "exp"
+    p = subprocess.run(
+        [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
+         "--scheme", "mmtla", "--out", str(out), "--horizon", "2", "--no-progress"],
+        env=ros_env(141 + os.getpid() % 15), capture_output=True, text=True, timeout=120)
+    assert p.returncode == 2, p.stderr
+    assert "not enough space" in p.stderr and "MB needed" in p.stderr
+    assert not (out / "mmtla" / "plant.log").exists()  # no node was started
+
+
+def test_a_disk_that_fills_up_mid_run_stops_cleanly_and_says_so(small_disk):
+    disk = small_disk("8m")
+    out = disk / "exp"
+    proc = _start_experiment(out, 142 + os.getpid() % 15, horizon="2.5")
+    try:
+        _wait_running(proc, out, settle=0.5)
+        kids = _children(proc.pid)
+        with open(disk / "filler", "wb") as f:  # take what is left
+            try:
+                while True:
+                    f.write(b"\0" * 65536)
+                    f.flush()
+            except OSError:
+                pass
+        err = proc.stderr.read()
+        proc.wait(timeout=60)
+        time.sleep(0.5)
+        alive = [n for n, p in kids.items() if _alive(p)]
+    finally:
+        _cleanup(proc)
+    assert proc.returncode == 3, err
+    assert "recording stopped at step" in err and "holds the steps before that only" in err, err
+    assert "Traceback" not in err
+    assert len(kids) == 5 and not alive, (kids, alive)  # every node was stopped

@@ -59,13 +59,17 @@ class Loop:
         self.ex = SingleThreadedExecutor(context=self.ctx)
         self.ex.add_node(self.node)
         self.cmds: dict[int, np.ndarray] = {}
+        self.n_cmds = 0  # commands seen
+        self.store = True  # keep every command (False: count only, for long runs)
         self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, record_qos())
 
     def _on_cmd(self, msg) -> None:
         from mmtla_control import messages as msgs
 
         f = msgs.unpack(msg, [("step", 1), ("u", 2), ("saturated", 1)])
-        self.cmds[int(f["step"][0])] = f["u"].copy()
+        self.n_cmds += 1
+        if self.store:
+            self.cmds[int(f["step"][0])] = f["u"].copy()
 
     def start(self) -> None:
         from std_srvs.srv import Trigger
@@ -86,11 +90,11 @@ class Loop:
         from mmtla_control.nodes.common import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
-                   lambda: len(self.cmds) > 0)
+                   lambda: self.n_cmds > 0)
 
     def spin_until(self, n: int, timeout: float = 60.0, allow_dead: tuple[str, ...] = ()) -> None:
         deadline = time.monotonic() + timeout
-        while len(self.cmds) < n and time.monotonic() < deadline:
+        while self.n_cmds < n and time.monotonic() < deadline:
             dead = [d for d in self.procs.dead() if d not in allow_dead]
             assert not dead, f"node died: {dead}"
             self.ex.spin_once(timeout_sec=0.02)

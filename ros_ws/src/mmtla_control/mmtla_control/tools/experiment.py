@@ -41,6 +41,10 @@ NEED = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 
         "theta_s": 1, "cmd": 4}
 
 
+class SpaceError(RuntimeError):
+    """The output's file system cannot hold the run's bag (refused before starting)."""
+
+
 class ExperimentError(RuntimeError):
     """A run that failed (a node died, the graph never became ready, a timeout)."""
 
@@ -73,6 +77,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     run_dir = out / scheme
     if run_dir.exists() and any(run_dir.iterdir()):
         raise ExperimentError(f"{run_dir} exists and is not empty: choose another --out")
+    _check_space(out, scn, scheme, K)
     (run_dir / "params").mkdir(parents=True, exist_ok=True)
     common = {"scenario": str(path), "scheme": scheme}
     files = {}
@@ -139,6 +144,11 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
             if bar is not None and rec.counts["cmd"] > last:
                 bar.update(rec.counts["cmd"] - last)
                 last = rec.counts["cmd"]
+            if rec.error is not None:
+                raise ExperimentError(
+                    f"recording stopped at step {rec.counts['cmd']} of {K}: "
+                    f"{rec.error.strerror or rec.error}; the bag in {run_dir / 'bag'} holds "
+                    "the steps before that only")
             if dead():
                 raise ExperimentError(f"node(s) {dead()} died at step {rec.counts['cmd']}")
             if time.monotonic() > deadline:
@@ -155,7 +165,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     except (ExperimentError, KeyboardInterrupt) as exc:
         failure = exc
     finally:
-        rec.close()  # the bag is closed and readable whatever happened
+        try:
+            rec.close()  # the bag is closed and readable whatever happened
+        except OSError as exc:  # the index or metadata did not fit either
+            if failure is None:
+                failure = ExperimentError(f"closing the bag failed: {exc.strerror or exc}; "
+                                          f"{run_dir / 'bag'} is incomplete")
         rnode.destroy_node()
         rclpy.try_shutdown(context=ctx)
         for p in procs.values():
@@ -212,6 +227,27 @@ def _plot(bag: Path, out: Path, outputs: tuple[str, ...]) -> None:
     plt.close(fig)
 
 
+def _check_space(out: Path, scn: Any, scheme: str, K: int) -> None:
+    """Refuse to start a run whose bag would not fit on the output's file system."""
+    import shutil
+
+    from ..mimo_runner import build_parts
+    from .recorder import bag_bytes_estimate
+
+    spec = next(s for s in scn.schemes if s.name == scheme)
+    parts = build_parts(scn, spec)
+    bank, m = parts.scheme.bank, len(scn.outputs)
+    n, p, N = bank.n, bank.p, bank.N
+    floats = (2 * m + (1 + n + p) + (1 + n) + (1 + N * p) + (1 + N * n) + (1 + p + N)
+              + (2 + m) + (1 + m * (parts.order + 1)) + (2 + m))
+    need = bag_bytes_estimate(K, floats)
+    free = shutil.disk_usage(out).free
+    if free < need:
+        raise SpaceError(
+            f"not enough space for the bag of {scheme}: about {need / 1e6:.1f} MB needed "
+            f"for {K} steps, {free / 1e6:.1f} MB free on {out}")
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mmtla-experiment", description=__doc__,
                                  formatter_class=argparse.RawDescriptionHelpFormatter)
@@ -257,6 +293,9 @@ def main(argv: list[str] | None = None) -> int:
             _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
     except ScenarioError as exc:
         print(f"mmtla-experiment: scenario error: {exc}", file=sys.stderr)
+        return 2
+    except SpaceError as exc:
+        print(f"mmtla-experiment: {exc}", file=sys.stderr)
         return 2
     except ExperimentError as exc:
         print(f"mmtla-experiment: failed: {exc}", file=sys.stderr)

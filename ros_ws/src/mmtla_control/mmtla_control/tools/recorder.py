@@ -12,7 +12,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RECORDED", "Recorder", "msgtype_of"]
+__all__ = ["RECORDED", "Recorder", "bag_bytes_estimate", "msgtype_of"]
 
 #: relative topic -> ROS type name, in the rosbags spelling
 RECORDED = {
@@ -57,6 +57,8 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.conns = {}
         self.steps: dict[str, int] = {}
+        #: the OSError of the first failed write (then nothing more is written)
+        self.error: OSError | None = None
         for rel, tname in RECORDED.items():
             topic = f"{namespace}/{rel}"
             self.conns[rel] = self.writer.add_connection(topic, tname, typestore=self.typestore)
@@ -73,9 +75,21 @@ class Recorder:
         else:
             step = int(round(float(msg.data[0]))) if len(msg.data) else 0
             t_ns = int(round(step * self.dt * 1e9))
-        self.writer.write(self.conns[rel], t_ns, raw)
+        if self.error is not None:
+            return  # the disk refused a write: keep nothing after the gap
+        try:
+            self.writer.write(self.conns[rel], t_ns, raw)
+        except OSError as exc:  # disk full, quota, I/O error: stop, do not raise mid-spin
+            self.error = exc
+            return
         self.counts[rel] += 1
         self.steps[rel] = step
 
     def close(self) -> None:
         self.writer.close()
+
+
+def bag_bytes_estimate(steps: int, floats_per_step: int, topics: int = len(RECORDED)) -> int:
+    """A generous size of a bag of ``steps`` lockstep steps (measured: about 2.2 kB a step
+    for the TRMS with N = 4, i.e. 8 bytes a value plus about 120 bytes a message)."""
+    return int(1.3 * steps * (8 * floats_per_step + 120 * topics))

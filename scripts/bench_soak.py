@@ -1,0 +1,84 @@
+#!/usr/bin/env python3
+"""Soak benchmark: a long lockstep TRMS run over the five node processes; prints figures.
+
+Runs ``--sim-seconds`` of simulated time (default 3600 s = 3.6 million 1 ms steps) and
+every ``--every`` steps prints the loop rate of the last interval and the resident
+memory (VmRSS) of each node, then the start / end figures and the growth. The pass
+criterion printed at the end: resident memory of every node grows by less than
+``--rss-bound`` MB from the first sample to the last, and the rate of the last
+interval is at least half that of the first.
+
+Usage: ``python scripts/bench_soak.py [--sim-seconds 3600] [--every 30000]``
+"""
+
+from __future__ import annotations
+
+import argparse
+import os
+import sys
+import time
+from pathlib import Path
+
+sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
+
+
+def rss_mb(pid: int) -> float:
+    for line in Path(f"/proc/{pid}/status").read_text().splitlines():
+        if line.startswith("VmRSS:"):
+            return int(line.split()[1]) / 1024.0
+    return float("nan")
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--sim-seconds", type=float, default=3600.0)
+    ap.add_argument("--every", type=int, default=30000, help="steps between samples")
+    ap.add_argument("--rss-bound", type=float, default=20.0, help="allowed growth (MB)")
+    args = ap.parse_args()
+    from test_nodes_lockstep import Loop  # the integration tests' harness
+
+    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+
+    steps = int(round(args.sim_seconds / 1e-3))
+    kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
+    print(f"{os.cpu_count()} cores; soak: {steps} lockstep steps ({args.sim_seconds:g} s "
+          f"simulated) of the five-node TRMS loop, mmtla N = 4, {kind} executor")
+    loop = Loop("mmtla", steps, 90 + os.getpid() % 40)
+    loop.store = False  # count the commands only: the harness stays flat too
+    samples = []
+    try:
+        loop.start()
+        names = list(loop.procs.procs)
+        t0 = time.perf_counter()
+        last_t, last_n = t0, loop.n_cmds
+        print(f"{'steps':>9s} {'wall s':>8s} {'steps/s':>8s} " +
+              " ".join(f"{n + ' MB':>12s}" for n in names))
+        target = args.every
+        while target <= steps:
+            loop.spin_until(target, timeout=3600)
+            now, n = time.perf_counter(), loop.n_cmds
+            rate = (n - last_n) / (now - last_t)
+            mem = {nm: rss_mb(p.pid) for nm, p in loop.procs.procs.items()}
+            samples.append((n, now - t0, rate, mem))
+            print(f"{n:9d} {now - t0:8.1f} {rate:8.0f} " +
+                  " ".join(f"{mem[nm]:12.1f}" for nm in names), flush=True)
+            last_t, last_n = now, n
+            target += args.every
+    finally:
+        codes = loop.close()
+    if len(samples) < 2:
+        sys.exit("too short for a soak figure: raise --sim-seconds or lower --every")
+    first, last = samples[0], samples[-1]
+    growth = {nm: last[3][nm] - first[3][nm] for nm in first[3]}
+    print("resident memory first -> last sample (MB): " +
+          ", ".join(f"{nm} {first[3][nm]:.1f} -> {last[3][nm]:.1f} ({growth[nm]:+.1f})"
+                    for nm in growth))
+    print(f"loop rate first / last interval: {first[2]:.0f} / {last[2]:.0f} steps/s; "
+          f"exit codes {codes}")
+    ok = all(g < args.rss_bound for g in growth.values()) and last[2] >= 0.5 * first[2]
+    print(f"soak {'PASSED' if ok else 'FAILED'}: memory growth < {args.rss_bound:g} MB per "
+          "node and the rate held at least half its first value")
+
+
+if __name__ == "__main__":
+    main()
