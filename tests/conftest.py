@@ -6,3 +6,21 @@ import os
 
 # Any ROS process a test starts stays on loopback with its own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
+
+
+def pytest_terminal_summary(terminalreporter, exitstatus, config):
+    """The fault-injection table: what was tried, what happened, what was lost."""
+    try:
+        from rosproc import FAULTS
+    except ImportError:
+        return
+    if not FAULTS:
+        return
+    tr = terminalreporter
+    tr.section("fault injection")
+    w = [max(len(r[i]) for r in FAULTS + [("group", "input / fault", "outcome", "lost")])
+         for i in range(4)]
+    head = ("group", "input / fault", "outcome", "lost before fault")
+    tr.write_line("  ".join(h.ljust(n) for h, n in zip(head, w)))
+    for row in FAULTS:
+        tr.write_line("  ".join(c.ljust(n) for c, n in zip(row, w)))

@@ -65,3 +65,12 @@ class NodeProcesses:
             return p.stdout.read().decode(errors="replace") if p.poll() is not None else ""
         except ValueError:
             return ""
+
+
+#: Rows of the fault-injection table printed at the end of the test run (conftest):
+#: ``(group, input or fault, outcome, messages lost before the fault point)``.
+FAULTS: list[tuple[str, str, str, str]] = []
+
+
+def record_fault(group: str, what: str, outcome: str, lost: str = "-") -> None:
+    FAULTS.append((group, what, outcome, lost))

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosproc import ros_env
+from rosproc import record_fault, ros_env
 
 pytest.importorskip("rclpy")
 BIN = Path(sys.executable).parent
@@ -115,6 +115,8 @@ def test_killed_node_is_named_the_others_stop_and_the_bag_stays_readable(tmp_pat
     # the plant stopped advancing at the fault: at most the commands still in flight
     # from the killed process when it died (never recorded) separate the two counts
     assert n_cmd <= len(b["encoders"]["t"]) <= n_cmd + 3
+    record_fault("process", "SIGKILL to the controller mid-run (lockstep)",
+                 f"named, others stopped, exit 3, bag readable ({n_cmd} steps)", "0")
 
 
 @pytest.mark.parametrize("sig,code", [("SIGINT", 130), ("SIGTERM", 143)])
@@ -141,6 +143,8 @@ def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path
     steps = [int(d[0]) for d in b["cmd"]["data"]]
     assert steps == list(range(len(steps))) and len(steps) > 10
     assert (bag / "metadata.yaml").exists()
+    record_fault("process", f"{sig} to the orchestrator mid-run",
+                 f"all nodes stopped, bag closed with metadata, exit {code}", "0")
 
 
 STARTUP_CASES = [  # (executable, node name, parameter, bad value)
@@ -182,9 +186,11 @@ def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(t
     for exe, name, value, code, line in rows:
         setting = f"{name}={value!r}"
         print(f"  {exe:17s} {setting:42s} exit {code}: {line[:110]}")
-    for exe, name, _value, code, line in rows:
+    for exe, name, value, code, line in rows:
         assert code == 2, (exe, name, line)
         assert "not started" in line and name in line, (exe, name, line)
+        record_fault("parameter", f"{exe} {name}={value!r} (params file)",
+                     f"not started, exit {code}, names {name}")
 
 
 @pytest.mark.parametrize("victim,exe", [("weights", "mmtla-weights"), ("bank", "mmtla-bank")])
@@ -219,6 +225,9 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     ref = _in_process("mmtla", kill_at)
     np.testing.assert_allclose(u[: kill_at - 5], ref[: kill_at - 5], rtol=0, atol=1e-9)
     assert codes["controller"] == 0 and codes[victim] == 0, codes
+    record_fault("process", f"{victim} node SIGKILL at step {k_dead}, restarted later",
+                 f"controller degraded {held} steps, then fresh estimates; every step "
+                 "commanded", "0")
 
 
 @pytest.fixture
@@ -250,6 +259,7 @@ def test_an_output_disk_too_small_is_refused_before_anything_starts(small_disk):
     assert p.returncode == 2, p.stderr
     assert "not enough space" in p.stderr and "MB needed" in p.stderr
     assert not (out / "mmtla" / "plant.log").exists()  # no node was started
+    record_fault("disk", "output on a 1 MB file system", "refused before start, exit 2")
 
 
 def test_a_disk_that_fills_up_mid_run_stops_cleanly_and_says_so(small_disk):
@@ -276,3 +286,78 @@ def test_a_disk_that_fills_up_mid_run_stops_cleanly_and_says_so(small_disk):
     assert "recording stopped at step" in err and "holds the steps before that only" in err, err
     assert "Traceback" not in err
     assert len(kids) == 5 and not alive, (kids, alive)  # every node was stopped
+    step = re.search(r"recording stopped at step (\d+)", err).group(1)
+    record_fault("disk", "output file system fills up mid-run",
+                 f"stopped at step {step}, nodes stopped, exit 3, says the bag is partial",
+                 "0 (nothing after the failed write)")
+
+
+def test_a_stuck_encoder_holds_its_reading_for_the_stated_window_only():
+    from mmtla_control.simulators.faults import EncoderFaults
+    from trms_sim.model import TRMSPlant
+
+    p = EncoderFaults(TRMSPlant(x0=[0.0, 1.0, 0.0, -1.0, 0.0, 0.0]), [(0.01, 0.02, 0, "pitch")])
+    ys = []
+    for _ in range(40):
+        ys.append(p.measure())
+        p.step(np.zeros(2), 1e-3)
+    ys = np.array(ys)
+    assert np.all(ys[10:30, 0] == ys[10, 0])  # pitch stuck from 10 ms to 30 ms
+    assert ys[30, 0] > ys[29, 0] + 0.01  # free again: it jumps to the moving joint
+    assert np.all(np.diff(ys[:, 1]) < 0)  # yaw never stuck
+    assert p.stuck_samples == 20
+
+
+def test_fault_scenario_keys_are_checked(tmp_path):
+    import yaml
+
+    from mmtla_control.scenario import ScenarioError, resolve_scenario
+    from mmtla_control.scenario_mimo import load_mimo_scenario
+
+    d = yaml.safe_load(Path(resolve_scenario("trms_faults")).read_text())
+    d["plant"]["faults"] = [{"t": 1.0, "stuck": "roll"}]
+    f = tmp_path / "bad.yaml"
+    f.write_text(yaml.safe_dump(d))
+    with pytest.raises(ScenarioError, match=r"bad.yaml.*plant.faults\[0\].stuck.*'roll'"):
+        load_mimo_scenario(f)
+    d["plant"]["faults"] = [{"t": 1.0, "stuck": "pitch", "for": 2.0}]
+    f.write_text(yaml.safe_dump(d))
+    with pytest.raises(ScenarioError, match="for"):
+        load_mimo_scenario(f)
+
+
+def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_path):
+    """A rotor gain loss and a stuck encoder inside a short lockstep run: the nodes apply
+    them exactly as the in-process loop does, and the recovery is reported."""
+    import yaml
+    from test_nodes_lockstep import Loop, _in_process
+
+    from mmtla_control.mimo_runner import mimo_rows, run_mimo
+    from mmtla_control.scenario import resolve_scenario
+    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from trms_sim import make_plant
+
+    d = yaml.safe_load(Path(resolve_scenario("trms_faults")).read_text())
+    d.update(name="trms_faults_short", horizon=0.4)
+    d["plant"]["changes"] = [{"t": 0.1, "scale": {"kt": 0.7}}]
+    d["plant"]["faults"] = [{"t": 0.15, "stuck": "pitch", "duration": 0.1}]
+    scn_file = tmp_path / "trms_faults_short.yaml"
+    scn_file.write_text(yaml.safe_dump(d))
+    steps = 400
+    loop = Loop("mmtla", steps, 150 + os.getpid() % 5, scenario=str(scn_file))
+    try:
+        loop.start()
+        loop.spin_until(steps, timeout=120)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes
+    ref = _in_process("mmtla", steps, str(scn_file))
+    np.testing.assert_allclose(loop.u(), ref, rtol=0, atol=1e-9)
+    scn = load_mimo_scenario(scn_file)
+    rows = mimo_rows(scn, [run_mimo(scn, scn.schemes[0], make_plant)])
+    rec = rows[0]["extra"]["recovery"]
+    assert [r["event"] for r in rec] == ["scale kt x0.7", "pitch encoder stuck",
+                                         "pitch encoder free again"]
+    assert all(r["peak_error"] is not None and r["peak_error"] >= 0 for r in rec)
+    record_fault("plant", "30 % tail-rotor gain loss + pitch encoder stuck 0.1 s (nodes)",
+                 "run continues, equals in-process to 1e-9, recovery reported", "0")

@@ -5,12 +5,16 @@ at two fidelity levels; :func:`make_plant` builds the simulated rig of a MIMO
 scenario.
 """
 
+from typing import Any
+
+from mmtla_control.simulators.faults import with_encoder_faults
+
 from .model import FIDELITIES, HeliParams, HeliPlant, heli_rhs
 
 __all__ = ["FIDELITIES", "HeliParams", "HeliPlant", "heli_rhs", "make_plant"]
 
 
-def make_plant(scn, fidelity: str) -> HeliPlant:
+def make_plant(scn, fidelity: str) -> Any:
     """The simulated rig of a MIMO scenario; ``plant.options`` as for the TRMS, plus
     ``v_max``, ``motor_tau``, ``elevation_limits``; other keys scale a constant."""
     opts = dict(scn.plant_options)
@@ -19,4 +23,5 @@ def make_plant(scn, fidelity: str) -> HeliPlant:
         if k in opts:
             kw[k] = tuple(opts.pop(k))
     params = HeliParams().scaled({k: float(v) for k, v in opts.items()})
-    return HeliPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
+    plant = HeliPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
+    return with_encoder_faults(plant, getattr(scn, "encoder_faults", []))

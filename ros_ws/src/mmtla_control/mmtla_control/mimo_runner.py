@@ -16,14 +16,14 @@ from .core.bank import EstimatorBank
 from .core.ekf import ContinuousDiscreteEKF
 from .core.linearizing import DynamicExtensionController, MIMOLinearizingController
 from .core.loop import MIMOResult, Scheme, simulate_mimo
-from .core.metrics import METRIC_KEYS, tracking_metrics
+from .core.metrics import METRIC_KEYS, recovery, tracking_metrics
 from .core.placement import hull_distance
 from .plants.heli import NOMINAL_THETA as HELI_NOMINAL
 from .plants.heli import HeliModel
 from .plants.trms import NOMINAL_THETA, TRMSModel
 from .runner import _clean, build_models, build_weights
 from .scenario import ScenarioError
-from .scenario_mimo import MIMOScenario
+from .scenario_mimo import OUTPUT_STATES, MIMOScenario
 
 __all__ = ["MIMORun", "mimo_rows", "run_mimo"]
 
@@ -121,6 +121,19 @@ def run_mimo(scn: MIMOScenario, spec: Any, make_plant: Callable[..., Any],
     return MIMORun(spec, fid, res, metrics, {"inside": hd.inside, "distance": hd.distance})
 
 
+def _recovery(scn: MIMOScenario, r: MIMORun, out: str) -> dict[str, Any]:
+    """Recovery of the true output from each plant fault (``{}`` without faults)."""
+    events = scn.events()
+    if not events:
+        return {}
+    i = scn.outputs.index(out)
+    res = r.result
+    y = res.x[:, OUTPUT_STATES[scn.plant][i]]
+    yd = res.yd[:, i, 0]
+    tol = scn.band * float(np.max(np.abs(yd)))
+    return {"recovery": _clean(recovery(res.t, y - yd, events, tol))}
+
+
 def mimo_rows(scn: MIMOScenario, runs: list[MIMORun]) -> list[dict[str, Any]]:
     """Rows in the ``mmtla-sim`` format, one per scheme, output and fidelity."""
     rows = []
@@ -145,6 +158,7 @@ def mimo_rows(scn: MIMOScenario, runs: list[MIMORun]) -> list[dict[str, Any]]:
                     "timing_s": {k: round(v, 3) for k, v in r.result.timing.items()},
                     "rate_hz": scn.rate_hz, "band": scn.band,
                     **{k: _clean(met[k]) for k in ("ise_time", "iae_time", "ce_time")},
+                    **_recovery(scn, r, out),
                 },
             })
     return rows

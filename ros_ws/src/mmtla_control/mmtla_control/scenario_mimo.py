@@ -8,6 +8,7 @@ rejected; errors name the file, the key and what was expected.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any
@@ -34,8 +35,13 @@ MIMO_PLANTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "travel")}
 _TOP_REQ = {"name", "plant", "reference", "horizon", "control_period", "common", "schemes",
             "box"}
 _TOP_OPT = {"table", "case", "title", "seed", "metrics", "thesis", "notes", "ekf"}
-_PLANT = ({"model"}, {"fidelity", "options", "changes", "x0"})
+_PLANT = ({"model"}, {"fidelity", "options", "changes", "x0", "faults"})
 _CHANGE = ({"t", "scale"}, set())
+_FAULT = ({"t", "stuck"}, {"duration"})
+#: Encoder (measured joint) names of each MIMO plant, in the order of ``measure()``.
+ENCODERS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
+#: State index of each output (for scoring the true output).
+OUTPUT_STATES = {"trms": (0, 2), "heli": (0, 4)}
 _EKF = (set(), {"Q", "R", "P0", "theta", "noise_time", "enabled"})
 _COMMON = ({"controller", "adaptation_gain", "observer"}, set())
 _CTRL = ({"gains"}, {"u_limit", "sigma_min", "freeze_when_saturated", "v_max", "z1_min"})
@@ -76,6 +82,18 @@ class MIMOScenario:
     schemes: list[SchemeSpec]
     thesis: dict[str, dict[str, dict[str, Any]]] = field(default_factory=dict)
     notes: str = ""
+    #: stuck encoders: ``(t, duration, index in measure(), name)``
+    encoder_faults: list[tuple[float, float, int, str]] = field(default_factory=list)
+
+    def events(self) -> list[tuple[float, str]]:
+        """Plant faults in time order, as ``(t, description)`` (for recovery metrics)."""
+        ev = [(t, "scale " + ", ".join(f"{k} x{v:g}" for k, v in sc.items()))
+              for t, sc in self.changes]
+        for t, dur, _, name in self.encoder_faults:
+            ev.append((t, f"{name} encoder stuck"))
+            if math.isfinite(dur):
+                ev.append((t + dur, f"{name} encoder free again"))
+        return sorted(ev)
 
     def reference(self) -> MultiReference:
         return MultiReference(tuple(make_reference(self.references[o]) for o in self.outputs))
@@ -102,6 +120,16 @@ def _parse(raw: Any, src: str) -> MIMOScenario:
             raise ScenarioError(f"{src}: plant.changes[{i}].scale: expected a mapping "
                                 "from constant names to factors")
         changes.append((t, {str(k): float(v) for k, v in c["scale"].items()}))
+    faults = []
+    for i, fl in enumerate(pl.get("faults", []) or []):
+        f = _keys(fl, _FAULT, f"plant.faults[{i}]", src)
+        t = _positive(f["t"], f"plant.faults[{i}].t", src)
+        if f["stuck"] not in ENCODERS[pl["model"]]:
+            raise ScenarioError(f"{src}: plant.faults[{i}].stuck: expected one of the encoders "
+                                f"{ENCODERS[pl['model']]}, got {f['stuck']!r}")
+        dur = _positive(f["duration"], f"plant.faults[{i}].duration", src) \
+            if "duration" in f else math.inf
+        faults.append((t, dur, ENCODERS[pl["model"]].index(f["stuck"]), str(f["stuck"])))
     refs = d["reference"]
     if not isinstance(refs, dict) or set(refs) != set(outputs):
         raise ScenarioError(f"{src}: reference: expected one reference per output {outputs}")
@@ -171,7 +199,7 @@ def _parse(raw: Any, src: str) -> MIMOScenario:
         freeze_when_saturated=bool(ctrl.get("freeze_when_saturated", True)),
         v_max=float(ctrl.get("v_max", 24.0)), z1_min=float(ctrl.get("z1_min", 0.2)),
         observer_A=A, adaptation_gain=common["adaptation_gain"], ekf=ekf, schemes=schemes,
-        thesis=thesis, notes=str(d.get("notes", "")),
+        thesis=thesis, notes=str(d.get("notes", "")), encoder_faults=faults,
     )
 
 

@@ -7,12 +7,16 @@
 :class:`TRMSParams` and scales it.
 """
 
+from typing import Any
+
+from mmtla_control.simulators.faults import with_encoder_faults
+
 from .model import FIDELITIES, TRMSParams, TRMSPlant, trms_rhs
 
 __all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "make_plant", "trms_rhs"]
 
 
-def make_plant(scn, fidelity: str) -> TRMSPlant:
+def make_plant(scn, fidelity: str) -> Any:
     """The simulated rig of a MIMO scenario (``mmtla_control.scenario_mimo``)."""
     opts = dict(scn.plant_options)
     cross = opts.pop("cross_sign", "thesis")
@@ -21,4 +25,5 @@ def make_plant(scn, fidelity: str) -> TRMSPlant:
     if "pitch_limits" in opts:
         kw["pitch_limits"] = tuple(opts.pop("pitch_limits"))
     params = TRMSParams(cross_sign=cross).scaled({k: float(v) for k, v in opts.items()})
-    return TRMSPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
+    plant = TRMSPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
+    return with_encoder_faults(plant, getattr(scn, "encoder_faults", []))

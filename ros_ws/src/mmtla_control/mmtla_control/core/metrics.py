@@ -24,12 +24,13 @@ Definitions (tracking error ``e = y_d - y``, ``A = max |y_d|``):
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["METRIC_KEYS", "settling_time", "tracking_metrics"]
+__all__ = ["METRIC_KEYS", "recovery", "settling_time", "tracking_metrics"]
 
 METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae")
 
@@ -49,6 +50,32 @@ def settling_time(t: ArrayLike, err: ArrayLike, tol: float | ArrayLike) -> float
     if last == tt.size - 1:
         return None
     return float(tt[last + 1])
+
+
+def recovery(t: ArrayLike, err: ArrayLike, events: list[tuple[float, str]], tol: float
+             ) -> list[dict[str, Any]]:
+    """How the tracking error recovers from each plant fault.
+
+    For each event ``(t_e, what)`` over the window up to the next event (or the end):
+    the peak and RMS ``|err|`` and ``recovery_s``, the time after ``t_e`` from which
+    ``|err| <= tol`` holds to the end of the window (0 if it never left the band,
+    ``None`` if it had not recovered when the window closed).
+    """
+    tt = np.asarray(t, dtype=float)
+    e = np.abs(np.asarray(err, dtype=float))
+    out = []
+    times = [te for te, _ in events] + [math.inf]
+    for i, (te, what) in enumerate(events):
+        w = (tt >= te) & (tt < times[i + 1])
+        if not w.any():
+            out.append({"t": te, "event": what, "peak_error": None, "rms_error": None,
+                        "recovery_s": None})
+            continue
+        ts = settling_time(tt[w], e[w], tol)
+        out.append({"t": te, "event": what, "peak_error": float(e[w].max()),
+                    "rms_error": float(np.sqrt(np.mean(e[w] ** 2))),
+                    "recovery_s": None if ts is None else max(ts - te, 0.0)})
+    return out
 
 
 def tracking_metrics(

@@ -65,7 +65,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder
-    from .score import score_bag
+    from .score import bag_recovery, score_bag
 
     path = resolve_scenario(scenario)
     scn = load_mimo_scenario(path)
@@ -198,7 +198,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                                                      if s.name == scheme),
                      "output": o, "fidelity": fidelity,
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
-                     "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts)}})
+                     "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
+                               **bag_recovery(bag, scn, o)}})
     (run_dir / "metrics.json").write_text(json.dumps(rows, indent=1))
     return {"rows": rows, "bag": bag, "codes": codes}
 

@@ -76,6 +76,28 @@ def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None 
     return res
 
 
+def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
+    """Recovery of the true ``output`` (``debug/true_state``) from each plant fault of the
+    scenario ``scn``, as in ``mmtla-sim`` rows (``{}`` when it has no faults)."""
+    from ..core.metrics import recovery
+    from ..scenario_mimo import OUTPUT_STATES
+
+    events = scn.events()
+    if not events:
+        return {}
+    b = read_bag(path)
+    true, ref = b["debug/true_state"], b["reference"]
+    n = min(len(true["t"]), len(ref["t"]))
+    i = scn.outputs.index(output)
+    m = len(scn.outputs)
+    y = true["data"][:n, 1 + OUTPUT_STATES[scn.plant][i]]
+    yd = ref["data"][:n, 1:].reshape(n, m, -1)[:, i, 0]
+    tol = scn.band * float(np.max(np.abs(yd)))
+    rec = recovery(ref["t"][:n], y - yd, events, tol)
+    return {"recovery": [{k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()}
+                         for r in rec]}
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mmtla-score", description=__doc__)
     ap.add_argument("bag", help="bag directory (MCAP or sqlite3)")
