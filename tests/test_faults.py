@@ -361,3 +361,78 @@ def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_pat
     assert all(r["peak_error"] is not None and r["peak_error"] >= 0 for r in rec)
     record_fault("plant", "30 % tail-rotor gain loss + pitch encoder stuck 0.1 s (nodes)",
                  "run continues, equals in-process to 1e-9, recovery reported", "0")
+
+
+def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
+    """Encoder messages out of order, repeated or off the control grid, into a running
+    EKF node: only in-order samples give estimates; the rest is counted on /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rosproc import NodeProcesses
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from mmtla_control import messages as msgs
+    from mmtla_control.nodes.common import lockstep_qos, record_qos
+
+    rclpy = pytest.importorskip("rclpy")
+    domain = 143 + os.getpid() % 12
+    procs = NodeProcesses(domain, "/st", {"scenario": "trms_step"})
+    procs.start("ekf", "mmtla-ekf")
+    os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("stamp_test", namespace="/st", context=ctx)
+    from mmtla_control.nodes.common import make_executor
+
+    ex = make_executor("single", context=ctx)
+    ex.add_node(node)
+    est, diag = [], {}
+    node.create_subscription(Float64MultiArray, "state_estimate",
+                             lambda m: est.append(int(m.data[0])), record_qos())
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name.endswith("/ekf"):
+                diag.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    enc = node.create_publisher(JointState, "encoders", lockstep_qos())
+    cmd = node.create_publisher(Float64MultiArray, "cmd", lockstep_qos())
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+
+    try:
+        deadline = time.monotonic() + 30
+        while node.count_subscribers("/st/encoders") < 1 and time.monotonic() < deadline:
+            spin(0.1)
+        dt = 1e-3
+
+        def sample(t):
+            enc.publish(msgs.joint_state(("pitch", "yaw"), [0.01, 0.02], t))
+
+        def command(k):
+            cmd.publish(msgs.pack([("step", [k]), ("u", [0.5, 0.2]), ("saturated", [0.0])]))
+
+        sample(0.0)
+        command(0)
+        sample(1 * dt)
+        spin(0.5)
+        sample(0.0)  # out of order (older than the current step)
+        sample(1 * dt)  # duplicate of the current step
+        sample(1.5 * dt)  # between two samples of the grid
+        command(1)
+        sample(2 * dt)
+        spin(2.5)  # at least one diagnostics period
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        codes = procs.stop()
+    assert est == [0, 1, 2], est  # only the in-order samples were used
+    assert int(diag["stale"]) == 2 and int(diag["rejected"]) == 1, diag
+    assert codes["ekf"] == 0
+    record_fault("message", "encoder stamps: older, duplicate, off the grid (EKF)",
+                 "rejected and counted (stale 2, rejected 1); estimates only in order", "0")

@@ -88,7 +88,13 @@ class EKFNode:
                     self.get_logger().warn(f"rejected encoder message: {exc}")
                     return
                 t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
-                self.seq.push_a(int(round(t / self.dt)), y)
+                k = int(round(t / self.dt))
+                if abs(t - k * self.dt) > 0.01 * self.dt or k < 0:
+                    self.rejected += 1  # not a sample of this loop's control grid
+                    self.get_logger().warn(f"rejected encoder message: stamp {t:.9f} s is not "
+                                           f"on the {self.dt:g} s control grid")
+                    return
+                self.seq.push_a(k, y)
 
             def on_cmd(self, msg: Any) -> None:
                 f = unpack_cmd(self, msg, self.m)
