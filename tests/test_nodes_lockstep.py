@@ -251,8 +251,14 @@ def test_tunable_parameters_reject_bad_values_with_a_reason():
         bad_w = run("/trms/second_level_weights", "gamma", "-1.0")
         read_only = run("/trms/estimator_bank", "N", "7")
         q_now = run("/trms/ekf", "Q", "--get")
+        bad_lim = run("/trms/controller", "u_limit", "0.0")
+        box = run("/trms/estimator_bank", "box_lower", "[0.0]")
+        good_lim = run("/trms/controller", "u_limit", "0.5")
     finally:
         codes = loop.close()
+    assert bad_lim.returncode == 1 and "u_limit" in bad_lim.stderr, bad_lim.stderr
+    assert box.returncode == 1  # the box is structural: read-only
+    assert good_lim.returncode == 0, good_lim.stderr
     assert bad_q.returncode == 1 and "> 0" in bad_q.stderr, bad_q.stderr
     assert bad_q_size.returncode == 1 and "needs 6" in bad_q_size.stderr
     assert good_r.returncode == 0, good_r.stderr

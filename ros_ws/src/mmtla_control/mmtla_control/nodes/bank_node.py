@@ -15,6 +15,8 @@ from __future__ import annotations
 
 from typing import Any
 
+import numpy as np
+
 from .. import messages as msgs
 from .common import (
     TOPICS,
@@ -53,8 +55,14 @@ class BankNode:
                           low=0.0, high=1e6),
                     Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
                           " no models are published past it", read_only=True, low=-1,
-                          high=10**9)])
+                          high=10**9),
+                    *(Param(name, [float(v) for v in np.ravel(val)], desc, read_only=True)
+                      for name, val, desc in self._structure())])
                 require_structure(vals, N=self.bank.N, p=self.bank.p)
+                for name, val, _ in self._structure():
+                    if not np.array_equal(np.ravel(vals[name]), np.ravel(val)):
+                        raise ValueError(f"parameter {name}: structural, fixed by the scenario "
+                                         f"({self.scn.source}); got {list(vals[name])}")
                 K = int(vals["horizon_steps"])
                 self.K = K if K >= 0 else int(round(self.scn.horizon / self.scn.control_period))
                 if vals["adaptation_gain"] != g0:
@@ -79,6 +87,14 @@ class BankNode:
                     {"rejected": self.rejected, "stale": self.seq.stale,
                      "skipped": self.seq.skipped,
                      "projection_active": self.bank.projection_count, "step": self.seq.k}))
+
+            def _structure(self) -> list[tuple[str, Any, str]]:
+                """Read-only parameters that mirror the scenario's bank (shown, checked)."""
+                b = self.bank
+                return [("box_lower", b.lower, "parameter box, lower bounds (scenario)"),
+                        ("box_upper", b.upper, "parameter box, upper bounds (scenario)"),
+                        ("models", b.theta0, "initial models theta_j(0), N*p row-major"),
+                        ("observer_A", b.A, "observer matrix A, n*n row-major (Hurwitz)")]
 
             def _gain(self, v: Any) -> Any:
                 from ..core.bank import check_gain

@@ -21,7 +21,19 @@ import numpy as np
 
 from .. import messages as msgs
 from ..core.lyapunov import hurwitz_poly_check
-from .common import TOPICS, Param, add_diagnostics, declare, level_of, load_parts, lockstep_qos, run
+from .common import (
+    TOPICS,
+    Param,
+    add_diagnostics,
+    add_tunables,
+    checked,
+    declare,
+    level_of,
+    load_parts,
+    lockstep_qos,
+    positive_float,
+    run,
+)
 
 
 class ControllerNode:
@@ -46,7 +58,22 @@ class ControllerNode:
                 table.append(Param("estimate_timeout", 1.0, "seconds to wait for the "
                                    "combined estimate of a step before holding the last one "
                                    "(degraded mode)", low=1e-3, high=60.0))
+                # the limits and guards the controller applies (tunable, > 0)
+                self.limits = {"sigma_min": "sigma_min"}
+                if hasattr(self.ctl, "v_max"):  # helicopter: motor voltage, low-thrust guard
+                    self.limits.update(v_max="v_max", z1_min="z1_min")
+                else:
+                    self.limits["u_limit"] = "u_limit"
+                for name, attr in self.limits.items():
+                    table.append(Param(name, float(getattr(self.ctl, attr)),
+                                       f"controller {name.replace('_', ' ')} (> 0)",
+                                       low=1e-9, high=1e6))
                 vals = declare(self, table)
+                for name, attr in self.limits.items():
+                    setattr(self.ctl, attr, checked(name, lambda n=name: positive_float(
+                        vals[n], n)))
+                add_tunables(self, {name: self._limit(name, attr)
+                                    for name, attr in self.limits.items()})
                 self.estimate_timeout = float(vals["estimate_timeout"])
                 self.degraded = False
                 self.stream_back = False
@@ -110,6 +137,14 @@ class ControllerNode:
                 self.ctl.c = new  # takes effect at the next control step
                 self.estimate_timeout = timeout
                 return SetParametersResult(successful=True)
+
+            def _limit(self, name: str, attr: str) -> Any:
+                """The check of a tunable limit: a number > 0, applied at the next step."""
+                def check(v: Any) -> Any:
+                    x = positive_float(v, name)
+                    return lambda: setattr(self.ctl, attr, x)
+
+                return check
 
             @staticmethod
             def _gains(name: str, value: Any, size: int) -> Any:
