@@ -32,12 +32,16 @@ def main() -> None:
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rate", type=float, default=200.0)
     ap.add_argument("--executor", choices=["single", "events"], default=None)
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="run the node processes under SCHED_FIFO at this priority (root)")
     ap.add_argument("--warmup", type=float, default=1.0,
                     help="seconds at the start left out of the statistics (discovery, first "
                          "calls into each node)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
+    if args.rt_priority:
+        os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
@@ -51,7 +55,8 @@ def main() -> None:
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; five-node TRMS loop (mmtla, N = 4) in real time at "
           f"{args.rate:g} Hz for {args.seconds:g} s ({steps} periods, {kind} executor; the first "
-          f"{args.warmup:g} s left out of the statistics)")
+          f"{args.warmup:g} s left out of the statistics"
+          + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
     with tempfile.TemporaryDirectory() as tmp:
         scn = Path(tmp) / "trms_step_realtime.yaml"
         scn.write_text(yaml.safe_dump(spec, sort_keys=False))

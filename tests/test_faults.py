@@ -436,3 +436,49 @@ def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
     assert codes["ekf"] == 0
     record_fault("message", "encoder stamps: older, duplicate, off the grid (EKF)",
                  "rejected and counted (stale 2, rejected 1); estimates only in order", "0")
+
+
+def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeout(tmp_path):
+    """The five-node loop on the wall clock (200 Hz): SIGKILL to the controller, and the
+    plant's watchdog applies zero volts within its timeout (plus a period)."""
+    import yaml
+    from std_msgs.msg import Float64MultiArray
+    from test_nodes_lockstep import Loop
+
+    from mmtla_control import messages as msgs
+    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.scenario import resolve_scenario
+
+    d = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
+    d.update(name="trms_step_rt", horizon=8.0, control_period=0.005)
+    d["metrics"]["rate_hz"] = 200.0
+    scn = tmp_path / "trms_step_rt.yaml"
+    scn.write_text(yaml.safe_dump(d))
+    timeout = 0.05
+    loop = Loop("mmtla", 1600, 146 + os.getpid() % 9, scenario=str(scn),
+                plant_params={"mode": "realtime", "watchdog_timeout": str(timeout)})
+    applied = []
+    loop.node.create_subscription(
+        Float64MultiArray, "debug/applied",
+        lambda m: applied.append((time.monotonic(), msgs.unpack(
+            m, [("step", 1), ("u", 2), ("watchdog", 1)]))), record_qos())
+    try:
+        loop.start()
+        loop.spin_until(300, timeout=60)
+        t_kill = time.monotonic()
+        loop.procs.procs["controller"].kill()
+        end = t_kill + 1.0
+        while time.monotonic() < end:
+            loop.ex.spin_once(timeout_sec=0.01)
+    finally:
+        loop.close()
+    before = [f for t, f in applied if t < t_kill]
+    tripped = [(t, f) for t, f in applied if t >= t_kill and f["watchdog"][0] > 0.5]
+    assert before and all(f["watchdog"][0] == 0.0 for f in before[-50:])  # running normally
+    assert tripped, "the watchdog never tripped"
+    delay = tripped[0][0] - t_kill
+    assert delay < timeout + 0.1, delay  # timeout, one period, and delivery
+    assert all(np.all(f["u"] == 0.0) for _, f in tripped)
+    record_fault("process", "SIGKILL to the controller, real time at 200 Hz",
+                 f"watchdog: zero volts after {delay * 1e3:.0f} ms (timeout "
+                 f"{timeout * 1e3:.0f} ms)", "-")

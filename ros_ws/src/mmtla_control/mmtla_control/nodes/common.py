@@ -101,6 +101,28 @@ def require_structure(vals: dict[str, Any], **actual: int) -> None:
                              f"whose model list gives {name} = {want}")
 
 
+def set_rt_priority() -> None:
+    """``MMTLA_RT_PRIORITY=N`` (1-99): run this process under SCHED_FIFO at priority N.
+
+    For the real-time mode on a lab machine (needs root or CAP_SYS_NICE); without the
+    permission the node says so on stderr and runs at normal priority.
+    """
+    raw = os.environ.get("MMTLA_RT_PRIORITY", "")
+    if not raw:
+        return
+    try:
+        prio = int(raw)
+        if not 1 <= prio <= 99:
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"MMTLA_RT_PRIORITY must be an integer 1-99, got {raw!r}") from None
+    try:
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
+    except (PermissionError, OSError) as exc:
+        print(f"MMTLA_RT_PRIORITY={prio}: not permitted ({exc}); normal priority",
+              file=sys.stderr, flush=True)
+
+
 def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
@@ -115,6 +137,7 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     from rclpy.utilities import remove_ros_args
 
     args = sys.argv if argv is None else argv
+    set_rt_priority()  # before rclpy.init: the DDS threads inherit the policy
     rclpy.init(args=args)
 
     def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean exit as SIGINT
