@@ -101,6 +101,30 @@ def require_structure(vals: dict[str, Any], **actual: int) -> None:
                              f"whose model list gives {name} = {want}")
 
 
+#: Seconds a node may take to stop after SIGINT / SIGTERM before it exits regardless.
+SHUTDOWN_GRACE = 5.0
+
+
+def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
+    """From now on, end the process after ``grace`` seconds whatever rclpy is doing.
+
+    Called when the node stops (signal, shutdown, error): if tearing down the node and
+    the rclpy context has not finished ``grace`` seconds later, a watcher thread says
+    so and exits (code 0: the stop was asked for). Guards against a rare hang of the
+    experimental EventsExecutor's teardown seen under heavy load.
+    """
+    import threading
+    import time
+
+    def watch() -> None:
+        time.sleep(grace)
+        print(f"{prog}: did not shut down within {grace:g} s; exiting", file=sys.stderr,
+              flush=True)
+        os._exit(0)
+
+    threading.Thread(target=watch, name="shutdown-guard", daemon=True).start()
+
+
 def set_rt_priority() -> None:
     """``MMTLA_RT_PRIORITY=N`` (1-99): run this process under SCHED_FIFO at priority N.
 
@@ -168,6 +192,7 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        _bounded_shutdown(prog)
         if profiler is not None and node is not None:
             profiler.disable()
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
