@@ -28,16 +28,21 @@ def main() -> None:
     ap.add_argument("--scheme", default="mmtla")
     ap.add_argument("--executor", choices=["single", "events"], default=None,
                     help="rclpy executor of the node processes (default: the nodes' default)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="run the node processes under SCHED_FIFO at this priority (root)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
+    if args.rt_priority:
+        os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
 
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
-          f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor)")
+          f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor"
+          + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
     loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40)
     try:
         loop.start()

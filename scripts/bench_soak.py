@@ -34,7 +34,11 @@ def main() -> None:
     ap.add_argument("--sim-seconds", type=float, default=3600.0)
     ap.add_argument("--every", type=int, default=30000, help="steps between samples")
     ap.add_argument("--rss-bound", type=float, default=20.0, help="allowed growth (MB)")
+    ap.add_argument("--rt-priority", type=int, default=0,
+                    help="run the node processes under SCHED_FIFO at this priority (root)")
     args = ap.parse_args()
+    if args.rt_priority:
+        os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
@@ -42,7 +46,8 @@ def main() -> None:
     steps = int(round(args.sim_seconds / 1e-3))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; soak: {steps} lockstep steps ({args.sim_seconds:g} s "
-          f"simulated) of the five-node TRMS loop, mmtla N = 4, {kind} executor")
+          f"simulated) of the five-node TRMS loop, mmtla N = 4, {kind} executor"
+          + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else ""))
     loop = Loop("mmtla", steps, 90 + os.getpid() % 40)
     loop.store = False  # count the commands only: the harness stays flat too
     samples = []
