@@ -8,7 +8,8 @@ criterion printed at the end: resident memory of every node grows by less than
 ``--rss-bound`` MB from the first sample to the last, and the rate of the last
 interval is at least half that of the first.
 
-Usage: ``python scripts/bench_soak.py [--sim-seconds 3600] [--every 30000]``
+Usage: ``python scripts/bench_soak.py [--sim-seconds 3600] [--every 30000]
+[--control-period 0.001] [--rt-priority 10]``
 """
 
 from __future__ import annotations
@@ -34,21 +35,35 @@ def main() -> None:
     ap.add_argument("--sim-seconds", type=float, default=3600.0)
     ap.add_argument("--every", type=int, default=30000, help="steps between samples")
     ap.add_argument("--rss-bound", type=float, default=20.0, help="allowed growth (MB)")
+    ap.add_argument("--control-period", type=float, default=1e-3,
+                    help="control period of the run (s); the TRMS step scenario otherwise")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="run the node processes under SCHED_FIFO at this priority (root)")
     args = ap.parse_args()
     if args.rt_priority:
         os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
+    import tempfile
+
+    import yaml
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+    from mmtla_control.scenario import resolve_scenario
 
-    steps = int(round(args.sim_seconds / 1e-3))
+    spec = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
+    spec.update(name="trms_step_soak", horizon=float(args.sim_seconds),
+                control_period=float(args.control_period))
+    spec["metrics"]["rate_hz"] = 1.0 / float(args.control_period)
+    tmp = tempfile.TemporaryDirectory()
+    scn = Path(tmp.name) / "trms_step_soak.yaml"
+    scn.write_text(yaml.safe_dump(spec, sort_keys=False))
+    steps = int(round(args.sim_seconds / args.control_period))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; soak: {steps} lockstep steps ({args.sim_seconds:g} s "
-          f"simulated) of the five-node TRMS loop, mmtla N = 4, {kind} executor"
+          f"simulated at {args.control_period * 1e3:g} ms) of the five-node TRMS loop, "
+          f"mmtla N = 4, {kind} executor"
           + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else ""))
-    loop = Loop("mmtla", steps, 90 + os.getpid() % 40)
+    loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn))
     loop.store = False  # count the commands only: the harness stays flat too
     samples = []
     try:
