@@ -42,6 +42,9 @@ def main() -> None:
     args = ap.parse_args()
     if args.rt_priority:
         os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
+        # this process counts the commands: at normal priority it would starve behind the
+        # SCHED_FIFO nodes and sample late
+        os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
     import tempfile
 
     import yaml

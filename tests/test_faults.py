@@ -482,3 +482,71 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     record_fault("process", "SIGKILL to the controller, real time at 200 Hz",
                  f"watchdog: zero volts after {delay * 1e3:.0f} ms (timeout "
                  f"{timeout * 1e3:.0f} ms)", "-")
+
+
+@pytest.mark.parametrize("max_lag", [0, 2])
+def test_in_real_time_the_ekf_goes_on_without_a_lost_command(max_lag):
+    """Command 2 never comes: in lockstep (max_lag_steps 0) the EKF waits for it; with
+    max_lag_steps 2 it predicts with the held command once sample 4 is there."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rosproc import NodeProcesses
+    from sensor_msgs.msg import JointState
+    from std_msgs.msg import Float64MultiArray
+
+    from mmtla_control import messages as msgs
+    from mmtla_control.nodes.common import lockstep_qos, make_executor, record_qos
+
+    rclpy = pytest.importorskip("rclpy")
+    domain = 130 + max_lag + 3 * (os.getpid() % 3)
+    procs = NodeProcesses(domain, "/lag", {"scenario": "trms_step"})
+    procs.start("ekf", "mmtla-ekf", {"max_lag_steps": str(max_lag)})
+    os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("lag_test", namespace="/lag", context=ctx)
+    ex = make_executor("single", context=ctx)
+    ex.add_node(node)
+    est, diag = [], {}
+    node.create_subscription(Float64MultiArray, "state_estimate",
+                             lambda m: est.append(int(m.data[0])), record_qos())
+
+    def on_diag(m):
+        for st in m.status:
+            if st.name.endswith("/ekf"):
+                diag.update({kv.key: kv.value for kv in st.values})
+
+    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
+    enc = node.create_publisher(JointState, "encoders", lockstep_qos())
+    cmd = node.create_publisher(Float64MultiArray, "cmd", lockstep_qos())
+
+    def spin(seconds):
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            ex.spin_once(timeout_sec=0.02)
+
+    try:
+        deadline = time.monotonic() + 30
+        while node.count_subscribers("/lag/encoders") < 1 and time.monotonic() < deadline:
+            spin(0.1)
+        for k in range(6):
+            enc.publish(msgs.joint_state(("pitch", "yaw"), [0.01 * k, 0.0], k * 1e-3))
+            if k != 2:
+                cmd.publish(msgs.pack([("step", [k]), ("u", [0.5, 0.2]),
+                                       ("saturated", [0.0])]))
+            spin(0.05)
+        spin(2.5)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        codes = procs.stop()
+    assert codes["ekf"] == 0
+    if max_lag == 0:
+        assert est == [0, 1, 2], est  # lockstep: waits for command 2
+        assert int(diag["skipped"]) == 0
+    else:
+        assert est == [0, 1, 2, 3, 4, 5], est
+        assert int(diag["skipped"]) == 1, diag
+        record_fault("message", "a command lost in real time (EKF, max_lag_steps 2)",
+                     "held the last command for that step, went on; counted (skipped 1)",
+                     "0")

@@ -19,6 +19,7 @@ import numpy as np
 
 from .. import messages as msgs
 from .common import (
+    MAX_LAG,
     TOPICS,
     Param,
     StepSequencer,
@@ -53,12 +54,16 @@ class BankNode:
                     Param("p", int(self.bank.p), "parameters per model", read_only=True),
                     Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
                           low=0.0, high=1e6),
+                    MAX_LAG,
                     Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
                           " no models are published past it", read_only=True, low=-1,
                           high=10**9),
                     *(Param(name, [float(v) for v in np.ravel(val)], desc, read_only=True)
                       for name, val, desc in self._structure())])
                 require_structure(vals, N=self.bank.N, p=self.bank.p)
+                self.seq = StepSequencer(self._publish, self._step, first=None,  # rejoins
+                                         max_lag=int(vals["max_lag_steps"]))
+                self.last_cmd: Any = None
                 for name, val, _ in self._structure():
                     if not np.array_equal(np.ravel(vals[name]), np.ravel(val)):
                         raise ValueError(f"parameter {name}: structural, fixed by the scenario "
@@ -74,7 +79,7 @@ class BankNode:
                 self.xh = None
                 self.rejected = 0
                 self.started = False
-                self.seq = StepSequencer(self._publish, self._step, first=None)  # rejoins
+
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
                 self.pub_err = self.create_publisher(Float64MultiArray, TOPICS["bank_errors"], q)
@@ -132,6 +137,10 @@ class BankNode:
                 self.pub_err.publish(msgs.pack([("step", [k]), ("errors", self.bank.errors(xh))]))
 
             def _step(self, k: int, cmd: Any) -> None:
+                if cmd is None:  # real time, command late: hold the last one (as the plant)
+                    cmd = self.last_cmd if self.last_cmd is not None else (
+                        np.zeros(self.m), False)
+                self.last_cmd = cmd
                 u, saturated = cmd
                 self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
                 if k + 1 < self.K:

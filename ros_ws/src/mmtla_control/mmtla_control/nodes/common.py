@@ -207,6 +207,11 @@ def parse(argv: list[str], description: str) -> argparse.Namespace:
     return ap.parse_args(argv)
 
 
+#: Real-time tolerance of the EKF, bank and weights nodes (read-only).
+MAX_LAG = Param("max_lag_steps", 0, "real time: go on without the command of a step once "
+                "the sample this many steps later is here, holding the last one (0: lockstep,"
+                " always wait)", read_only=True, low=0, high=1000)
+
 #: Parameters every loop node shares: which scenario and scheme it runs.
 SCENARIO_PARAMS = (
     Param("scenario", "trms_step", "MIMO scenario file or shipped name", read_only=True),
@@ -239,10 +244,15 @@ class StepSequencer:
     publishers' history does); earlier B messages count as stale, and while joining a
     B message that is missing although later ones are there (evicted from the history)
     is skipped and counted in ``skipped``.
+
+    ``max_lag`` > 0 (real time): when B(k) is still missing while A(k + max_lag) is
+    already here, the sequence does not wait for it: ``on_b(k, None)`` lets the node
+    substitute (hold the last command) and the step is counted in ``skipped``. With
+    0 (lockstep) it always waits.
     """
 
     def __init__(self, on_a: Callable[[int, Any], None], on_b: Callable[[int, Any], None],
-                 first: int | None = 0) -> None:
+                 first: int | None = 0, max_lag: int = 0) -> None:
         self.on_a, self.on_b = on_a, on_b
         self.k = first
         self.phase = "a"
@@ -251,6 +261,7 @@ class StepSequencer:
         self.stale = 0
         self.skipped = 0
         self.rejoins = first is None
+        self.max_lag = int(max_lag)
 
     def push_a(self, k: int, payload: Any) -> None:
         if self.k is None:  # join here
@@ -285,6 +296,12 @@ class StepSequencer:
             elif (self.phase == "b" and self.rejoins and self.b
                   and min(self.b) > self.k and self.k + 1 in self.a):
                 self.skipped += 1  # B(k) never comes (evicted history): go on with A(k+1)
+                self.phase = "a"
+                self.k += 1
+            elif (self.phase == "b" and self.max_lag > 0 and self.k not in self.b
+                  and self.k + self.max_lag in self.a):
+                self.skipped += 1  # real time: B(k) is too late, hold the last one
+                self.on_b(self.k, None)
                 self.phase = "a"
                 self.k += 1
             else:

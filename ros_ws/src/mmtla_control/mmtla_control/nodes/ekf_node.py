@@ -15,6 +15,7 @@ import numpy as np
 
 from .. import messages as msgs
 from .common import (
+    MAX_LAG,
     TOPICS,
     Param,
     StepSequencer,
@@ -49,12 +50,15 @@ class EKFNode:
                 self.joints = JOINTS[self.scn.plant]
                 self.dt = self.scn.control_period
                 self.rejected = 0
-                self.seq = StepSequencer(self._correct, self._predict)
                 vals = declare(self, [
+                    MAX_LAG,
                     Param("Q", [float(v) for v in np.diag(self.ekf.Qc)],
                           "process noise (diagonal, continuous-time density), > 0"),
                     Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
                           "measurement noise (diagonal), > 0")])
+                self.seq = StepSequencer(self._correct, self._predict,
+                                         max_lag=int(vals["max_lag_steps"]))
+                self.last_u = np.zeros(self.m)
                 for name in ("Q", "R"):
                     checked(name, lambda: self._cov(name, vals[name]))()
                 add_tunables(self, {"Q": lambda v: self._cov("Q", v),
@@ -66,7 +70,8 @@ class EKFNode:
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
-                    {"rejected": self.rejected, "stale": self.seq.stale, "step": self.seq.k}))
+                    {"rejected": self.rejected, "stale": self.seq.stale,
+                     "skipped": self.seq.skipped, "step": self.seq.k}))
 
             def _cov(self, name: str, v: Any) -> Any:
                 a = np.asarray(v, dtype=float).reshape(-1)
@@ -107,6 +112,9 @@ class EKFNode:
                 self.pub.publish(msgs.pack([("step", [k]), ("xhat", self.ekf.x)]))
 
             def _predict(self, k: int, u: Any) -> None:
+                if u is None:  # real time, command late: the plant holds the last one too
+                    u = self.last_u
+                self.last_u = u
                 self.ekf.predict(u, np.asarray(self.nominal), self.dt)
 
         return _EKF()

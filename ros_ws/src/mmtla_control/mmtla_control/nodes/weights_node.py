@@ -13,6 +13,7 @@ from typing import Any
 
 from .. import messages as msgs
 from .common import (
+    MAX_LAG,
     TOPICS,
     Param,
     StepSequencer,
@@ -43,6 +44,7 @@ class WeightsNode:
                 self.lower, self.upper = bank.lower, bank.upper
                 self.weights = parts.scheme.weights or SecondLevelWeights(1)
                 vals = declare(self, [
+                    MAX_LAG,
                     Param("N", int(self.N), "number of models", read_only=True),
                     Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
                           low=0.0, high=1e6),
@@ -52,7 +54,8 @@ class WeightsNode:
                 self.add_on_set_parameters_callback(self.on_set)
                 self.dt = self.scn.control_period
                 self.rejected = 0
-                self.seq = StepSequencer(self._combine, self._advance, first=None)  # rejoins
+                self.seq = StepSequencer(self._combine, self._advance, first=None,  # rejoins
+                                         max_lag=int(vals["max_lag_steps"]))
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["bank_estimates"],
@@ -105,6 +108,8 @@ class WeightsNode:
                                             ("w", self.weights.w)]))
 
             def _advance(self, k: int, E: Any) -> None:
+                if E is None:  # real time, errors late: the weights hold for this period
+                    return
                 self.weights.step(E, self.dt)
 
         return _Weights()
