@@ -197,10 +197,17 @@ def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(t
 def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victim, exe):
     """Kill a node mid-run: the controller holds its last combined estimate (WARN,
     degraded) and the loop goes on; restart it: fresh estimates return, the mode ends."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from test_nodes_lockstep import Loop, _in_process
 
     steps, kill_at = 3000, 400
     loop = Loop("mmtla", steps, 155 + (os.getpid() + (victim == "bank")) % 4)
+    seen = []  # the controller's /diagnostics while it runs
+
+    def on_diag(m):
+        seen.extend((st.level, st.message) for st in m.status if st.name.endswith("/controller"))
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
         loop.start()
         loop.spin_until(kill_at, timeout=120)
@@ -217,6 +224,10 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     u = loop.u()  # every step has its command
     assert np.all(np.isfinite(u)) and np.all(np.abs(u) <= 2.5)
     assert "degraded mode" in log, log[-2000:]
+    degraded = [msg for level, msg in seen if msg.startswith("degraded")]
+    assert degraded and all(level == b"\x01" for level, msg in seen
+                            if msg.startswith("degraded")), seen[-5:]  # WARN, with the reason
+    assert "holding the one of step" in degraded[0]
     m = re.search(r"left degraded mode after (\d+) steps", log)
     assert m, log[-2000:]
     held = int(m.group(1))
