@@ -374,76 +374,91 @@ def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_pat
                  "run continues, equals in-process to 1e-9, recovery reported", "0")
 
 
+class LoneEKF:
+    """An EKF node process fed by hand: publishers of ``encoders`` and ``cmd``, and what
+    it answers (``est``: steps of its estimates, ``diag``: its /diagnostics values)."""
+
+    def __init__(self, domain: int, ns: str, params: dict[str, str] | None = None) -> None:
+        import rclpy
+        from diagnostic_msgs.msg import DiagnosticArray
+        from rclpy.context import Context
+        from rosproc import NodeProcesses
+        from sensor_msgs.msg import JointState
+        from std_msgs.msg import Float64MultiArray
+
+        from mmtla_control.nodes.common import lockstep_qos, make_executor, record_qos
+
+        self.rclpy, self.ns = rclpy, ns
+        self.procs = NodeProcesses(domain, ns, {"scenario": "trms_step"})
+        self.procs.start("ekf", "mmtla-ekf", params)
+        os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
+        self.ctx = Context()
+        rclpy.init(context=self.ctx)
+        self.node = rclpy.create_node("lone_ekf_test", namespace=ns, context=self.ctx)
+        self.ex = make_executor("single", context=self.ctx)
+        self.ex.add_node(self.node)
+        self.est: list[int] = []
+        self.diag: dict[str, str] = {}
+        self.node.create_subscription(Float64MultiArray, "state_estimate",
+                                      lambda m: self.est.append(int(m.data[0])), record_qos())
+        self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+        self.enc = self.node.create_publisher(JointState, "encoders", lockstep_qos())
+        self.cmd = self.node.create_publisher(Float64MultiArray, "cmd", lockstep_qos())
+
+    def _on_diag(self, m) -> None:
+        for st in m.status:
+            if st.name.endswith("/ekf"):
+                self.diag.update({kv.key: kv.value for kv in st.values})
+
+    def spin(self, seconds: float) -> None:
+        end = time.monotonic() + seconds
+        while time.monotonic() < end:
+            self.ex.spin_once(timeout_sec=0.02)
+
+    def wait_matched(self, timeout: float = 30.0) -> None:
+        deadline = time.monotonic() + timeout
+        while (self.node.count_subscribers(f"{self.ns}/encoders") < 1
+               and time.monotonic() < deadline):
+            self.spin(0.1)
+
+    def sample(self, t: float, pitch: float = 0.01) -> None:
+        from mmtla_control import messages as msgs
+
+        self.enc.publish(msgs.joint_state(("pitch", "yaw"), [pitch, 0.02], t))
+
+    def command(self, k: int) -> None:
+        from mmtla_control import messages as msgs
+
+        self.cmd.publish(msgs.pack([("step", [k]), ("u", [0.5, 0.2]), ("saturated", [0.0])]))
+
+    def close(self) -> dict[str, int]:
+        self.node.destroy_node()
+        self.rclpy.try_shutdown(context=self.ctx)
+        return self.procs.stop()
+
+
 def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
     """Encoder messages out of order, repeated or off the control grid, into a running
     EKF node: only in-order samples give estimates; the rest is counted on /diagnostics."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rosproc import NodeProcesses
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import lockstep_qos, record_qos
-
-    rclpy = pytest.importorskip("rclpy")
-    domain = 143 + os.getpid() % 12
-    procs = NodeProcesses(domain, "/st", {"scenario": "trms_step"})
-    procs.start("ekf", "mmtla-ekf")
-    os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("stamp_test", namespace="/st", context=ctx)
-    from mmtla_control.nodes.common import make_executor
-
-    ex = make_executor("single", context=ctx)
-    ex.add_node(node)
-    est, diag = [], {}
-    node.create_subscription(Float64MultiArray, "state_estimate",
-                             lambda m: est.append(int(m.data[0])), record_qos())
-
-    def on_diag(m):
-        for st in m.status:
-            if st.name.endswith("/ekf"):
-                diag.update({kv.key: kv.value for kv in st.values})
-
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    enc = node.create_publisher(JointState, "encoders", lockstep_qos())
-    cmd = node.create_publisher(Float64MultiArray, "cmd", lockstep_qos())
-
-    def spin(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
-
+    pytest.importorskip("rclpy")
+    e = LoneEKF(143 + os.getpid() % 12, "/st")
     try:
-        deadline = time.monotonic() + 30
-        while node.count_subscribers("/st/encoders") < 1 and time.monotonic() < deadline:
-            spin(0.1)
+        e.wait_matched()
         dt = 1e-3
-
-        def sample(t):
-            enc.publish(msgs.joint_state(("pitch", "yaw"), [0.01, 0.02], t))
-
-        def command(k):
-            cmd.publish(msgs.pack([("step", [k]), ("u", [0.5, 0.2]), ("saturated", [0.0])]))
-
-        sample(0.0)
-        command(0)
-        sample(1 * dt)
-        spin(0.5)
-        sample(0.0)  # out of order (older than the current step)
-        sample(1 * dt)  # duplicate of the current step
-        sample(1.5 * dt)  # between two samples of the grid
-        command(1)
-        sample(2 * dt)
-        spin(2.5)  # at least one diagnostics period
+        e.sample(0.0)
+        e.command(0)
+        e.sample(1 * dt)
+        e.spin(0.5)
+        e.sample(0.0)  # out of order (older than the current step)
+        e.sample(1 * dt)  # duplicate of the current step
+        e.sample(1.5 * dt)  # between two samples of the grid
+        e.command(1)
+        e.sample(2 * dt)
+        e.spin(2.5)  # at least one diagnostics period
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        codes = procs.stop()
-    assert est == [0, 1, 2], est  # only the in-order samples were used
-    assert int(diag["stale"]) == 2 and int(diag["rejected"]) == 1, diag
+        codes = e.close()
+    assert e.est == [0, 1, 2], e.est  # only the in-order samples were used
+    assert int(e.diag["stale"]) == 2 and int(e.diag["rejected"]) == 1, e.diag
     assert codes["ekf"] == 0
     record_fault("message", "encoder stamps: older, duplicate, off the grid (EKF)",
                  "rejected and counted (stale 2, rejected 1); estimates only in order", "0")
@@ -499,65 +514,26 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
 def test_in_real_time_the_ekf_goes_on_without_a_lost_command(max_lag):
     """Command 2 never comes: in lockstep (max_lag_steps 0) the EKF waits for it; with
     max_lag_steps 2 it predicts with the held command once sample 4 is there."""
-    from diagnostic_msgs.msg import DiagnosticArray
-    from rclpy.context import Context
-    from rosproc import NodeProcesses
-    from sensor_msgs.msg import JointState
-    from std_msgs.msg import Float64MultiArray
-
-    from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import lockstep_qos, make_executor, record_qos
-
-    rclpy = pytest.importorskip("rclpy")
-    domain = 130 + max_lag + 3 * (os.getpid() % 3)
-    procs = NodeProcesses(domain, "/lag", {"scenario": "trms_step"})
-    procs.start("ekf", "mmtla-ekf", {"max_lag_steps": str(max_lag)})
-    os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("lag_test", namespace="/lag", context=ctx)
-    ex = make_executor("single", context=ctx)
-    ex.add_node(node)
-    est, diag = [], {}
-    node.create_subscription(Float64MultiArray, "state_estimate",
-                             lambda m: est.append(int(m.data[0])), record_qos())
-
-    def on_diag(m):
-        for st in m.status:
-            if st.name.endswith("/ekf"):
-                diag.update({kv.key: kv.value for kv in st.values})
-
-    node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
-    enc = node.create_publisher(JointState, "encoders", lockstep_qos())
-    cmd = node.create_publisher(Float64MultiArray, "cmd", lockstep_qos())
-
-    def spin(seconds):
-        end = time.monotonic() + seconds
-        while time.monotonic() < end:
-            ex.spin_once(timeout_sec=0.02)
-
+    pytest.importorskip("rclpy")
+    e = LoneEKF(130 + max_lag + 3 * (os.getpid() % 3), "/lag",
+                {"max_lag_steps": str(max_lag)})
     try:
-        deadline = time.monotonic() + 30
-        while node.count_subscribers("/lag/encoders") < 1 and time.monotonic() < deadline:
-            spin(0.1)
+        e.wait_matched()
         for k in range(6):
-            enc.publish(msgs.joint_state(("pitch", "yaw"), [0.01 * k, 0.0], k * 1e-3))
+            e.sample(k * 1e-3, pitch=0.01 * k)
             if k != 2:
-                cmd.publish(msgs.pack([("step", [k]), ("u", [0.5, 0.2]),
-                                       ("saturated", [0.0])]))
-            spin(0.05)
-        spin(2.5)
+                e.command(k)
+            e.spin(0.05)
+        e.spin(2.5)
     finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        codes = procs.stop()
+        codes = e.close()
     assert codes["ekf"] == 0
     if max_lag == 0:
-        assert est == [0, 1, 2], est  # lockstep: waits for command 2
-        assert int(diag["skipped"]) == 0
+        assert e.est == [0, 1, 2], e.est  # lockstep: waits for command 2
+        assert int(e.diag["skipped"]) == 0
     else:
-        assert est == [0, 1, 2, 3, 4, 5], est
-        assert int(diag["skipped"]) == 1, diag
+        assert e.est == [0, 1, 2, 3, 4, 5], e.est
+        assert int(e.diag["skipped"]) == 1, e.diag
         record_fault("message", "a command lost in real time (EKF, max_lag_steps 2)",
                      "held the last command for that step, went on; counted (skipped 1)",
                      "0")

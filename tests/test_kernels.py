@@ -166,3 +166,24 @@ def test_simulators_step_is_rk4_of_their_right_hand_side():
     k3 = heli_rhs(x + h / 2 * k2, vf, vb, hp.params)
     k4 = heli_rhs(x + h * k3, vf, vb, hp.params)
     np.testing.assert_allclose(hp.x, x + h / 6 * (k1 + 2 * k2 + 2 * k3 + k4), rtol=1e-13)
+
+
+def test_ekf_generic_prediction_equals_the_fused_model_kernel():
+    """A model with only f and its Jacobian predicts exactly as the compiled fused step."""
+    m = trms.TRMSModel()
+
+    class Plain:
+        n = m.n
+        f = staticmethod(m.f)
+        jacobian = staticmethod(m.jacobian)
+
+    a, b = ContinuousDiscreteEKF(m, [0, 2]), ContinuousDiscreteEKF(Plain(), [0, 2])
+    for _ in range(20):
+        u = RNG.uniform(-1, 1, size=2)
+        a.predict(u, trms.NOMINAL_THETA, 1e-2)
+        b.predict(u, trms.NOMINAL_THETA, 1e-2)
+        y = RNG.normal(size=2) * 0.1
+        a.update(y)
+        b.update(y)
+    np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(b.P, a.P, rtol=1e-12, atol=1e-14)

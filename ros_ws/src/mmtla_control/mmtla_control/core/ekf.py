@@ -38,8 +38,8 @@ class StateModel(Protocol):
     n: int
 
     def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
-    # optional: ``rk4(x, u, th, h)``, one RK4 step of ``f`` (a faster equivalent), and
-    # ``ekf_predict(x, u, th, h, P, Qd)``, that step plus the covariance prediction
+    # optional: ``ekf_predict(x, u, th, h, P, Qd)``, an RK4 step of ``f`` plus the
+    # covariance prediction in one compiled call (a faster equivalent)
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray: ...
 
 
@@ -134,17 +134,13 @@ class ContinuousDiscreteEKF:
         fused = getattr(self.model, "ekf_predict", None)
         if fused is not None:  # the model's compiled RK4 + covariance step
             xn, P = fused(x, uu, th, float(dt), self.kf.P, self._Qd)
-        else:
-            step = getattr(self.model, "rk4", None)
-            if step is not None:
-                xn = np.asarray(step(x, uu, th, dt), dtype=float)
-            else:
-                f = self.model.f
-                k1 = f(x, uu, th)
-                k2 = f(x + 0.5 * dt * k1, uu, th)
-                k3 = f(x + 0.5 * dt * k2, uu, th)
-                k4 = f(x + dt * k3, uu, th)
-                xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
+        else:  # any model with f and its Jacobian
+            f = self.model.f
+            k1 = f(x, uu, th)
+            k2 = f(x + 0.5 * dt * k1, uu, th)
+            k3 = f(x + 0.5 * dt * k2, uu, th)
+            k4 = f(x + dt * k3, uu, th)
+            xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             J = np.asarray(self.model.jacobian(x, uu, th), dtype=float)
             P = ekf_predict_covariance(self.kf.P, J, float(dt), self._Qd)
         if not math.isfinite(float(xn.sum()) + float(P.sum())):
