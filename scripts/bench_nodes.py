@@ -4,7 +4,11 @@
 Starts the plant, EKF, estimator-bank (N = 4), weights and controller nodes as
 processes (``--executor single|events``, loopback DDS, a private ROS_DOMAIN_ID), runs
 ``--steps`` lockstep steps and reports control steps per second (target at least
-500 on this 2-core machine, stretch 1000), with and without a recorder.
+500 on this 2-core machine, stretch 1000). The rate is the plant's own measure, from
+its ``start`` service to the last command of the horizon (on ``/diagnostics``); by
+default this process follows only ``/diagnostics`` (``--watch diagnostics``) so that it
+takes no CPU per step from the two cores; ``--watch cmd`` also receives and checks every
+command here, as the integration tests do (a sixth subscriber, and slower).
 
 Usage: ``python scripts/bench_nodes.py [--steps 3000]``
 """
@@ -30,6 +34,8 @@ def main() -> None:
                     help="rclpy executor of the node processes (default: the nodes' default)")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="run the node processes under SCHED_FIFO at this priority (root)")
+    ap.add_argument("--watch", choices=["diagnostics", "cmd"], default="diagnostics",
+                    help="what this process subscribes to (see above)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -43,7 +49,7 @@ def main() -> None:
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
           f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor"
           + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
-    loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40)
+    loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40, watch=args.watch)
     try:
         loop.start()
         t0 = time.perf_counter()
@@ -51,11 +57,15 @@ def main() -> None:
         wall = time.perf_counter() - t0
     finally:
         codes = loop.close()
-    steps = len(loop.cmds)
-    print(f"lockstep loop rate: {steps / wall:.0f} steps/s ({wall:.2f} s for {steps} steps; "
-          f"target >= 500); exit codes {codes}")
-    u = np.array([loop.cmds[k] for k in sorted(loop.cmds)])
-    print(f"commands finite: {bool(np.all(np.isfinite(u)))}")
+    rate = float(loop.plant_status.get("lockstep_steps_per_s", "nan"))
+    if args.watch == "cmd":
+        steps = len(loop.cmds)
+        u = np.array([loop.cmds[k] for k in sorted(loop.cmds)])
+        print(f"seen here: {steps} commands in {wall:.2f} s, all finite: "
+              f"{bool(np.all(np.isfinite(u)))}")
+        rate = steps / wall
+    print(f"lockstep loop rate: {rate:.0f} steps/s ({args.steps} steps; target >= 500, "
+          f"stretch 1000; watching {args.watch}); exit codes {codes}")
 
 
 if __name__ == "__main__":

@@ -154,6 +154,9 @@ STARTUP_CASES = [  # (executable, node name, parameter, bad value)
     ("mmtla-weights", "second_level_weights", "N", 2),
     ("mmtla-controller", "controller", "gains_pitch", [1.0, -2.0, 3.0]),
     ("mmtla-controller", "controller", "gains_yaw", [1.0, 2.0]),
+    ("mmtla-controller", "controller", "reference.pitch.type", "spline"),
+    ("mmtla-controller", "controller", "reference.pitch.type", "square"),  # amp, period?
+    ("mmtla-controller", "controller", "reference.yaw.value", float("nan")),
     ("mmtla-ekf", "ekf", "Q", [-1.0, 1.0, 1.0, 1.0, 1.0, 1.0]),
     ("mmtla-ekf", "ekf", "R", [0.1]),
     ("trms-plant", "plant", "watchdog_timeout", -1.0),

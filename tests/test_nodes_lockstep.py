@@ -36,17 +36,26 @@ def _in_process(scheme_name: str, steps: int, scenario: str = "trms_step") -> np
 
 
 class Loop:
-    """The five loop nodes as processes plus an observer node in this process."""
+    """The five loop nodes as processes plus an observer node in this process.
+
+    The observer records every command (``watch="cmd"``), or, for a benchmark that
+    must not load the loop, follows only the plant's ``/diagnostics`` (``watch=
+    "diagnostics"``: ``n_cmds`` is then the plant's step, and ``plant_status`` its
+    last status values, among them the lockstep rate it measured).
+    """
 
     def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
-                 plant: str = "trms-plant", plant_params: dict[str, str] | None = None) -> None:
+                 plant: str = "trms-plant", plant_params: dict[str, str] | None = None,
+                 watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
+                 record_reference: bool = False) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
         self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})})
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
-            self.procs.start(name, exe, {"horizon_steps": str(steps)} if name == "bank" else None)
+            extra = {"horizon_steps": str(steps)} if name == "bank" else {}
+            self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})})
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
@@ -61,7 +70,27 @@ class Loop:
         self.cmds: dict[int, np.ndarray] = {}
         self.n_cmds = 0  # commands seen
         self.store = True  # keep every command (False: count only, for long runs)
-        self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, record_qos())
+        self.watch = watch
+        self.refs: dict[int, np.ndarray] = {}  # step -> y_d and its derivatives, flat
+        if record_reference:
+            self.node.create_subscription(Float64MultiArray, "reference", self._on_ref,
+                                          record_qos())
+        self.plant_status: dict[str, str] = {}
+        if watch == "cmd":
+            self.node.create_subscription(Float64MultiArray, "cmd", self._on_cmd, record_qos())
+        else:
+            from diagnostic_msgs.msg import DiagnosticArray
+
+            self.node.create_subscription(DiagnosticArray, "/diagnostics", self._on_diag, 10)
+
+    def _on_ref(self, msg) -> None:
+        self.refs[int(msg.data[0])] = np.asarray(msg.data[1:], dtype=float)
+
+    def _on_diag(self, msg) -> None:
+        for st in msg.status:
+            if st.name == f"{self.ns}/plant":
+                self.plant_status = {kv.key: kv.value for kv in st.values}
+                self.n_cmds = max(self.n_cmds, int(self.plant_status.get("step", -1)))
 
     def _on_cmd(self, msg) -> None:
         from mmtla_control import messages as msgs
@@ -75,7 +104,7 @@ class Loop:
         from std_srvs.srv import Trigger
 
         need = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 1,
-                "theta_s": 1, "cmd": 4}
+                "theta_s": 1, "cmd": 4 if self.watch == "cmd" else 3}
         client = self.node.create_client(Trigger, "start")
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:
@@ -157,6 +186,76 @@ def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
     u, ref = loop.u(), _in_process("mmtla", steps)
     np.testing.assert_allclose(u[:300], ref[:300], rtol=0, atol=1e-9)  # before: identical
     assert np.max(np.abs(u[-500:, 1] - ref[-500:, 1])) > 1e-3  # after: a different response
+
+
+def test_reference_settings_are_parameters_at_start_up_and_live():
+    """reference.<output>.*: another type from the command line, live changes from the
+    next step, bad values and the read-only type refused with the reason."""
+    import subprocess
+
+    steps, dt = 6000, 1e-3
+    loop = Loop("mmtla", steps, _domain(7) + 60, record_reference=True, node_params={
+        "controller": {"reference.yaw.type": "sine", "reference.yaw.amp": "0.2",
+                       "reference.yaw.omega": "0.5"}})
+    env = ros_env(loop.domain)
+    tune = str(Path(sys.executable).parent / "mmtla-tune")
+
+    def run(*args):
+        return subprocess.run([tune, "/trms/controller", *args], env=env, capture_output=True,
+                              text=True, timeout=60)
+
+    def step_now():  # commands seen after catching up for 0.3 s: >= the step at the call
+        end = time.monotonic() + 0.3
+        while time.monotonic() < end:
+            loop.ex.spin_once(timeout_sec=0.01)
+        return loop.n_cmds
+
+    try:
+        loop.start()
+        loop.spin_until(300)
+        bad_nan = run("reference.pitch.value", ".nan")
+        bad_type = run("reference.yaw.type", "step")
+        bad_omega = run("reference.yaw.omega", "[1.0]")
+        k_pitch0 = step_now()
+        good_pitch = run("reference.pitch.value", "0.3")
+        k_pitch1 = step_now()
+        good_amp = run("reference.yaw.amp", "1")  # an integer, sent as a float
+        k_yaw1 = step_now()
+        loop.spin_until(steps)
+        deadline = time.monotonic() + 10
+        while len(loop.refs) < steps and time.monotonic() < deadline:
+            loop.ex.spin_once(timeout_sec=0.05)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes
+    assert bad_nan.returncode == 1 and "reference.pitch.value" in bad_nan.stderr \
+        and "finite" in bad_nan.stderr, bad_nan.stderr
+    assert bad_type.returncode == 1, bad_type.stderr  # structural: read-only
+    assert bad_omega.returncode == 1, bad_omega.stderr  # wrong type
+    assert good_pitch.returncode == 0 and good_amp.returncode == 0, (good_pitch.stderr,
+                                                                     good_amp.stderr)
+    assert sorted(loop.refs) == list(range(steps))
+    yd = np.array([loop.refs[k] for k in range(steps)]).reshape(steps, 2, 4)
+    t = np.arange(steps) * dt
+    # pitch: the scenario's step 0.5, then 0.3 from one step on, once
+    switch = int(np.argmax(yd[:, 0, 0] < 0.4))
+    assert k_pitch0 - 20 <= switch <= k_pitch1, (k_pitch0, switch, k_pitch1)
+    assert np.all(yd[:switch, 0, 0] == 0.5) and np.all(yd[switch:, 0, 0] == 0.3)
+    assert np.all(yd[:, 0, 1:] == 0.0)
+    # yaw: the sine set at start-up (value and derivatives), amplitude 1 after the change
+    def misfit(a):  # worst deviation from the sine of amplitude a over y_d ... y_d'''
+        return np.max(np.abs(np.stack([
+            yd[:, 1, d] - a * 0.5**d * np.sin(0.5 * t + 0.5 * np.pi * d) for d in range(4)])),
+            axis=0)
+
+    after = misfit(1.0) < misfit(0.2)  # which amplitude each step used
+    changed = int(np.argmax(after))
+    assert after[-1] and np.all(after[changed:]) and not np.any(after[:changed])
+    assert k_pitch1 - 20 <= changed <= k_yaw1, (k_pitch1, changed, k_yaw1)
+    amp = np.where(after, 1.0, 0.2)
+    for d in range(4):
+        want = amp * 0.5**d * np.sin(0.5 * t + 0.5 * np.pi * d)
+        np.testing.assert_allclose(yd[:, 1, d], want, rtol=0, atol=1e-12)
 
 
 def test_lockstep_helicopter_loop_equals_in_process():

@@ -8,6 +8,7 @@ scalar ``t`` or ``(order + 1, len(t))`` for an array of times.
 
 from __future__ import annotations
 
+import dataclasses
 import math
 from dataclasses import dataclass
 from typing import Any, Protocol
@@ -15,9 +16,30 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Constant", "ExpRiseSine", "Reference", "Sine", "Step", "make_reference"]
+__all__ = [
+    "REFERENCE_TYPES",
+    "Constant",
+    "ExpRiseSine",
+    "FilteredSquare",
+    "MultiReference",
+    "Reference",
+    "ReferenceError",
+    "Sine",
+    "Step",
+    "make_reference",
+    "reference_fields",
+    "reference_spec",
+]
 
 FloatArray = NDArray[np.float64]
+
+
+class ReferenceError(ValueError):
+    """An invalid reference setting; ``field`` names the offending field (or None)."""
+
+    def __init__(self, message: str, field: str | None = None) -> None:
+        super().__init__(message)
+        self.field = field
 
 
 class Reference(Protocol):
@@ -32,6 +54,9 @@ class Constant:
     """``y_d = value``."""
 
     value: float
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
 
     @property
     def amplitude(self) -> float:
@@ -52,6 +77,9 @@ class Step:
     t0: float = 0.0
     initial: float = 0.0
 
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
     @property
     def amplitude(self) -> float:
         return abs(self.value - self.initial)
@@ -71,6 +99,9 @@ class Sine:
     omega: float
     phase: float = 0.0
     offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_fields(self)
 
     @property
     def amplitude(self) -> float:
@@ -97,6 +128,9 @@ class ExpRiseSine:
     a: float
     omega: float
 
+    def __post_init__(self) -> None:
+        _check_fields(self)
+
     @property
     def amplitude(self) -> float:
         return abs(self.amp)
@@ -114,20 +148,68 @@ class ExpRiseSine:
         return self.amp * out
 
 
+def _check_fields(ref: Any, positive: tuple[str, ...] = ()) -> None:
+    """Every field finite, the named ones > 0; else ``ValueError`` naming the field."""
+    for f in dataclasses.fields(ref):
+        v = getattr(ref, f.name)
+        if not math.isfinite(v):
+            raise ReferenceError(f"{f.name} must be finite, got {v!r}", f.name)
+        if f.name in positive and not v > 0.0:
+            raise ReferenceError(f"{f.name} must be > 0, got {v!r}", f.name)
+
+
 def make_reference(spec: dict[str, object]) -> Reference:
-    """Build a reference from a scenario mapping (``type`` plus its fields)."""
+    """Build a reference from a scenario mapping (``type`` plus its fields).
+
+    Raises :class:`ReferenceError` (a ``ValueError``) with the reason, and the field
+    where there is one, for an unknown type, a missing, unknown, non-numeric or
+    non-finite field, or a period or filter bandwidth that is not > 0.
+    """
     kind = spec.get("type")
     args = {k: v for k, v in spec.items() if k != "type"}
-    table: dict[str, type] = {
-        "constant": Constant, "step": Step, "sine": Sine, "exp_rise_sine": ExpRiseSine,
-        "square": FilteredSquare,
-    }
-    if kind not in table:
-        raise ValueError(f"unknown reference type {kind!r}; expected one of {sorted(table)}")
+    if kind not in REFERENCE_TYPES:
+        raise ReferenceError(f"unknown reference type {kind!r}; expected one of "
+                             f"{sorted(REFERENCE_TYPES)}")
+    cls = REFERENCE_TYPES[str(kind)]
+    known = [f.name for f in dataclasses.fields(cls)]
+    unknown = sorted(set(args) - set(known))
+    if unknown:
+        raise ReferenceError(f"reference {kind!r}: unknown field(s) {unknown}; its fields "
+                             f"are {known}", unknown[0])
+    values: dict[str, float] = {}
+    for k, v in args.items():
+        if isinstance(v, bool) or not isinstance(v, (int, float)):
+            raise ReferenceError(f"reference {kind!r}: {k} must be a number, got {v!r}", k)
+        values[k] = float(v)
     try:
-        return table[str(kind)](**{k: float(v) for k, v in args.items()})  # type: ignore[arg-type]
-    except TypeError as exc:
-        raise ValueError(f"reference {kind!r}: {exc}") from None
+        return cls(**values)  # type: ignore[no-any-return]
+    except TypeError as exc:  # a required field missing
+        missing = [f.name for f in dataclasses.fields(cls) if f.name not in values
+                   and f.default is dataclasses.MISSING]
+        why = f"missing field(s) {missing}" if missing else str(exc)
+        raise ReferenceError(f"reference {kind!r}: {why}", (missing or [None])[0]) from None
+    except ReferenceError as exc:
+        raise ReferenceError(f"reference {kind!r}: {exc}", exc.field) from None
+
+
+def reference_fields(kind: str) -> dict[str, float | None]:
+    """The fields of a reference type with their defaults (None: required)."""
+    if kind not in REFERENCE_TYPES:
+        raise ValueError(f"unknown reference type {kind!r}; expected one of "
+                         f"{sorted(REFERENCE_TYPES)}")
+    return {f.name: (None if f.default is dataclasses.MISSING else float(f.default))
+            for f in dataclasses.fields(REFERENCE_TYPES[kind])}
+
+
+def reference_spec(ref: Any) -> dict[str, Any]:
+    """The scenario mapping of a reference: ``make_reference(reference_spec(r)) == r``."""
+    kind = {cls: name for name, cls in REFERENCE_TYPES.items()}[type(ref)]
+    return {"type": kind, **dataclasses.asdict(ref)}
+
+
+#: w * tau past which the filter's step response is 1 in double precision
+#: (exp(-80) * 80^3 / 6 ~ 2e-30).
+_SETTLED = 80.0
 
 
 @dataclass(frozen=True)
@@ -147,6 +229,9 @@ class FilteredSquare:
     period: float
     omega: float = 2.0
     offset: float = 0.0
+
+    def __post_init__(self) -> None:
+        _check_fields(self, positive=("period", "omega"))
 
     @property
     def amplitude(self) -> float:
@@ -170,8 +255,16 @@ class FilteredSquare:
         out = np.zeros((order + 1,) + tt.shape)
         out[0] = self.offset
         tmax = float(np.max(tt)) if tt.size else 0.0
+        tmin = float(np.min(tt)) if tt.size else 0.0
         half = 0.5 * self.period
+        # Edges more than _SETTLED / omega before every t have settled: step response 1
+        # and derivatives 0 to far below double precision; together they contribute the
+        # wave's level after the last of them (the cost stays bounded on long runs).
         k = 0
+        last_settled = math.floor((tmin - _SETTLED / w) / half)
+        if last_settled >= 0:
+            out[0] = out[0] + (self.amp if last_settled % 2 == 0 else -self.amp)
+            k = last_settled + 1
         while k * half <= tmax:
             t_edge = k * half
             jump = self.amp if k == 0 else (-2.0 * self.amp if k % 2 else 2.0 * self.amp)
@@ -187,6 +280,13 @@ class FilteredSquare:
                 out[d] = out[d] + np.where(on, jump * resp[d], 0.0)
             k += 1
         return out
+
+
+#: Scenario ``type`` -> reference class.
+REFERENCE_TYPES: dict[str, type] = {
+    "constant": Constant, "step": Step, "sine": Sine, "exp_rise_sine": ExpRiseSine,
+    "square": FilteredSquare,
+}
 
 
 @dataclass(frozen=True)

@@ -5,6 +5,15 @@ it publishes ``cmd`` (``step:1, u:m, saturated:1``) and ``reference``
 (``step:1, yd:m*(order+1)``). Gains per output are tunable parameters, checked
 Hurwitz by the on-set callback; a rejected value leaves the controller unchanged.
 
+Reference: ``reference.<output>.type`` (read-only; a params file may choose another
+type at start-up) and ``reference.<output>.<field>`` for the fields of that type
+(``core.reference``; defaults from the scenario), checked by ``make_reference`` (finite,
+period and filter bandwidth > 0). The fields are tunable: a new value takes effect at
+the next control step, the reference being evaluated with the new settings on the same
+time axis (a new step value is a new step; a changed amplitude of a smoothed square
+moves y_d at once, as a step does). The reference actually used is published on
+``reference`` every step and is what the scorer reads from the bag.
+
 Degraded mode: if the state estimate of step k is there but its combined estimate
 has not come within ``estimate_timeout`` seconds (the bank or the weights node died
 or is restarting), the controller holds the last combined estimate it had and goes
@@ -15,12 +24,21 @@ late), and it leaves the mode at the first step whose fresh estimate arrives in 
 
 from __future__ import annotations
 
+import math
 from typing import Any
 
 import numpy as np
 
 from .. import messages as msgs
 from ..core.lyapunov import hurwitz_poly_check
+from ..core.reference import (
+    REFERENCE_TYPES,
+    MultiReference,
+    ReferenceError,
+    make_reference,
+    reference_fields,
+    reference_spec,
+)
 from .common import (
     TOPICS,
     Param,
@@ -47,7 +65,7 @@ class ControllerNode:
                 super().__init__("controller")
                 self.scn, parts = load_parts(self)
                 self.ctl = parts.controller
-                self.reference = parts.reference
+                self.reference = self._declare_reference(parts.reference)
                 self.order = parts.order
                 self.n, self.p, self.m = parts.model.n, parts.model.p, parts.model.m
                 self.N = parts.scheme.bank.N
@@ -114,10 +132,57 @@ class ControllerNode:
                                     "degraded_steps": self.degraded_steps,
                                     "held_from": self.held_from}
 
+            def _declare_reference(self, scenario: MultiReference) -> MultiReference:
+                """Declare ``reference.<output>.*`` (scenario defaults); the checked result."""
+                specs = [reference_spec(r) for r in scenario.refs]
+                kinds = declare(self, [Param(
+                    f"reference.{o}.type", sp["type"], f"reference type of {o}: one of "
+                    f"{sorted(REFERENCE_TYPES)} (fields: reference.{o}.<field>)",
+                    read_only=True) for o, sp in zip(self.scn.outputs, specs)])
+                table, self.ref_fields = [], {}
+                for o, sp in zip(self.scn.outputs, specs):
+                    kind = kinds[f"reference.{o}.type"]
+                    fields = checked(f"reference.{o}.type", lambda k=kind: reference_fields(k))
+                    self.ref_fields[o] = (kind, list(fields))
+                    for name, default in fields.items():
+                        v = sp[name] if kind == sp["type"] else default
+                        table.append(Param(f"reference.{o}.{name}",
+                                           float("nan") if v is None else float(v),
+                                           f"{kind} reference of {o}: {name} (SI units, rad, "
+                                           "s, rad/s; tunable)"))
+                vals = declare(self, table)
+                self.ref_values = {o: {name: vals[f"reference.{o}.{name}"] for name in names}
+                                   for o, (_, names) in self.ref_fields.items()}
+                for (o, (kind, names)), sp in zip(self.ref_fields.items(), specs):
+                    for name in names:  # a type other than the scenario's: fields given?
+                        v = self.ref_values[o][name]
+                        if kind != sp["type"] and isinstance(v, float) and math.isnan(v):
+                            raise ValueError(
+                                f"parameter reference.{o}.{name}: needed by reference.{o}.type"
+                                f" = {kind} (it has no default)")
+                return MultiReference(tuple(self._reference_of(o, {}, "parameter ")
+                                            for o in self.scn.outputs))
+
+            def _reference_of(self, out: str, changes: dict[str, Any], lead: str = "") -> Any:
+                """The reference of ``out`` with ``changes`` applied; ValueError naming the
+                parameter (``reference.<out>.<field>``) and the reason if it is invalid."""
+                kind, _ = self.ref_fields[out]
+                try:
+                    return make_reference({"type": kind, **self.ref_values[out], **changes})
+                except ReferenceError as exc:
+                    where = f"reference.{out}" + (f".{exc.field}" if exc.field else "")
+                    raise ValueError(f"{lead}{where}: {exc}") from None
+
             def on_set(self, params: list[Any]) -> Any:
                 new = list(self.ctl.c)
                 timeout = self.estimate_timeout
+                ref_changes: dict[str, dict[str, Any]] = {}
                 for prm in params:
+                    if prm.name.startswith("reference."):
+                        out, _, field = prm.name[len("reference."):].rpartition(".")
+                        if out not in self.ref_fields or field == "type":
+                            continue  # read-only type: refused by rclpy itself
+                        ref_changes.setdefault(out, {})[field] = prm.value
                     if prm.name == "estimate_timeout":
                         v = prm.value
                         if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
@@ -134,7 +199,17 @@ class ControllerNode:
                         new[i] = self._gains(prm.name, prm.value, new[i].size)
                     except ValueError as exc:
                         return SetParametersResult(successful=False, reason=str(exc))
-                self.ctl.c = new  # takes effect at the next control step
+                refs = list(self.reference.refs)
+                for out, changes in ref_changes.items():
+                    try:
+                        refs[self.scn.outputs.index(out)] = self._reference_of(out, changes)
+                    except ValueError as exc:
+                        return SetParametersResult(successful=False, reason=str(exc))
+                # all checked: everything takes effect at the next control step
+                for out, changes in ref_changes.items():
+                    self.ref_values[out].update(changes)
+                self.reference = MultiReference(tuple(refs))
+                self.ctl.c = new
                 self.estimate_timeout = timeout
                 return SetParametersResult(successful=True)
 

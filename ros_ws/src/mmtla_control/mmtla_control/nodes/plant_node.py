@@ -16,6 +16,7 @@ simulation time on ``/clock``; subscribes ``cmd``. After the ``start`` service
 
 from __future__ import annotations
 
+import time
 from collections.abc import Callable
 from typing import Any
 
@@ -101,6 +102,9 @@ class PlantNode:
                 self.sent_at: dict[int, float] = {}
                 self.latency = RealtimeStats()
                 self.last_cmd_step = -1
+                # lockstep accounting: wall time from the start service to the horizon
+                self.started_at: float | None = None
+                self.lockstep_rate = float("nan")
                 self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
                 self.joints = JOINTS[self.scn.plant]
@@ -124,7 +128,8 @@ class PlantNode:
                     f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
                     {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
                      "watchdog_trips": self.trips, "watchdog_active": self.tripped,
-                     **(self.latency.summary() if self.realtime else {})}))
+                     **(self.latency.summary() if self.realtime
+                        else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
 
             def publish_step(self) -> None:
                 t = self.k * self.dt
@@ -135,9 +140,7 @@ class PlantNode:
                                                  ("theta", self.plant.theta)]))
                 self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
                 if self.realtime:
-                    import time as _time
-
-                    self.sent_at[self.k] = _time.monotonic()
+                    self.sent_at[self.k] = time.monotonic()
                     self.sent_at.pop(self.k - 1000, None)  # commands that never came
 
             def on_start(self, request: Any, response: Any) -> Any:
@@ -147,11 +150,10 @@ class PlantNode:
                     return response
                 self.plant.reset()
                 self.k = 0
+                self.started_at = time.monotonic()
                 self.publish_step()
                 if self.realtime:
-                    import time as _time
-
-                    self.last_cmd_time = _time.monotonic()
+                    self.last_cmd_time = time.monotonic()
                     self.timer = self.create_timer(self.dt, self.on_tick)
                 response.success = True
                 response.message = f"running {self.K} steps"
@@ -159,8 +161,6 @@ class PlantNode:
 
             def on_tick(self) -> None:
                 """Realtime: advance one period with the held command or zero volts."""
-                import time as _time
-
                 import numpy as np
 
                 if self.k >= self.K:
@@ -176,7 +176,7 @@ class PlantNode:
                     if self.last_cmd_step < self.k:
                         self.latency.missed += 1
                 stale = (self.last_u is None or self.last_cmd_time is None
-                         or _time.monotonic() - self.last_cmd_time > self.watchdog)
+                         or time.monotonic() - self.last_cmd_time > self.watchdog)
                 if stale and not self.tripped:
                     self.trips += 1
                     self.get_logger().warn("watchdog: no command for "
@@ -194,9 +194,7 @@ class PlantNode:
                 if f is None:
                     return
                 if self.realtime:
-                    import time as _time
-
-                    now = _time.monotonic()
+                    now = time.monotonic()
                     step = int(f["step"][0])
                     sent = self.sent_at.pop(step, None)
                     if sent is not None and step >= self.warmup_steps:
@@ -217,5 +215,10 @@ class PlantNode:
                 self.k += 1
                 if self.k < self.K:
                     self.publish_step()
+                elif self.started_at is not None:
+                    wall = time.monotonic() - self.started_at
+                    self.lockstep_rate = self.K / wall if wall > 0 else float("nan")
+                    self.get_logger().info(f"lockstep: {self.K} steps in {wall:.3f} s wall "
+                                           f"({self.lockstep_rate:.1f} steps/s)")
 
         return _Plant()

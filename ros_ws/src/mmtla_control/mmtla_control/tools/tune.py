@@ -6,7 +6,8 @@ Examples::
     mmtla-tune /trms/controller gains_yaw --get
     mmtla-tune /trms/second_level_weights --list
 
-The value is parsed as YAML (numbers, lists, booleans, strings). A value the node
+The value is parsed as YAML (numbers, lists, booleans, strings); an integer given for a
+floating-point parameter (``reference.pitch.value 1``) is sent as a float. A value the node
 rejects is reported with the node's reason and exit code 1; on a full Jazzy
 install ``ros2 param set`` does the same through the same parameter services.
 """
@@ -76,6 +77,12 @@ def main(argv: list[str] | None = None) -> int:
             print(parameter_value_to_python(res.values[0]))
             return 0
         value = yaml.safe_load(args.value)
+        if isinstance(value, int) and not isinstance(value, bool):
+            from rcl_interfaces.msg import ParameterType
+
+            current = wait(client.get_parameters([args.name])).values
+            if current and current[0].type == ParameterType.PARAMETER_DOUBLE:
+                value = float(value)
         res = wait(client.set_parameters([_to_parameter(args.name, value)]))
         r = res.results[0]
         if not r.successful:
