@@ -138,3 +138,42 @@ def test_replaying_a_bag_into_a_fresh_ekf_reproduces_the_recorded_estimates(tmp_
     replayed = np.array([got[k] for k in sorted(got)])
     assert replayed.shape == recorded.shape
     np.testing.assert_allclose(replayed, recorded, rtol=0, atol=1e-12)
+
+
+def test_experiment_params_file_sets_node_parameters_and_refuses_bad_ones(tmp_path):
+    """--params: the reference and a gain reach the nodes (seen in the bag); a misspelt
+    name, a value a node refuses and a setting of the orchestrator's own: exit 2, named."""
+    import yaml
+
+    from mmtla_control.tools.score import read_bag
+
+    def experiment(name, params, domain):
+        f = tmp_path / f"{name}.yaml"
+        f.write_text(yaml.safe_dump(params))
+        return subprocess.run(
+            [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
+             "--scheme", "single", "--out", str(tmp_path / name), "--horizon", "0.3",
+             "--no-progress", "--params", str(f)],
+            env=ros_env(domain), capture_output=True, text=True, timeout=180)
+
+    base = 100 + 4 * (os.getpid() % 10)
+    good = experiment("good", {"controller": {"reference": {"pitch": {"value": 0.3}},
+                                              "gains_yaw": [30.0, 60.0, 30.0]}}, base)
+    assert good.returncode == 0, good.stdout + good.stderr
+    b = read_bag(tmp_path / "good" / "single" / "bag")
+    yd = b["reference"]["data"][:, 1:].reshape(-1, 2, 4)
+    assert np.all(yd[:, 0, 0] == 0.3) and np.all(yd[:, 1, 0] == 1.0)
+    rows = json.loads((tmp_path / "good" / "metrics.json").read_text())
+    assert all(r["thesis"] is None for r in rows)  # not the thesis's settings any more
+    assert "reference.pitch.value = 0.3" in (tmp_path / "good" / "report.md").read_text()
+
+    typo = experiment("typo", {"controller": {"gains_jaw": [30.0, 60.0, 30.0]}}, base + 1)
+    assert typo.returncode == 2 and "gains_jaw" in typo.stderr, typo.stderr
+    refused = experiment("refused", {"controller": {"reference": {"yaw": {"value": float("nan")}}},
+                                     "ekf": {"R": [-1.0, 1.0]}}, base + 2)
+    assert refused.returncode == 2, refused.stderr
+    assert "reference.yaw.value" in refused.stderr and "parameter R" in refused.stderr
+    own = experiment("own", {"plant": {"horizon_steps": 5}}, base + 3)
+    assert own.returncode == 2 and "--horizon" in own.stderr, own.stderr
+    unknown = experiment("unknown", {"planner": {"x": 1.0}}, base + 3)
+    assert unknown.returncode == 2 and "planner" in unknown.stderr

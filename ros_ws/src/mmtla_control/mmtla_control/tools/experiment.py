@@ -49,14 +49,109 @@ class ExperimentError(RuntimeError):
     """A run that failed (a node died, the graph never became ready, a timeout)."""
 
 
+class ParamsError(ExperimentError):
+    """Node parameters a node refused at start-up or does not have (exit code 2)."""
+
+
+#: Parameters the orchestrator sets itself (from its own options) in every params file.
+_OWN = {"scenario": "--scenario", "scheme": "--scheme", "horizon_steps": "--horizon",
+        "mode": "lockstep (the orchestrator's timing)", "fidelity": "--fidelity"}
+
+
+def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
+    """Node parameters from a YAML file for every scheme's nodes.
+
+    The file maps node names (``plant``, ``ekf``, ``estimator_bank``,
+    ``second_level_weights``, ``controller``) to parameters, nested mappings standing
+    for dotted names, or ``{ros__parameters: {...}}`` as in a ROS params file::
+
+        controller:
+          gains_yaw: [30.0, 60.0, 30.0]
+          reference: {pitch: {value: 0.3}}      # reference.pitch.value
+        second_level_weights: {gamma: 500.0}
+
+    Raises ``ValueError`` naming what is wrong; the values themselves are checked by
+    the nodes at start-up (a bad one stops the run before it starts, named).
+    """
+    names = ["plant", *(n for n, _ in NODES)]
+    try:
+        data = yaml.safe_load(Path(path).read_text())
+    except (OSError, yaml.YAMLError) as exc:
+        raise ValueError(f"--params {path}: {exc}") from None
+    if not isinstance(data, dict):
+        raise ValueError(f"--params {path}: expected a mapping of node names {names}")
+    out: dict[str, dict[str, Any]] = {}
+
+    def flat(prefix: str, value: Any, into: dict[str, Any]) -> None:
+        if isinstance(value, dict):
+            for k, v in value.items():
+                flat(f"{prefix}.{k}" if prefix else str(k), v, into)
+        else:
+            into[prefix] = value
+
+    for node, params in data.items():
+        if node not in names:
+            raise ValueError(f"--params {path}: unknown node {node!r}; expected one of {names}")
+        if isinstance(params, dict) and set(params) == {"ros__parameters"}:
+            params = params["ros__parameters"]
+        if not isinstance(params, dict):
+            raise ValueError(f"--params {path}: {node}: expected a mapping of parameters")
+        out[node] = {}
+        flat("", params, out[node])
+        for name in out[node]:
+            if name in _OWN:
+                raise ValueError(f"--params {path}: {node}.{name} is set by the orchestrator"
+                                 f" ({_OWN[name]})")
+    return out
+
+
 def _bin(name: str) -> str:
     return str(Path(sys.executable).parent / name)
 
 
+def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str, Any]],
+                    timeout: float = 10.0) -> None:
+    """Every overridden parameter must be one the node declares (ROS ignores the others:
+    a misspelt name would otherwise change nothing, silently)."""
+    from rclpy.parameter_client import AsyncParameterClient
+
+    for node, params in overrides.items():
+        client = AsyncParameterClient(rnode, f"{ns}/{node}")
+        deadline = time.monotonic() + timeout
+        fut = None
+        while time.monotonic() < deadline:
+            if fut is None and client.services_are_ready():
+                fut = client.list_parameters()
+            if fut is not None and fut.done():
+                break
+            ex.spin_once(timeout_sec=0.05)
+        else:
+            raise ExperimentError(f"{node}: its parameter services did not answer")
+        declared = set(fut.result().result.names)
+        unknown = sorted(set(params) - declared)
+        if unknown:
+            raise ParamsError(f"{node} has no parameter(s) {unknown}: misspelt, or not of "
+                              f"this scenario (mmtla-tune {ns}/{node} --list)")
+
+
+def _last_line(log: Path) -> str:
+    """The last non-empty line of a node's log (why it did not start)."""
+    try:
+        lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+    except OSError:
+        return "(no log)"
+    return lines[-1].strip() if lines else "(empty log)"
+
+
 def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesis",
                    horizon: float | None = None, storage: str = "mcap",
-                   progress: bool = True, timeout: float = 600.0) -> dict[str, Any]:
-    """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``."""
+                   progress: bool = True, timeout: float = 600.0,
+                   overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+    """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
+
+    ``overrides`` (:func:`load_overrides`) go into the nodes' params files; with any,
+    the rows carry no thesis figures (the settings are no longer the thesis's).
+    """
     import rclpy
     from rclpy.context import Context
     from std_srvs.srv import Trigger
@@ -85,6 +180,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                         *((n, {"horizon_steps": K} if n == "estimator_bank" else {})
                           for n, _ in NODES)):
         params = {**common, **extra} if node != "plant" else {"scenario": str(path), **extra}
+        params.update((overrides or {}).get(node, {}))
         f = run_dir / "params" / f"{node}.yaml"
         f.write_text(yaml.safe_dump({f"{ns}/{node}": {"ros__parameters": params}}))
         files[node] = f
@@ -116,14 +212,22 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         deadline = time.monotonic() + 60.0
         while True:
             if dead():
-                raise ExperimentError(f"node(s) {dead()} exited during start-up "
-                                      f"(see {run_dir}/*.log)")
+                settle = time.monotonic() + 2.0  # the others may be refusing theirs too
+                while time.monotonic() < settle and len(dead()) < len(procs):
+                    time.sleep(0.05)
+                for f in logs.values():
+                    f.flush()
+                why = "; ".join(f"{n}: {_last_line(run_dir / f'{n}.log')}" for n in dead())
+                refused = all(procs[n].returncode == 2 for n in dead())  # parameters
+                raise (ParamsError if refused else ExperimentError)(
+                    f"node(s) {dead()} exited during start-up: {why} (logs in {run_dir})")
             ex.spin_once(timeout_sec=0.05)
             if all(rnode.count_subscribers(f"{ns}/{t}") >= n for t, n in NEED.items()) \
                     and client.service_is_ready():
                 break
             if time.monotonic() > deadline:
                 raise ExperimentError("the node graph did not become ready within 60 s")
+        _check_declared(rnode, ex, ns, overrides or {})
         try:
             call_start(client, lambda: ex.spin_once(timeout_sec=0.05),
                        lambda: rec.counts["encoders"] > 0)
@@ -192,7 +296,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     rows = []
     for o in scn.outputs:
-        th = (scn.thesis.get(scheme) or {}).get(o) if fidelity == "thesis" else None
+        th = ((scn.thesis.get(scheme) or {}).get(o)
+              if fidelity == "thesis" and not overrides else None)
         rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
                      "scheme": scheme, "label": next(s.label for s in scn.schemes
                                                      if s.name == scheme),
@@ -260,6 +365,10 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=float, help="override the scenario horizon (s)")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--params", metavar="FILE",
+                    help="YAML of node parameters for every scheme's nodes, e.g. "
+                         "'controller: {reference: {pitch: {value: 0.3}}}' (see "
+                         "load_overrides); the table then shows no thesis figures")
     args = ap.parse_args(argv)
     got: list[int] = []
 
@@ -286,10 +395,15 @@ def main(argv: list[str] | None = None) -> int:
         if scn.plant != args.plant:
             raise ScenarioError(f"{args.scenario} is a {scn.plant} scenario, not {args.plant}")
         schemes = [s.name for s in scn.schemes] if args.scheme == "compare" else [args.scheme]
+        try:
+            overrides = load_overrides(args.params) if args.params else {}
+        except ValueError as exc:
+            print(f"mmtla-experiment: {exc}", file=sys.stderr)
+            return 2
         rows: list[dict[str, Any]] = []
         for sch in schemes:
             res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
-                                 args.storage, not args.no_progress)
+                                 args.storage, not args.no_progress, overrides=overrides)
             rows.extend(res["rows"])
             _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
     except ScenarioError as exc:
@@ -297,6 +411,9 @@ def main(argv: list[str] | None = None) -> int:
         return 2
     except SpaceError as exc:
         print(f"mmtla-experiment: {exc}", file=sys.stderr)
+        return 2
+    except ParamsError as exc:
+        print(f"mmtla-experiment: parameters refused: {exc}", file=sys.stderr)
         return 2
     except ExperimentError as exc:
         print(f"mmtla-experiment: failed: {exc}", file=sys.stderr)
@@ -307,6 +424,10 @@ def main(argv: list[str] | None = None) -> int:
     (out / "metrics.json").write_text(json.dumps(rows, indent=1))
     lines = [f"# {scn.title}", "", f"Fidelity `{args.fidelity}`; bags under `{out}/<scheme>/bag`.",
              ""]
+    if overrides:
+        lines += [f"Node parameters from `{args.params}` (so no thesis figures): "
+                  + ", ".join(f"{n}.{k} = {v!r}" for n, kv in overrides.items()
+                              for k, v in kv.items()), ""]
     for o in scn.outputs:
         text = format_table([r for r in rows if r["output"] == o], f"{scn.name}: {o}")
         print(text)
