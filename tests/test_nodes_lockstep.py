@@ -47,7 +47,7 @@ class Loop:
     def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
                  plant: str = "trms-plant", plant_params: dict[str, str] | None = None,
                  watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
-                 record_reference: bool = False) -> None:
+                 record_reference: bool = False, sim_time: bool = True) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
@@ -55,6 +55,8 @@ class Loop:
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}
+            if sim_time:  # as mmtla-experiment runs them: on the plant's /clock
+                extra["use_sim_time"] = "true"
             self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})})
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
@@ -275,11 +277,14 @@ def test_every_node_reports_on_diagnostics():
 
     loop = Loop("mmtla", STEPS, _domain(4) + 60)
     seen: dict[str, object] = {}
+    stamps: dict[str, float] = {}
 
     def on_diag(arr):
         for st in arr.status:
             if st.name.startswith("/trms/"):
                 seen[st.name] = st
+                if loop.n_cmds >= STEPS:  # the loop is over: sim time stands still
+                    stamps[st.name] = arr.header.stamp.sec + 1e-9 * arr.header.stamp.nanosec
 
     loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
     names = {f"/trms/{n}" for n in ("plant", "ekf", "estimator_bank", "second_level_weights",
@@ -288,11 +293,16 @@ def test_every_node_reports_on_diagnostics():
         loop.start()
         loop.spin_until(STEPS)
         deadline = time.monotonic() + 10.0
-        while not names <= set(seen) and time.monotonic() < deadline:
+        while not names <= set(stamps) and time.monotonic() < deadline:
             loop.ex.spin_once(timeout_sec=0.05)
     finally:
         codes = loop.close()
     assert names <= set(seen), f"no diagnostics from {names - set(seen)}"
+    # the loop nodes run on sim time (their stamps are the plant's /clock, not the wall
+    # clock) and their diagnostics go on while it stands still (steady-clock timers)
+    assert names <= set(stamps), f"no diagnostics after the run from {names - set(stamps)}"
+    for n in names - {"/trms/plant"}:
+        assert 0.0 <= stamps[n] <= STEPS * 1e-3, (n, stamps[n])
     ctl = seen["/trms/controller"]
     keys = {kv.key for kv in ctl.values}
     assert {"saturated", "near_singular", "min_sigma", "non_finite", "rejected"} <= keys

@@ -350,7 +350,19 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
         arr.header.stamp = node.get_clock().now().to_msg()
         pub.publish(arr)
 
-    return node.create_timer(period, tick)
+    return node.create_timer(period, tick, clock=steady_clock())
+
+
+def steady_clock() -> Any:
+    """The clock of every timer in the nodes: the monotonic wall clock, never sim time.
+
+    Timers here are watchdogs and reporting (diagnostics, degraded mode, the real-time
+    plant's period): with ``use_sim_time`` they must still fire while the simulation
+    clock stands still, which is exactly when something is stuck.
+    """
+    from rclpy.clock import Clock, ClockType
+
+    return Clock(clock_type=ClockType.STEADY_TIME)
 
 
 def level_of(warn: bool, error: bool = False) -> tuple[int, str]:

@@ -51,6 +51,7 @@ from .common import (
     lockstep_qos,
     positive_float,
     run,
+    steady_clock,
 )
 
 
@@ -112,7 +113,7 @@ class ControllerNode:
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q)
                 add_diagnostics(self, self.diagnose)
-                self.create_timer(0.002, self._watch)
+                self.create_timer(0.002, self._watch, clock=steady_clock())
 
             def diagnose(self) -> tuple[int, str, dict[str, Any]]:
                 info = self.ctl.info

@@ -28,6 +28,7 @@ from .common import (
     declare,
     level_of,
     lockstep_qos,
+    steady_clock,
     unpack_cmd,
 )
 
@@ -154,7 +155,7 @@ class PlantNode:
                 self.publish_step()
                 if self.realtime:
                     self.last_cmd_time = time.monotonic()
-                    self.timer = self.create_timer(self.dt, self.on_tick)
+                    self.timer = self.create_timer(self.dt, self.on_tick, clock=steady_clock())
                 response.success = True
                 response.message = f"running {self.K} steps"
                 return response

@@ -55,7 +55,8 @@ class ParamsError(ExperimentError):
 
 #: Parameters the orchestrator sets itself (from its own options) in every params file.
 _OWN = {"scenario": "--scenario", "scheme": "--scheme", "horizon_steps": "--horizon",
-        "mode": "lockstep (the orchestrator's timing)", "fidelity": "--fidelity"}
+        "mode": "lockstep (the orchestrator's timing)", "fidelity": "--fidelity",
+        "use_sim_time": "always on for the loop nodes"}
 
 
 def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -174,7 +175,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         raise ExperimentError(f"{run_dir} exists and is not empty: choose another --out")
     _check_space(out, scn, scheme, K)
     (run_dir / "params").mkdir(parents=True, exist_ok=True)
-    common = {"scenario": str(path), "scheme": scheme}
+    # the loop nodes run on sim time: the plant's /clock (the plant is the clock)
+    common = {"scenario": str(path), "scheme": scheme, "use_sim_time": True}
     files = {}
     for node, extra in (("plant", {"fidelity": fidelity, "horizon_steps": K}),
                         *((n, {"horizon_steps": K} if n == "estimator_bank" else {})
