@@ -34,6 +34,9 @@ def main() -> None:
                     help="rclpy executor of the node processes (default: the nodes' default)")
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="run the node processes under SCHED_FIFO at this priority (root)")
+    ap.add_argument("--no-sim-time", action="store_true",
+                    help="loop nodes on the wall clock (default: use_sim_time, as "
+                         "mmtla-experiment runs them; each then also takes every /clock)")
     ap.add_argument("--watch", choices=["diagnostics", "cmd"], default="diagnostics",
                     help="what this process subscribes to (see above)")
     args = ap.parse_args()
@@ -48,8 +51,10 @@ def main() -> None:
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
           f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor"
-          + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
-    loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40, watch=args.watch)
+          + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
+          + (", wall clock" if args.no_sim_time else ", sim time") + ")")
+    loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40, watch=args.watch,
+                sim_time=not args.no_sim_time)
     try:
         loop.start()
         t0 = time.perf_counter()

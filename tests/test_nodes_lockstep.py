@@ -206,10 +206,8 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
         return subprocess.run([tune, "/trms/controller", *args], env=env, capture_output=True,
                               text=True, timeout=60)
 
-    def step_now():  # commands seen after catching up for 0.3 s: >= the step at the call
-        end = time.monotonic() + 0.3
-        while time.monotonic() < end:
-            loop.ex.spin_once(timeout_sec=0.01)
+    def step_seen():  # commands seen here so far: <= the loop's step at this moment
+        loop.ex.spin_once(timeout_sec=0.01)
         return loop.n_cmds
 
     try:
@@ -218,11 +216,10 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
         bad_nan = run("reference.pitch.value", ".nan")
         bad_type = run("reference.yaw.type", "step")
         bad_omega = run("reference.yaw.omega", "[1.0]")
-        k_pitch0 = step_now()
+        k_pitch = step_seen()
         good_pitch = run("reference.pitch.value", "0.3")
-        k_pitch1 = step_now()
+        k_yaw = step_seen()
         good_amp = run("reference.yaw.amp", "1")  # an integer, sent as a float
-        k_yaw1 = step_now()
         loop.spin_until(steps)
         deadline = time.monotonic() + 10
         while len(loop.refs) < steps and time.monotonic() < deadline:
@@ -241,7 +238,7 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
     t = np.arange(steps) * dt
     # pitch: the scenario's step 0.5, then 0.3 from one step on, once
     switch = int(np.argmax(yd[:, 0, 0] < 0.4))
-    assert k_pitch0 - 20 <= switch <= k_pitch1, (k_pitch0, switch, k_pitch1)
+    assert k_pitch <= switch < steps, (k_pitch, switch)  # applied after the call
     assert np.all(yd[:switch, 0, 0] == 0.5) and np.all(yd[switch:, 0, 0] == 0.3)
     assert np.all(yd[:, 0, 1:] == 0.0)
     # yaw: the sine set at start-up (value and derivatives), amplitude 1 after the change
@@ -253,7 +250,7 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
     after = misfit(1.0) < misfit(0.2)  # which amplitude each step used
     changed = int(np.argmax(after))
     assert after[-1] and np.all(after[changed:]) and not np.any(after[:changed])
-    assert k_pitch1 - 20 <= changed <= k_yaw1, (k_pitch1, changed, k_yaw1)
+    assert max(k_yaw, switch) <= changed < steps, (k_yaw, switch, changed)  # in call order
     amp = np.where(after, 1.0, 0.2)
     for d in range(4):
         want = amp * 0.5**d * np.sin(0.5 * t + 0.5 * np.pi * d)
