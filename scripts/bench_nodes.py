@@ -62,6 +62,10 @@ def main() -> None:
         wall = time.perf_counter() - t0
     finally:
         codes = loop.close()
+    for name, code in codes.items():  # a node that did not stop cleanly: say why
+        if code != 0:
+            tail = loop.procs.output(name).strip().splitlines()[-15:]
+            print(f"{name} exited with {code}; its last output:\n  " + "\n  ".join(tail))
     rate = float(loop.plant_status.get("lockstep_steps_per_s", "nan"))
     if args.watch == "cmd":
         steps = len(loop.cmds)

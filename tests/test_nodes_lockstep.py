@@ -334,6 +334,33 @@ def test_an_unknown_executor_is_refused_with_its_name():
     assert p.returncode != 0 and "MMTLA_EXECUTOR" in p.stderr and "'multi'" in p.stderr
 
 
+@pytest.mark.parametrize("executor", ["events", "single"])
+def test_a_node_whose_spin_loop_hangs_is_ended_with_its_traceback(executor, tmp_path):
+    """The liveness watchdog: a callback that never returns (here: sleeps) ends the
+    process with code 1 and the Python tracebacks on stderr, instead of a silent hang."""
+    import subprocess
+
+    script = tmp_path / "hung_node.py"
+    script.write_text(
+        "import sys, time\n"
+        "from mmtla_control.nodes.common import run\n"
+        "def make(argv):\n"
+        "    import rclpy\n"
+        "    node = rclpy.create_node('hung')\n"
+        "    node.create_timer(0.2, lambda: time.sleep(60))  # a callback that hangs\n"
+        "    return node\n"
+        "sys.exit(run(make, sys.argv))\n")
+    env = ros_env(_domain(5) + 63)
+    env.update(MMTLA_EXECUTOR=executor, MMTLA_LIVENESS="1.5")
+    t0 = time.monotonic()
+    p = subprocess.run([sys.executable, str(script)], env=env, capture_output=True,
+                       text=True, timeout=60)
+    took = time.monotonic() - t0
+    assert p.returncode == 1, (p.returncode, p.stderr[-500:])
+    assert "Timeout" in p.stderr and "hung_node.py" in p.stderr, p.stderr[-800:]
+    assert took < 20.0, took
+
+
 def test_tunable_parameters_reject_bad_values_with_a_reason():
     """Covariances, adaptation gain, weight gain: bad values rejected, node unchanged."""
     import subprocess

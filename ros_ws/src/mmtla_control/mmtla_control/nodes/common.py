@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import faulthandler
 import os
 import signal
 import sys
@@ -103,6 +104,9 @@ def require_structure(vals: dict[str, Any], **actual: int) -> None:
 
 #: Seconds a node may take to stop after SIGINT / SIGTERM before it exits regardless.
 SHUTDOWN_GRACE = 5.0
+#: Seconds the spin loop may go without coming back before the node is ended as hung
+#: (``MMTLA_LIVENESS`` overrides it).
+LIVENESS = 30.0
 
 
 def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
@@ -192,16 +196,26 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         # so the Python loop runs ten times a second, not once per message.
         # (Measured: about 10 % more lockstep steps per second than spin_once per event.)
         # The SingleThreadedExecutor, a Python loop either way, keeps spin_once.
+        # Liveness: every pass of the loop re-arms faulthandler's watchdog (a C thread
+        # that needs no GIL); a main thread stuck for LIVENESS seconds, a deadlock
+        # included, gets its Python tracebacks dumped to stderr and the process ends
+        # with code 1 instead of hanging unseen.
+        live = float(os.environ.get("MMTLA_LIVENESS", "") or LIVENESS)
         if isinstance(executor, Executor):
             while rclpy.ok():
+                faulthandler.dump_traceback_later(live, exit=True)
                 executor.spin_once(timeout_sec=0.1)
         else:
             never = Future()
             while rclpy.ok():
+                faulthandler.dump_traceback_later(live, exit=True)
                 executor.spin_until_future_complete(never, timeout_sec=0.1)
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
+        # stopping: the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog
+        # ends the process (code 1, tracebacks) if even that cannot run
+        faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
         _bounded_shutdown(prog)
         if profiler is not None and node is not None:
             profiler.disable()
