@@ -47,7 +47,7 @@ class Loop:
     def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
                  plant: str = "trms-plant", plant_params: dict[str, str] | None = None,
                  watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
-                 record_reference: bool = False, sim_time: bool = True) -> None:
+                 record_reference: bool = False, sim_time: bool | None = None) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
@@ -55,7 +55,9 @@ class Loop:
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}
-            if sim_time:  # as mmtla-experiment runs them: on the plant's /clock
+            if sim_time is None:  # lockstep: on the plant's /clock as mmtla-experiment
+                sim_time = (plant_params or {}).get("mode") != "realtime"  # runs them
+            if sim_time:
                 extra["use_sim_time"] = "true"
             self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})})
         from rclpy.context import Context
