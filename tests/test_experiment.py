@@ -16,22 +16,25 @@ BIN = Path(sys.executable).parent
 HORIZON = 0.5
 
 
-def _in_process_metrics(scheme):
+def _in_process_metrics(scheme, scenario="trms_step"):
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.core.metrics import tracking_metrics
     from mmtla_control.mimo_runner import build_parts
     from mmtla_control.scenario import resolve_scenario
     from mmtla_control.scenario_mimo import load_mimo_scenario
-    from trms_sim import make_plant
 
-    scn = load_mimo_scenario(resolve_scenario("trms_step"))
+    scn = load_mimo_scenario(resolve_scenario(scenario))
+    if scn.plant == "heli":
+        from heli_sim import make_plant
+    else:
+        from trms_sim import make_plant
     parts = build_parts(scn, {s.name: s for s in scn.schemes}[scheme])
     res = simulate_mimo(make_plant(scn, "thesis"), parts.scheme, parts.controller,
                         parts.reference, parts.order, HORIZON, scn.control_period,
                         parts.observer, "nominal", parts.nominal, record_every=1,
                         freeze_when_saturated=scn.freeze_when_saturated, outputs=parts.outputs)
     return {o: tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
-                                band=scn.band, step=True)
+                                band=scn.band, step=scn.references[o]["type"] == "step")
             for i, o in enumerate(scn.outputs)}
 
 
@@ -66,6 +69,37 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     again = subprocess.run([str(BIN / "mmtla-score"), str(bag)], capture_output=True,
                            text=True, timeout=60)
     assert again.returncode == 0 and f"rmse={ours['pitch']['rmse']:.4g}" in again.stdout
+
+
+def test_helicopter_experiment_records_every_topic_and_scores_like_the_in_process_run(
+        tmp_path):
+    out = tmp_path / "heli"
+    proc = subprocess.run(
+        [str(BIN / "mmtla-experiment"), "--plant", "heli", "--scenario", "heli_square",
+         "--scheme", "mmtla", "--out", str(out), "--horizon", str(HORIZON), "--no-progress"],
+        env=ros_env(34 + 2 * (os.getpid() % 20)), capture_output=True, text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    from mmtla_control.tools.score import read_bag, score_bag
+
+    bag = out / "mmtla" / "bag"
+    b = read_bag(bag)
+    steps = int(round(HORIZON / 1e-3))
+    for topic in ("encoders", "debug/true_state", "debug/applied", "state_estimate",
+                  "bank/estimates", "bank/errors", "theta_s", "cmd", "reference"):
+        assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
+    assert b["encoders"]["names"] == ["elevation", "pitch", "travel"]
+    ours = score_bag(bag)  # the outputs told by the joint names: elevation, travel
+    assert set(ours) == {"elevation", "travel"}
+    ref = _in_process_metrics("mmtla", "heli_square")
+    for o in ("elevation", "travel"):
+        for k in ("rmse", "ise", "iae", "tv", "ce"):
+            assert ours[o][k] == pytest.approx(ref[o][k], rel=1e-9, abs=1e-12), (o, k)
+    again = subprocess.run([str(BIN / "mmtla-score"), str(bag)], capture_output=True,
+                           text=True, timeout=60)
+    assert again.returncode == 0 and again.stdout.startswith("elevation"), again.stderr
+    wrong = subprocess.run([str(BIN / "mmtla-score"), str(bag), "--outputs", "pitch,yaw"],
+                           capture_output=True, text=True, timeout=60)
+    assert wrong.returncode == 2 and "yaw" in wrong.stderr
 
 
 def test_experiment_refuses_a_non_empty_output_directory(tmp_path):

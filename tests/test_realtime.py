@@ -1,5 +1,6 @@
 """Real-time mode: the plant holds the last command and its watchdog applies zero volts."""
 
+import itertools
 import os
 import time
 
@@ -47,8 +48,10 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
 
         call_start(client, lambda: ex.spin_once(timeout_sec=0.01), lambda: len(applied) > 0)
         t_first = time.monotonic()
-        while time.monotonic() - t_first < 0.8:  # commands at about 200 Hz
+        sent = []
+        while time.monotonic() - t_first < 0.8:  # commands at about 200 Hz or more
             pub.publish(msgs.pack([("step", [0]), ("u", [1.0, 0.5]), ("saturated", [0.0])]))
+            sent.append(time.monotonic())
             ex.spin_once(timeout_sec=0.005)
         t_last = time.monotonic()
         while time.monotonic() - t_last < 0.8:
@@ -59,12 +62,17 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
         codes = procs.stop()
     assert codes == {"plant": 0}
     assert len(applied) > 100
-    during = [f for t, f in applied if t_first + 0.2 < t < t_last]
+    # periods while commands flowed, leaving out those near a stall of this process's own
+    # publishing longer than half the timeout (there the watchdog may rightly trip; the
+    # plant's messages of that time arrive here in a burst after it)
+    gaps = [(a, b) for a, b in itertools.pairwise(sent) if b - a > 0.5 * timeout]
+    during = [f for t, f in applied if t_first + 0.2 < t < t_last
+              and not any(a < t < b + 4 * timeout for a, b in gaps)]
     after = [f for t, f in applied if t > t_last + timeout + 0.05]
     assert during and after
     # while commands flow the held command is applied ...
     share = np.mean([np.allclose(f["u"], [1.0, 0.5]) for f in during])
-    assert share > 0.8, share  # a loaded machine may delay a few commands past the timeout
+    assert share > 0.8, (share, len(during), gaps)  # a loaded machine may delay a few
     # ... and once they stop, the watchdog applies zero volts
     assert all(np.allclose(f["u"], 0.0) and f["watchdog"][0] == 1.0 for f in after)
 

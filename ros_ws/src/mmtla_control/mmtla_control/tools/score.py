@@ -50,20 +50,38 @@ def read_bag(path: str | Path) -> dict[str, Any]:
     return out
 
 
+#: Plant joints (encoder names, in order) -> controlled outputs.
+_OUTPUTS_OF_JOINTS = {("pitch", "yaw"): ("pitch", "yaw"),
+                      ("elevation", "pitch", "travel"): ("elevation", "travel")}
+
+
 def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None = None,
-              outputs: tuple[str, ...] = ("pitch", "yaw")) -> dict[str, dict[str, Any]]:
-    """Metrics per output from the bag's reference, encoders and commands."""
+              outputs: tuple[str, ...] | None = None) -> dict[str, dict[str, Any]]:
+    """Metrics per output from the bag's reference, encoders and commands.
+
+    ``outputs`` defaults to the plant's controlled outputs, told by the encoder joint
+    names in the bag (TRMS: pitch, yaw; helicopter: elevation, travel).
+    """
     b = read_bag(path)
     for need in ("reference", "encoders", "cmd"):
         if need not in b:
             raise ValueError(f"{path}: the bag has no {need!r} topic")
     ref, enc, cmd = b["reference"], b["encoders"], b["cmd"]
+    if outputs is None:
+        joints = tuple(enc["names"] or ())
+        if joints not in _OUTPUTS_OF_JOINTS:
+            raise ValueError(f"{path}: encoder joints {list(joints)} are not of a known plant;"
+                             " name the outputs (--outputs)")
+        outputs = _OUTPUTS_OF_JOINTS[joints]
     n = min(len(ref["t"]), len(enc["t"]), len(cmd["t"]))
     if n < 2:
         raise ValueError(f"{path}: fewer than two complete steps recorded")
     m = len(outputs)
     yd = ref["data"][:n, 1:].reshape(n, m, -1)
     names = enc["names"] or list(outputs)
+    missing = [o for o in outputs if o not in names]
+    if missing:
+        raise ValueError(f"{path}: outputs {missing} are not among the encoder joints {names}")
     idx = [names.index(o) for o in outputs]
     y = enc["data"][:n][:, idx]
     u = cmd["data"][:n, 1:1 + m]
@@ -102,9 +120,14 @@ def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mmtla-score", description=__doc__)
     ap.add_argument("bag", help="bag directory (MCAP or sqlite3)")
     ap.add_argument("--json", help="write the metric rows to this file")
+    ap.add_argument("--band", type=float, default=0.02,
+                    help="settling band, a fraction of the reference amplitude (0.02)")
+    ap.add_argument("--outputs", help="comma-separated encoder names to score (default: "
+                    "the plant's outputs, from the bag's joint names)")
     args = ap.parse_args(argv)
     try:
-        res = score_bag(args.bag)
+        res = score_bag(args.bag, band=args.band,
+                        outputs=tuple(args.outputs.split(",")) if args.outputs else None)
     except (ValueError, FileNotFoundError) as exc:
         print(f"mmtla-score: {exc}", file=sys.stderr)
         return 2
