@@ -400,22 +400,16 @@ def main(argv: list[str] | None = None) -> int:
         try:
             overrides = load_overrides(args.params) if args.params else {}
         except ValueError as exc:
-            print(f"mmtla-experiment: {exc}", file=sys.stderr)
-            return 2
+            raise ParamsError(str(exc)) from None
         rows: list[dict[str, Any]] = []
         for sch in schemes:
             res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
                                  args.storage, not args.no_progress, overrides=overrides)
             rows.extend(res["rows"])
             _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
-    except ScenarioError as exc:
-        print(f"mmtla-experiment: scenario error: {exc}", file=sys.stderr)
-        return 2
-    except SpaceError as exc:
-        print(f"mmtla-experiment: {exc}", file=sys.stderr)
-        return 2
-    except ParamsError as exc:
-        print(f"mmtla-experiment: parameters refused: {exc}", file=sys.stderr)
+    except (ScenarioError, SpaceError, ParamsError) as exc:  # bad input: nothing ran
+        what = {ScenarioError: "scenario error: ", ParamsError: "parameters refused: "}
+        print(f"mmtla-experiment: {what.get(type(exc), '')}{exc}", file=sys.stderr)
         return 2
     except ExperimentError as exc:
         print(f"mmtla-experiment: failed: {exc}", file=sys.stderr)
