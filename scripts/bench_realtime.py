@@ -22,8 +22,6 @@ import tempfile
 import time
 from pathlib import Path
 
-import yaml
-
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 
@@ -42,15 +40,11 @@ def main() -> None:
         os.environ["MMTLA_EXECUTOR"] = args.executor
     if args.rt_priority:
         os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
+    from rosproc import scenario_variant
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
-    from mmtla_control.scenario import resolve_scenario
 
-    spec = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
-    spec.update(name="trms_step_realtime", horizon=float(args.seconds),
-                control_period=1.0 / args.rate)
-    spec["metrics"]["rate_hz"] = float(args.rate)
     steps = int(round(args.seconds * args.rate))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; five-node TRMS loop (mmtla, N = 4) in real time at "
@@ -58,8 +52,8 @@ def main() -> None:
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
     with tempfile.TemporaryDirectory() as tmp:
-        scn = Path(tmp) / "trms_step_realtime.yaml"
-        scn.write_text(yaml.safe_dump(spec, sort_keys=False))
+        scn = scenario_variant("trms_step", tmp, name="trms_step_realtime",
+                               horizon=float(args.seconds), control_period=1.0 / args.rate)
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
                     plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
                                   "stats_warmup": str(args.warmup)})

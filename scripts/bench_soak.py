@@ -47,19 +47,15 @@ def main() -> None:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(args.rt_priority))
     import tempfile
 
-    import yaml
+    from rosproc import scenario_variant
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.common import DEFAULT_EXECUTOR
-    from mmtla_control.scenario import resolve_scenario
 
-    spec = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
-    spec.update(name="trms_step_soak", horizon=float(args.sim_seconds),
-                control_period=float(args.control_period))
-    spec["metrics"]["rate_hz"] = 1.0 / float(args.control_period)
     tmp = tempfile.TemporaryDirectory()
-    scn = Path(tmp.name) / "trms_step_soak.yaml"
-    scn.write_text(yaml.safe_dump(spec, sort_keys=False))
+    scn = scenario_variant("trms_step", tmp.name, name="trms_step_soak",
+                           horizon=float(args.sim_seconds),
+                           control_period=float(args.control_period))
     steps = int(round(args.sim_seconds / args.control_period))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; soak: {steps} lockstep steps ({args.sim_seconds:g} s "

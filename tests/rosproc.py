@@ -16,6 +16,24 @@ from pathlib import Path
 BIN = Path(sys.executable).parent
 
 
+def scenario_variant(base: str, out_dir: str | Path, plant: dict | None = None,
+                     **changes) -> Path:
+    """A shipped scenario with top-level ``changes`` (and ``plant`` keys) written to
+    ``out_dir/<name>.yaml``; a new ``control_period`` also sets the metrics' sampling rate."""
+    import yaml
+
+    from mmtla_control.scenario import resolve_scenario
+
+    d = yaml.safe_load(Path(resolve_scenario(base)).read_text())
+    d.update(changes)
+    d["plant"].update(plant or {})
+    if "control_period" in changes:
+        d["metrics"]["rate_hz"] = 1.0 / float(changes["control_period"])
+    f = Path(out_dir) / f"{d['name']}.yaml"
+    f.write_text(yaml.safe_dump(d, sort_keys=False))
+    return f
+
+
 def ros_env(domain: int) -> dict[str, str]:
     env = dict(os.environ)
     env["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosproc import record_fault, ros_env
+from rosproc import record_fault, ros_env, scenario_variant
 
 pytest.importorskip("rclpy")
 BIN = Path(sys.executable).parent
@@ -343,20 +343,16 @@ def test_fault_scenario_keys_are_checked(tmp_path):
 def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_path):
     """A rotor gain loss and a stuck encoder inside a short lockstep run: the nodes apply
     them exactly as the in-process loop does, and the recovery is reported."""
-    import yaml
     from test_nodes_lockstep import Loop, _in_process
 
     from mmtla_control.mimo_runner import mimo_rows, run_mimo
-    from mmtla_control.scenario import resolve_scenario
     from mmtla_control.scenario_mimo import load_mimo_scenario
     from trms_sim import make_plant
 
-    d = yaml.safe_load(Path(resolve_scenario("trms_faults")).read_text())
-    d.update(name="trms_faults_short", horizon=0.4)
-    d["plant"]["changes"] = [{"t": 0.1, "scale": {"kt": 0.7}}]
-    d["plant"]["faults"] = [{"t": 0.15, "stuck": "pitch", "duration": 0.1}]
-    scn_file = tmp_path / "trms_faults_short.yaml"
-    scn_file.write_text(yaml.safe_dump(d))
+    scn_file = scenario_variant(
+        "trms_faults", tmp_path, name="trms_faults_short", horizon=0.4,
+        plant={"changes": [{"t": 0.1, "scale": {"kt": 0.7}}],
+               "faults": [{"t": 0.15, "stuck": "pitch", "duration": 0.1}]})
     steps = 400
     loop = Loop("mmtla", steps, 150 + os.getpid() % 5, scenario=str(scn_file))
     try:
@@ -470,19 +466,14 @@ def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
 def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeout(tmp_path):
     """The five-node loop on the wall clock (200 Hz): SIGKILL to the controller, and the
     plant's watchdog applies zero volts within its timeout (plus a period)."""
-    import yaml
     from std_msgs.msg import Float64MultiArray
     from test_nodes_lockstep import Loop
 
     from mmtla_control import messages as msgs
     from mmtla_control.nodes.common import record_qos
-    from mmtla_control.scenario import resolve_scenario
 
-    d = yaml.safe_load(Path(resolve_scenario("trms_step")).read_text())
-    d.update(name="trms_step_rt", horizon=8.0, control_period=0.005)
-    d["metrics"]["rate_hz"] = 200.0
-    scn = tmp_path / "trms_step_rt.yaml"
-    scn.write_text(yaml.safe_dump(d))
+    scn = scenario_variant("trms_step", tmp_path, name="trms_step_rt", horizon=8.0,
+                           control_period=0.005)
     timeout = 0.05
     loop = Loop("mmtla", 1600, 146 + os.getpid() % 9, scenario=str(scn),
                 plant_params={"mode": "realtime", "watchdog_timeout": str(timeout)})
