@@ -55,8 +55,17 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     b = read_bag(bag)
     steps = int(round(HORIZON / 1e-3))
     for topic in ("encoders", "debug/true_state", "state_estimate", "bank/estimates",
-                  "bank/errors", "theta_s", "cmd", "reference"):
+                  "bank/errors", "theta_s", "cmd", "reference", "clock"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
+    # the experiment's own clock (remapped under its namespace), one tick a step
+    np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(steps) * 1e-3, atol=1e-9)
+    # the diagnostics of its five nodes, stamped with sim time (the nodes' clock)
+    names = {row[0] for rows in b["diagnostics"]["data"] for row in rows}
+    assert names and names <= {f"/trms_mmtla/{n}" for n in (  # (1 Hz: a short run may
+        "plant", "ekf", "estimator_bank", "second_level_weights", "controller")}  # miss one)
+    loop_stamps = [t for t, rows in zip(b["diagnostics"]["t"], b["diagnostics"]["data"])
+                   if not rows[0][0].endswith("/plant")]
+    assert loop_stamps and max(loop_stamps) <= HORIZON
     ours = score_bag(bag)
     ref = _in_process_metrics("mmtla")
     for o in ("pitch", "yaw"):

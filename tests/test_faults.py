@@ -232,7 +232,8 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
                             if msg.startswith("degraded")), seen[-5:]  # WARN, with the reason
     assert "holding the one of step" in degraded[0]
     m = re.search(r"left degraded mode after (\d+) steps", log)
-    assert m, log[-2000:]
+    assert m, (log[-2000:], "restarted node:", loop.procs.output(victim)[-2000:],
+               "diagnostics:", seen[-3:])
     held = int(m.group(1))
     assert 300 <= held < steps - k_dead, held  # resumed well before the end
     # up to the fault the run is the undisturbed lockstep run

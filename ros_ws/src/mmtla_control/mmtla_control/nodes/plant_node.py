@@ -120,7 +120,9 @@ class PlantNode:
                 self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
                 self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
                 self.pub_applied = self.create_publisher(Float64MultiArray, "debug/applied", q)
-                self.pub_clock = self.create_publisher(Clock, "/clock", 10)
+                # reliable, keep-last 1000 like the step topics, so a recorder that lags
+                # loses no tick (rclpy's time sources read it best effort, depth 1)
+                self.pub_clock = self.create_publisher(Clock, "/clock", q)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
                 self.create_service(Trigger, "start", self.on_start)
                 add_diagnostics(self, lambda: (

@@ -195,7 +195,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
         logs[node] = open(run_dir / f"{node}.log", "wb")
         procs[node] = subprocess.Popen(
-            [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "--params-file", str(files[node])],
+            [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
+             "--params-file", str(files[node])],
             env=env, stdout=logs[node], stderr=subprocess.STDOUT)
     ctx = Context()
     rclpy.init(context=ctx)

@@ -1,10 +1,14 @@
-"""Record the lockstep topics of one experiment into a rosbag2 bag (MCAP or sqlite3).
+"""Record the topics of one experiment into a rosbag2 bag (MCAP or sqlite3).
 
 The recorder is an rclpy node that subscribes with ``raw=True`` (the serialized
 CDR bytes, written unchanged) and writes through ``rosbags``, so no rosbag2
-install is needed. Every message is stamped with its simulation time (the step
-it belongs to times the control period), which makes a seeded lockstep run give
-the same bag every time. The bag is closed on any exit (context manager).
+install is needed. Every lockstep message is stamped with its simulation time (the
+step it belongs to times the control period), which makes a seeded lockstep run give
+the same bag every time. Besides those (``RECORDED``) it records the experiment's
+clock (``clock`` under the namespace: the orchestrator remaps each experiment's
+``/clock`` there) and the ``/diagnostics`` of the experiment's nodes, each stamped
+with its own time (sim time: the nodes run on the plant's clock). The bag is closed on
+any exit.
 """
 
 from __future__ import annotations
@@ -12,7 +16,7 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
-__all__ = ["RECORDED", "Recorder", "bag_bytes_estimate", "msgtype_of"]
+__all__ = ["ALSO_RECORDED", "RECORDED", "Recorder", "bag_bytes_estimate", "msgtype_of"]
 
 #: relative topic -> ROS type name, in the rosbags spelling
 RECORDED = {
@@ -27,14 +31,23 @@ RECORDED = {
     "debug/applied": "std_msgs/msg/Float64MultiArray",
 }
 
+#: topics that are not one message a step, stamped by their own time
+ALSO_RECORDED = {
+    "clock": "rosgraph_msgs/msg/Clock",
+    "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+}
+
 
 def msgtype_of(name: str) -> Any:
-    from rosgraph_msgs.msg import Clock  # noqa: F401
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
 
     return {"sensor_msgs/msg/JointState": JointState,
-            "std_msgs/msg/Float64MultiArray": Float64MultiArray}[name]
+            "std_msgs/msg/Float64MultiArray": Float64MultiArray,
+            "rosgraph_msgs/msg/Clock": Clock,
+            "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}[name]
 
 
 class Recorder:
@@ -66,6 +79,36 @@ class Recorder:
             node.create_subscription(msgtype_of(tname), rel,
                                      lambda raw, rel=rel, tname=tname: self._on(rel, tname, raw),
                                      record_qos(), raw=True)
+        self.namespace = namespace
+        self.also_counts: dict[str, int] = {}
+        for rel, tname in ALSO_RECORDED.items():
+            topic = rel if rel.startswith("/") else f"{namespace}/{rel}"
+            self.conns[rel] = self.writer.add_connection(topic, tname, typestore=self.typestore)
+            self.also_counts[rel] = 0
+            # the clock as the step topics; diagnostics come from volatile publishers
+            node.create_subscription(msgtype_of(tname), rel,
+                                     lambda raw, rel=rel, tname=tname: self._on_also(rel, tname,
+                                                                                     raw),
+                                     record_qos() if rel == "clock" else 100, raw=True)
+
+    def _on_also(self, rel: str, tname: str, raw: bytes) -> None:
+        """The clock and the diagnostics of this experiment's nodes, at their own stamps."""
+        msg = self.typestore.deserialize_cdr(raw, tname)
+        if tname.endswith("DiagnosticArray"):
+            if not any(st.name.startswith(f"{self.namespace}/") for st in msg.status):
+                return  # another experiment's node in the same ROS domain
+            stamp = msg.header.stamp
+        else:
+            stamp = msg.clock
+        if self.error is not None:
+            return
+        try:
+            self.writer.write(self.conns[rel], int(stamp.sec) * 1_000_000_000
+                              + int(stamp.nanosec), raw)
+        except OSError as exc:
+            self.error = exc
+            return
+        self.also_counts[rel] += 1
 
     def _on(self, rel: str, tname: str, raw: bytes) -> None:
         msg = self.typestore.deserialize_cdr(raw, tname)
@@ -89,7 +132,8 @@ class Recorder:
         self.writer.close()
 
 
-def bag_bytes_estimate(steps: int, floats_per_step: int, topics: int = len(RECORDED)) -> int:
+def bag_bytes_estimate(steps: int, floats_per_step: int,
+                       topics: int = len(RECORDED) + 1) -> int:
     """A generous size of a bag of ``steps`` lockstep steps (measured: about 2.2 kB a step
     for the TRMS with N = 4, i.e. 8 bytes a value plus about 120 bytes a message)."""
     return int(1.3 * steps * (8 * floats_per_step + 120 * topics))

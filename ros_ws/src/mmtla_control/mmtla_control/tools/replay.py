@@ -6,7 +6,8 @@ Examples::
     mmtla-replay out/exp/mmtla/bag --rate 10 --loop
 
 Messages are republished unchanged (their serialized bytes) under their recorded
-topic names (or under ``--namespace``), spaced by their recorded time stamps
+topic names (or under ``--namespace``; global ones such as ``/diagnostics`` keep their
+name), spaced by their recorded time stamps
 divided by ``--rate``. Publishers are reliable and transient-local like the
 loop's, and the replay waits until every selected topic has a subscriber
 (``--wait-subscribers``, default 1) before it starts.
@@ -52,9 +53,12 @@ def main(argv: list[str] | None = None) -> int:
         with AnyReader([Path(args.bag)], default_typestore=store) as reader:
             for conn, t_ns, raw in reader.messages():
                 ns, _, rel = conn.topic.lstrip("/").partition("/")
+                if not rel:  # a global topic (/diagnostics): its own name, no namespace
+                    rel, topic = ns, conn.topic
+                else:
+                    topic = f"{args.namespace or '/' + ns}/{rel}"
                 if want is not None and rel not in want:
                     continue
-                topic = f"{args.namespace or '/' + ns}/{rel}"
                 types[topic] = conn.msgtype
                 msgs.append((t_ns, topic, bytes(raw)))
     except Exception as exc:  # rosbags raises several types for unreadable bags

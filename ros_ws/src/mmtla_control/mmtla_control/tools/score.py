@@ -22,6 +22,11 @@ __all__ = ["main", "read_bag", "score_bag"]
 OUTPUT_JOINTS = {2: ("pitch", "yaw")}
 
 
+def _numeric_rows(rows: list[Any]) -> bool:
+    """Rows of numbers (stacked into an array) rather than lists of status tuples."""
+    return not rows or isinstance(rows[0], np.ndarray)
+
+
 def read_bag(path: str | Path) -> dict[str, Any]:
     """Arrays of a lockstep bag: per topic, steps and values (sorted by step)."""
     from rosbags.highlevel import AnyReader
@@ -38,6 +43,10 @@ def read_bag(path: str | Path) -> dict[str, Any]:
             if conn.msgtype.endswith("JointState"):
                 d["data"].append(np.asarray(msg.position, dtype=float))
                 d["names"] = list(msg.name)
+            elif conn.msgtype.endswith("Clock"):
+                d["data"].append(np.array([msg.clock.sec + 1e-9 * msg.clock.nanosec]))
+            elif conn.msgtype.endswith("DiagnosticArray"):  # (name, level, message) rows
+                d["data"].append([(st.name, int(st.level), st.message) for st in msg.status])
             else:
                 d["data"].append(np.asarray(msg.data, dtype=float))
                 d["labels"] = [(dim.label, int(dim.size)) for dim in msg.layout.dim]
@@ -45,7 +54,8 @@ def read_bag(path: str | Path) -> dict[str, Any]:
     for d in out.values():
         order = np.argsort(np.asarray(d["t"]), kind="stable")
         d["t"] = np.asarray(d["t"])[order]
-        d["data"] = np.asarray(d["data"])[order]
+        d["data"] = (np.asarray(d["data"])[order] if _numeric_rows(d["data"])
+                     else [d["data"][i] for i in order])
     out["_namespace"] = sorted(ns)[0] if ns else ""
     return out
 
