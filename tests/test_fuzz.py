@@ -98,7 +98,7 @@ def test_weight_settings_only_raise_value_error(N, gamma, w0):
     assert np.all(np.isfinite(w.w)) and abs(w.w.sum() - 1.0) < 1e-9
 
 
-def test_step_sequencer_rejoins_at_the_first_model_step_and_skips_evicted_commands():
+def test_step_sequencer_rejoins_skips_evicted_commands_and_follows_an_upstream_restart():
     from mmtla_control.nodes.common import StepSequencer
 
     log = []
@@ -112,8 +112,25 @@ def test_step_sequencer_rejoins_at_the_first_model_step_and_skips_evicted_comman
     seq.push_b(7, None)
     assert log == [("a", 5), ("a", 6), ("b", 6), ("a", 7), ("b", 7)]
     assert (seq.stale, seq.skipped, seq.k) == (1, 1, 8)
+    # the upstream node restarts and resumes at step 20: A(8..19) never come
+    for k in (20, 21):
+        seq.push_a(k, None)
+        seq.push_b(k, None)
+    assert log[-1] == ("b", 7) and seq.k == 8  # two later ones: still waiting for A(8)
+    seq.push_a(22, None)  # a third: the stream has resumed at 20
+    assert log[-5:] == [("a", 20), ("b", 20), ("a", 21), ("b", 21), ("a", 22)]
+    assert (seq.skipped, seq.k) == (1 + 12, 22)
+    # waiting for B(22) while the stream resumes at 40: only after 50 later A messages
+    for k in range(40, 89):
+        seq.push_a(k, None)
+    assert seq.k == 22 and log[-1] == ("a", 22)
+    seq.push_a(89, None)
+    assert log[-1] == ("a", 40) and seq.k == 40 and seq.skipped == 13 + 18
     strict = StepSequencer(lambda k, p: log.append(("A", k)), lambda k, p: log.append(("B", k)))
     strict.push_a(0, None)
     strict.push_b(1, None)
     strict.push_a(1, None)
     assert log[-1] == ("A", 0) and strict.skipped == 0  # lockstep never skips: it waits
+    for k in (5, 6, 7):
+        strict.push_a(k, None)
+    assert log[-1] == ("A", 0) and strict.skipped == 0  # not even when A resumes later

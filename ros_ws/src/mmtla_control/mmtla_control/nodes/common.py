@@ -257,6 +257,14 @@ def load_parts(node: Any) -> tuple[Any, Any]:
     return scn, build_parts(scn, specs[vals["scheme"]])
 
 
+#: Later A messages that show the A stream has resumed past a step it will never send
+#: (waiting for A(k): one publisher's messages arrive in order), and, waiting for B(k),
+#: how many later A messages show that B(k) will not come either (the two streams are
+#: different topics, so B(k) may merely be late by a few steps).
+RESUME_AFTER = 3
+RESUME_AFTER_B = 50
+
+
 class StepSequencer:
     """Apply two message streams in the lockstep order A(0), B(0), A(1), B(1), ...
 
@@ -267,7 +275,13 @@ class StepSequencer:
     restarted mid-run: the transient-local history it receives starts wherever the
     publishers' history does); earlier B messages count as stale, and while joining a
     B message that is missing although later ones are there (evicted from the history)
-    is skipped and counted in ``skipped``.
+    is skipped and counted in ``skipped``. Such a node also follows a restart of the
+    node *upstream*: when A(k) is missing while ``RESUME_AFTER`` later A messages are
+    here (the restarted publisher joined its own inputs at a later step, so A(k) will
+    never come), the sequence resumes at the earliest of them, the steps between counted
+    in ``skipped``; likewise when B(k) is missing while ``RESUME_AFTER_B`` later A
+    messages are here. Messages of one publisher arrive in order, so in an undisturbed
+    run A(k + 1) is never here before A(k).
 
     ``max_lag`` > 0 (real time): when B(k) is still missing while A(k + max_lag) is
     already here, the sequence does not wait for it: ``on_b(k, None)`` lets the node
@@ -322,6 +336,18 @@ class StepSequencer:
                 self.skipped += 1  # B(k) never comes (evicted history): go on with A(k+1)
                 self.phase = "a"
                 self.k += 1
+            elif (self.rejoins and self.a and min(self.a) > self.k and (
+                    (self.phase == "a" and len(self.a) >= RESUME_AFTER)
+                    or (self.phase == "b" and self.k not in self.b
+                        and len(self.a) >= RESUME_AFTER_B))):
+                j = min(self.a)  # the upstream node restarted and resumed at step j
+                self.skipped += j - self.k
+                old = [i for i in self.b if i < j]
+                for i in old:
+                    del self.b[i]
+                self.stale += len(old)
+                self.k = j
+                self.phase = "a"
             elif (self.phase == "b" and self.max_lag > 0 and self.k not in self.b
                   and self.k + self.max_lag in self.a):
                 self.skipped += 1  # real time: B(k) is too late, hold the last one
