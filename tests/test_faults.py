@@ -55,6 +55,14 @@ def _cleanup(proc: subprocess.Popen) -> None:
         pass
 
 
+def _outcome(proc: subprocess.Popen, kids: dict[str, int]) -> tuple[str, list[str]]:
+    """Wait for the orchestrator to end: its stderr and the nodes still running after."""
+    err = proc.stderr.read()
+    proc.wait(timeout=60)
+    time.sleep(0.5)
+    return err, [n for n, p in kids.items() if _alive(p)]
+
+
 def _alive(pid: int) -> bool:
     try:
         os.kill(pid, 0)
@@ -130,10 +138,7 @@ def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path
         _wait_running(proc, bag)
         kids = _children(proc.pid)
         proc.send_signal(getattr(signal, sig))
-        err = proc.stderr.read()
-        proc.wait(timeout=60)
-        time.sleep(0.5)
-        alive = [n for n, p in kids.items() if _alive(p)]
+        err, alive = _outcome(proc, kids)
     finally:
         _cleanup(proc)
     assert proc.returncode == code, err
@@ -291,10 +296,7 @@ def test_a_disk_that_fills_up_mid_run_stops_cleanly_and_says_so(small_disk):
                     f.flush()
             except OSError:
                 pass
-        err = proc.stderr.read()
-        proc.wait(timeout=60)
-        time.sleep(0.5)
-        alive = [n for n, p in kids.items() if _alive(p)]
+        err, alive = _outcome(proc, kids)
     finally:
         _cleanup(proc)
     assert proc.returncode == 3, err

@@ -390,11 +390,15 @@ def test_tunable_parameters_reject_bad_values_with_a_reason():
         bad_lim = run("/trms/controller", "u_limit", "0.0")
         box = run("/trms/estimator_bank", "box_lower", "[0.0]")
         good_lim = run("/trms/controller", "u_limit", "0.5")
+        bad_timeout = run("/trms/controller", "estimate_timeout", "-1.0")
+        good_timeout = run("/trms/controller", "estimate_timeout", "2")  # int -> float
     finally:
         codes = loop.close()
     assert bad_lim.returncode == 1 and "u_limit" in bad_lim.stderr, bad_lim.stderr
     assert box.returncode == 1  # the box is structural: read-only
     assert good_lim.returncode == 0, good_lim.stderr
+    assert bad_timeout.returncode == 1 and "estimate_timeout" in bad_timeout.stderr
+    assert good_timeout.returncode == 0, good_timeout.stderr
     assert bad_q.returncode == 1 and "> 0" in bad_q.stderr, bad_q.stderr
     assert bad_q_size.returncode == 1 and "needs 6" in bad_q_size.stderr
     assert good_r.returncode == 0, good_r.stderr

@@ -201,15 +201,12 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         # included, gets its Python tracebacks dumped to stderr and the process ends
         # with code 1 instead of hanging unseen.
         live = float(os.environ.get("MMTLA_LIVENESS", "") or LIVENESS)
-        if isinstance(executor, Executor):
-            while rclpy.ok():
-                faulthandler.dump_traceback_later(live, exit=True)
-                executor.spin_once(timeout_sec=0.1)
-        else:
-            never = Future()
-            while rclpy.ok():
-                faulthandler.dump_traceback_later(live, exit=True)
-                executor.spin_until_future_complete(never, timeout_sec=0.1)
+        never = Future()
+        spin = ((lambda: executor.spin_once(timeout_sec=0.1)) if isinstance(executor, Executor)
+                else (lambda: executor.spin_until_future_complete(never, timeout_sec=0.1)))
+        while rclpy.ok():
+            faulthandler.dump_traceback_later(live, exit=True)
+            spin()
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
@@ -301,13 +298,17 @@ class StepSequencer:
         self.rejoins = first is None
         self.max_lag = int(max_lag)
 
+    def _join(self, k: int) -> None:
+        """Go on from A(k): earlier B messages are stale."""
+        self.k, self.phase = k, "a"
+        old = [j for j in self.b if j < k]
+        for j in old:
+            del self.b[j]
+        self.stale += len(old)
+
     def push_a(self, k: int, payload: Any) -> None:
         if self.k is None:  # join here
-            self.k = k
-            old = [j for j in self.b if j < k]
-            for j in old:
-                del self.b[j]
-            self.stale += len(old)
+            self._join(k)
         if k < self.k or (k == self.k and self.phase == "b"):
             self.stale += 1
             return
@@ -342,12 +343,7 @@ class StepSequencer:
                         and len(self.a) >= RESUME_AFTER_B))):
                 j = min(self.a)  # the upstream node restarted and resumed at step j
                 self.skipped += j - self.k
-                old = [i for i in self.b if i < j]
-                for i in old:
-                    del self.b[i]
-                self.stale += len(old)
-                self.k = j
-                self.phase = "a"
+                self._join(j)
             elif (self.phase == "b" and self.max_lag > 0 and self.k not in self.b
                   and self.k + self.max_lag in self.a):
                 self.skipped += 1  # real time: B(k) is too late, hold the last one

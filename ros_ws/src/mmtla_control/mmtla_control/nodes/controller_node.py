@@ -91,8 +91,11 @@ class ControllerNode:
                 for name, attr in self.limits.items():
                     setattr(self.ctl, attr, checked(name, lambda n=name: positive_float(
                         vals[n], n)))
-                add_tunables(self, {name: self._limit(name, attr)
-                                    for name, attr in self.limits.items()})
+                add_tunables(self, {
+                    "estimate_timeout": self._positive("estimate_timeout", self,
+                                                       "estimate_timeout"),
+                    **{name: self._positive(name, self.ctl, attr)
+                       for name, attr in self.limits.items()}})
                 self.estimate_timeout = float(vals["estimate_timeout"])
                 self.degraded = False
                 self.stream_back = False
@@ -176,7 +179,6 @@ class ControllerNode:
 
             def on_set(self, params: list[Any]) -> Any:
                 new = list(self.ctl.c)
-                timeout = self.estimate_timeout
                 ref_changes: dict[str, dict[str, Any]] = {}
                 for prm in params:
                     if prm.name.startswith("reference."):
@@ -184,12 +186,6 @@ class ControllerNode:
                         if out not in self.ref_fields or field == "type":
                             continue  # read-only type: refused by rclpy itself
                         ref_changes.setdefault(out, {})[field] = prm.value
-                    if prm.name == "estimate_timeout":
-                        v = prm.value
-                        if isinstance(v, bool) or not isinstance(v, (int, float)) or not v > 0:
-                            return SetParametersResult(
-                                successful=False, reason="estimate_timeout must be > 0 s")
-                        timeout = float(v)
                     if not prm.name.startswith("gains_"):
                         continue
                     out = prm.name[len("gains_"):]
@@ -211,14 +207,15 @@ class ControllerNode:
                     self.ref_values[out].update(changes)
                 self.reference = MultiReference(tuple(refs))
                 self.ctl.c = new
-                self.estimate_timeout = timeout
                 return SetParametersResult(successful=True)
 
-            def _limit(self, name: str, attr: str) -> Any:
-                """The check of a tunable limit: a number > 0, applied at the next step."""
+            @staticmethod
+            def _positive(name: str, obj: Any, attr: str) -> Any:
+                """The check of a tunable number > 0 (a limit, the estimate timeout):
+                ``obj.attr`` takes it at the next step."""
                 def check(v: Any) -> Any:
                     x = positive_float(v, name)
-                    return lambda: setattr(self.ctl, attr, x)
+                    return lambda: setattr(obj, attr, x)
 
                 return check
 

@@ -80,11 +80,9 @@ class Recorder:
                                      lambda raw, rel=rel, tname=tname: self._on(rel, tname, raw),
                                      record_qos(), raw=True)
         self.namespace = namespace
-        self.also_counts: dict[str, int] = {}
         for rel, tname in ALSO_RECORDED.items():
             topic = rel if rel.startswith("/") else f"{namespace}/{rel}"
             self.conns[rel] = self.writer.add_connection(topic, tname, typestore=self.typestore)
-            self.also_counts[rel] = 0
             # the clock as the step topics; diagnostics come from volatile publishers
             node.create_subscription(msgtype_of(tname), rel,
                                      lambda raw, rel=rel, tname=tname: self._on_also(rel, tname,
@@ -100,15 +98,19 @@ class Recorder:
             stamp = msg.header.stamp
         else:
             stamp = msg.clock
+        self._write(rel, int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), raw)
+
+    def _write(self, rel: str, t_ns: int, raw: bytes) -> bool:
+        """Write one message; after a failed write (disk full, quota, I/O error) keep
+        nothing more, so the bag has no gap, and never raise mid-spin."""
         if self.error is not None:
-            return
+            return False
         try:
-            self.writer.write(self.conns[rel], int(stamp.sec) * 1_000_000_000
-                              + int(stamp.nanosec), raw)
+            self.writer.write(self.conns[rel], t_ns, raw)
         except OSError as exc:
             self.error = exc
-            return
-        self.also_counts[rel] += 1
+            return False
+        return True
 
     def _on(self, rel: str, tname: str, raw: bytes) -> None:
         msg = self.typestore.deserialize_cdr(raw, tname)
@@ -118,12 +120,7 @@ class Recorder:
         else:
             step = int(round(float(msg.data[0]))) if len(msg.data) else 0
             t_ns = int(round(step * self.dt * 1e9))
-        if self.error is not None:
-            return  # the disk refused a write: keep nothing after the gap
-        try:
-            self.writer.write(self.conns[rel], t_ns, raw)
-        except OSError as exc:  # disk full, quota, I/O error: stop, do not raise mid-spin
-            self.error = exc
+        if not self._write(rel, t_ns, raw):
             return
         self.counts[rel] += 1
         self.steps[rel] = step
