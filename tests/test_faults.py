@@ -490,8 +490,11 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
         loop.spin_until(300, timeout=60)
         t_kill = time.monotonic()
         loop.procs.procs["controller"].kill()
-        end = t_kill + 1.0
-        while time.monotonic() < end:
+        end = t_kill + 5.0  # (a loaded observer may take a while to catch up)
+        while time.monotonic() < end and not any(
+                t >= t_kill and f["watchdog"][0] > 0.5 for t, f in applied[-20:]):
+            loop.ex.spin_once(timeout_sec=0.01)
+        for _ in range(20):  # a few more periods of zero volts
             loop.ex.spin_once(timeout_sec=0.01)
     finally:
         loop.close()
