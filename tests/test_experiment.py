@@ -54,11 +54,13 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
 
     b = read_bag(bag)
     steps = int(round(HORIZON / 1e-3))
-    for topic in ("encoders", "debug/true_state", "state_estimate", "bank/estimates",
-                  "bank/errors", "theta_s", "cmd", "reference", "clock"):
+    for topic in ("encoders", "debug/true_state", "state_estimate", "bank/models",
+                  "theta_s", "cmd", "reference"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
-    # the experiment's own clock (remapped under its namespace), one tick a step
-    np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(steps) * 1e-3, atol=1e-9)
+    # the experiment's own clock (remapped under its namespace): one tick every
+    # clock_period (the plant's default, 0.01 s = 10 steps), none lost
+    np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(0, steps, 10) * 1e-3,
+                               atol=1e-9)
     # the diagnostics of its five nodes, stamped with sim time (the nodes' clock)
     names = {row[0] for rows in b["diagnostics"]["data"] for row in rows}
     assert names and names <= {f"/trms_mmtla/{n}" for n in (  # (1 Hz: a short run may
@@ -94,7 +96,7 @@ def test_helicopter_experiment_records_every_topic_and_scores_like_the_in_proces
     b = read_bag(bag)
     steps = int(round(HORIZON / 1e-3))
     for topic in ("encoders", "debug/true_state", "debug/applied", "state_estimate",
-                  "bank/estimates", "bank/errors", "theta_s", "cmd", "reference"):
+                  "bank/models", "theta_s", "cmd", "reference"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
     assert b["encoders"]["names"] == ["elevation", "pitch", "travel"]
     ours = score_bag(bag)  # the outputs told by the joint names: elevation, travel

@@ -107,7 +107,7 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        need = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 1,
+        need = {"encoders": 1, "state_estimate": 2, "bank/models": 1,
                 "theta_s": 1, "cmd": 4 if self.watch == "cmd" else 3}
         client = self.node.create_client(Trigger, "start")
         deadline = time.monotonic() + 60.0

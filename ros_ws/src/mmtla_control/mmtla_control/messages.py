@@ -36,8 +36,7 @@ class MessageError(ValueError):
 #: (None: the size is given by the node's parameters and checked against them).
 FIELDS: dict[str, list[tuple[str, int | None]]] = {
     "state_estimate": [("step", 1), ("xhat", None)],
-    "bank_estimates": [("step", 1), ("theta", None)],
-    "bank_errors": [("step", 1), ("errors", None)],
+    "bank_models": [("step", 1), ("theta", None), ("prev_errors", None), ("prev_valid", 1)],
     "theta_s": [("step", 1), ("theta_s", None), ("w", None)],
     "cmd": [("step", 1), ("u", None), ("saturated", 1)],
     "reference": [("step", 1), ("yd", None)],

@@ -1,14 +1,18 @@
 """``estimator_bank`` node: the first level (eq. 5.20-5.22), lockstep.
 
-Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/errors``
-(``step:1, errors:N*n``) and ``bank/estimates`` (``step:1, theta:N*p``). On the
-estimate of step k it publishes the identification errors of step k; on the command
-of step k it integrates the bank to k + 1 (parameters frozen if the command was
-saturated) and publishes the models of step k + 1 (the models of step 0 go out with
-the first estimate), in the order estimate(k), command(k), ... whatever the order of
-arrival (:class:`StepSequencer`). Publishing theta_{k+1} as soon as u_k is known lets
-the second level and the controller prepare step k + 1 while the plant and the EKF
-produce its estimate: three serial hops per control step instead of five.
+Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/models``
+(``step:1, theta:N*p, prev_errors:N*n, prev_valid:1``): the models of step k and the
+identification errors of step k - 1 (``prev_valid`` 0 and zeros in the first message,
+which has no previous step). On the estimate of step k it computes the errors of
+step k; on the command of step k it integrates the bank to k + 1 (parameters frozen
+if the command was saturated) and publishes the models of step k + 1 with the errors
+of step k (the models of the first step go out with its estimate), in the order
+estimate(k), command(k), ... whatever the order of arrival (:class:`StepSequencer`).
+Publishing theta_{k+1} as soon as u_k is known lets the second level and the
+controller prepare step k + 1 while the plant and the EKF produce its estimate: three
+serial hops per control step instead of five. One message a step carries both, as the
+second level needs both (errors(k) to advance the weights, theta(k + 1) to combine),
+and every delivery costs both processes CPU.
 """
 
 from __future__ import annotations
@@ -77,12 +81,12 @@ class BankNode:
                 self.freeze = self.scn.freeze_when_saturated
                 self.dt = self.scn.control_period
                 self.xh = None
+                self.err: Any = None  # identification errors of the current step
                 self.rejected = 0
                 self.started = False
 
                 q = lockstep_qos()
-                self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_estimates"], q)
-                self.pub_err = self.create_publisher(Float64MultiArray, TOPICS["bank_errors"], q)
+                self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
                                          self.on_estimate, q)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
@@ -128,13 +132,22 @@ class BankNode:
                     return
                 self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
 
+            def _models(self, k: int, prev_errors: Any) -> None:
+                """Publish the models of step k with the errors of step k - 1 (or none)."""
+                valid = prev_errors is not None
+                if not valid:
+                    prev_errors = np.zeros((self.bank.N, self.bank.n))
+                self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta),
+                                            ("prev_errors", prev_errors),
+                                            ("prev_valid", [1.0 if valid else 0.0])]))
+
             def _publish(self, k: int, xh: Any) -> None:
                 if not self.started:  # zero initial state error (method notes)
                     self.scheme.reset(xh)
                     self.started = True
-                    self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta)]))
+                    self._models(k, None)
                 self.xh = xh
-                self.pub_err.publish(msgs.pack([("step", [k]), ("errors", self.bank.errors(xh))]))
+                self.err = self.bank.errors(xh)
 
             def _step(self, k: int, cmd: Any) -> None:
                 if cmd is None:  # real time, command late: hold the last one (as the plant)
@@ -144,7 +157,7 @@ class BankNode:
                 u, saturated = cmd
                 self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
                 if k + 1 < self.K:
-                    self.pub.publish(msgs.pack([("step", [k + 1]), ("theta", self.bank.theta)]))
+                    self._models(k + 1, self.err)
 
         return _Bank()
 

@@ -3,8 +3,11 @@
 Publishes the encoder angles on ``encoders`` (JointState, stamped with the
 simulation time), the true state and parameters on ``debug/true_state``, the
 voltage actually applied on ``debug/applied`` (``step, u, watchdog``) and the
-simulation time on ``/clock``; subscribes ``cmd``. After the ``start`` service
-(std_srvs/Trigger):
+simulation time on ``/clock`` (every ``clock_period`` of simulated time, like
+Gazebo's ``pub_clock_frequency``: the nodes on sim time read it for their stamps and
+logs, while every step message carries its own step and stamp, so a coarser clock
+changes no result and saves each sim-time node a delivery per step); subscribes
+``cmd``. After the ``start`` service (std_srvs/Trigger):
 
 * ``mode: lockstep`` (default): it publishes step 0; each command of the current
   step k advances the rig one control period and publishes step k + 1.
@@ -85,6 +88,9 @@ class PlantNode:
                     Param("mode", "lockstep", "lockstep | realtime", read_only=True),
                     Param("watchdog_timeout", 0.05, "realtime: zero volts after this long "
                           "without a command (s)", low=1e-4, high=10.0),
+                    Param("clock_period", 0.01, "seconds of simulated time between two "
+                          "/clock messages, rounded to whole control periods (at least one;"
+                          " 0: every step)", read_only=True, low=0.0, high=3600.0),
                     Param("stats_warmup", 1.0, "realtime: seconds at the start left out of "
                           "the latency and missed-period statistics", read_only=True,
                           low=0.0, high=3600.0),
@@ -111,6 +117,7 @@ class PlantNode:
                 self.joints = JOINTS[self.scn.plant]
                 self.dt = self.scn.control_period
                 self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
+                self.clock_every = max(1, int(round(float(vals["clock_period"]) / self.dt)))
                 K = int(vals["horizon_steps"])
                 self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
                 self.k = -1
@@ -136,9 +143,10 @@ class PlantNode:
 
             def publish_step(self) -> None:
                 t = self.k * self.dt
-                clock = Clock()
-                clock.clock = msgs.stamp_of(t)
-                self.pub_clock.publish(clock)
+                if self.k % self.clock_every == 0:
+                    clock = Clock()
+                    clock.clock = msgs.stamp_of(t)
+                    self.pub_clock.publish(clock)
                 self.pub_true.publish(msgs.pack([("step", [self.k]), ("x", self.plant.state),
                                                  ("theta", self.plant.theta)]))
                 self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))

@@ -1,10 +1,16 @@
 """``second_level_weights`` node: the second level (eq. 3.57-3.61), lockstep.
 
-Subscribes ``bank/estimates`` and ``bank/errors``; publishes ``theta_s``
-(``step:1, theta_s:p, w:N``): ``theta_s = Proj_box(sum_j w_j theta_j)`` with the models
-and weights of step k, after which the weights advance with the errors of step k, in
-the order models(k), errors(k), ... whatever the order of arrival
-(:class:`StepSequencer`). With N = 1 it is a pass-through.
+Subscribes ``bank/models`` (the models of step k with the identification errors of
+step k - 1); publishes ``theta_s`` (``step:1, theta_s:p, w:N``). On the message of step
+k the weights first advance with the errors of step k - 1, then ``theta_s =
+Proj_box(sum_j w_j theta_j)`` combines the models of step k: the order models(k - 1),
+errors(k - 1), models(k), ... of the in-process loop. With N = 1 it is a pass-through.
+
+One publisher's messages arrive in order, so the node needs no sequencing: a message
+of a step already done (a transient-local history replayed to a late or restarted
+subscriber) is stale and ignored; a gap (the bank restarted) is counted in
+``skipped``, and the weights hold over it (the errors of the step before a gap, or
+of the step before the bank's first message, are not there).
 """
 
 from __future__ import annotations
@@ -13,10 +19,8 @@ from typing import Any
 
 from .. import messages as msgs
 from .common import (
-    MAX_LAG,
     TOPICS,
     Param,
-    StepSequencer,
     add_diagnostics,
     declare,
     level_of,
@@ -44,7 +48,6 @@ class WeightsNode:
                 self.lower, self.upper = bank.lower, bank.upper
                 self.weights = parts.scheme.weights or SecondLevelWeights(1)
                 vals = declare(self, [
-                    MAX_LAG,
                     Param("N", int(self.N), "number of models", read_only=True),
                     Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
                           low=0.0, high=1e6),
@@ -54,20 +57,20 @@ class WeightsNode:
                 self.add_on_set_parameters_callback(self.on_set)
                 self.dt = self.scn.control_period
                 self.rejected = 0
-                self.seq = StepSequencer(self._combine, self._advance, first=None,  # rejoins
-                                         max_lag=int(vals["max_lag_steps"]))
+                self.stale = 0
+                self.skipped = 0
+                self.k: int | None = None  # the last step combined
+                self.layout = [("step", 1), ("theta", self.N * self.p),
+                               ("prev_errors", self.N * self.n), ("prev_valid", 1)]
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
-                self.create_subscription(Float64MultiArray, TOPICS["bank_estimates"],
-                                         self.on_estimates, q)
-                self.create_subscription(Float64MultiArray, TOPICS["bank_errors"],
-                                         self.on_errors, q)
+                self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
+                                         self.on_models, q)
                 add_diagnostics(self, lambda: (
-                    level_of(self.rejected + self.seq.stale > 0)[0],
-                    f"rejected {self.rejected}, stale {self.seq.stale}",
-                    {"rejected": self.rejected, "stale": self.seq.stale,
-                     "skipped": self.seq.skipped,
-                     "step": self.seq.k,
+                    level_of(self.rejected + self.stale > 0)[0],
+                    f"rejected {self.rejected}, stale {self.stale}",
+                    {"rejected": self.rejected, "stale": self.stale,
+                     "skipped": self.skipped, "step": self.k,
                      "w": [round(float(v), 6) for v in self.weights.w]}))
 
             def on_set(self, params: list[Any]) -> Any:
@@ -80,37 +83,29 @@ class WeightsNode:
                         self.weights.gamma = v  # takes effect at the next step
                 return SetParametersResult(successful=True)
 
-            def _unpack(self, msg: Any, field: str, size: int) -> Any:
+            def on_models(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack(msg, [("step", 1), (field, size)])
+                    f = msgs.unpack(msg, self.layout)
                 except msgs.MessageError as exc:
                     self.rejected += 1
-                    self.get_logger().warn(f"rejected bank {field}: {exc}")
-                    return None
-                return int(f["step"][0]), f[field].copy()
-
-            def on_estimates(self, msg: Any) -> None:
-                got = self._unpack(msg, "theta", self.N * self.p)
-                if got is not None:
-                    self.seq.push_a(got[0], got[1].reshape(self.N, self.p))
-
-            def on_errors(self, msg: Any) -> None:
-                got = self._unpack(msg, "errors", self.N * self.n)
-                if got is not None:
-                    self.seq.push_b(got[0], got[1].reshape(self.N, self.n))
-
-            def _combine(self, k: int, theta: Any) -> None:
+                    self.get_logger().warn(f"rejected bank models: {exc}")
+                    return
+                k = int(f["step"][0])
+                if self.k is not None and k <= self.k:
+                    self.stale += 1
+                    return
+                if self.k is not None and k > self.k + 1:
+                    self.skipped += k - self.k - 1  # the weights hold over the gap
+                elif self.k is not None and f["prev_valid"][0] > 0.5:
+                    self.weights.step(f["prev_errors"].reshape(self.N, self.n), self.dt)
+                self.k = k
+                theta = f["theta"].reshape(self.N, self.p)
                 if self.N == 1:
                     th_s = theta[0].copy()
                 else:
                     th_s = self.weights.combine(theta, self.lower, self.upper)
                 self.pub.publish(msgs.pack([("step", [k]), ("theta_s", th_s),
                                             ("w", self.weights.w)]))
-
-            def _advance(self, k: int, E: Any) -> None:
-                if E is None:  # real time, errors late: the weights hold for this period
-                    return
-                self.weights.step(E, self.dt)
 
         return _Weights()
 

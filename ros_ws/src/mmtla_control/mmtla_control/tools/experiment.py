@@ -37,7 +37,7 @@ __all__ = ["main", "run_experiment"]
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
          ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
-NEED = {"encoders": 1, "state_estimate": 2, "bank/estimates": 1, "bank/errors": 1,
+NEED = {"encoders": 1, "state_estimate": 2, "bank/models": 1,
         "theta_s": 1, "cmd": 4}
 
 
