@@ -3,12 +3,14 @@
 Every lockstep message carries the control step it belongs to. Arrays travel as
 ``std_msgs/Float64MultiArray`` whose ``layout.dim`` labels the fields, in order,
 e.g. ``step:1, u:2, saturated:1``; :func:`unpack` checks the labels and sizes and
-rejects non-finite values. Encoder angles travel as ``sensor_msgs/JointState``
-with the joint names of the plant.
+rejects non-finite values. The nodes send and take their own topics serialized,
+through :class:`ArrayCodec` (the same bytes, without building ROS message objects).
+Encoder angles travel as ``sensor_msgs/JointState`` with the joint names of the plant.
 """
 
 from __future__ import annotations
 
+import functools
 import math
 from collections.abc import Sequence
 
@@ -17,12 +19,16 @@ from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
     "FIELDS",
+    "ArrayCodec",
     "MessageError",
+    "codec",
     "joint_positions",
     "joint_state",
     "pack",
+    "pack_raw",
     "stamp_of",
     "unpack",
+    "unpack_raw",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -77,6 +83,103 @@ def unpack(msg, expected: Sequence[tuple[str, int]]) -> dict[str, FloatArray]:
         out[lab] = data[i:i + int(n)]
         i += int(n)
     return out
+
+
+class ArrayCodec:
+    """Serialized (CDR) bytes <-> fields of one fixed labelled ``Float64MultiArray`` layout.
+
+    The fast path of :func:`pack` / :func:`unpack` for a node's own topics: a layout
+    fixes every byte of the message before its data, so encoding is that prefix plus
+    the values as little-endian doubles, and a received message whose bytes start with
+    the same prefix (and are as long) needs no ROS message objects at all. Anything
+    else, a valid message in another encoding included, goes the general way
+    (deserialized, then :func:`unpack`, with its checks and reasons). Used with
+    ``create_subscription(..., raw=True)`` and ``Publisher.publish(bytes)``: the wire
+    type stays ``std_msgs/Float64MultiArray``, the bytes rclpy would send (with its
+    padding bytes zeroed).
+    """
+
+    def __init__(self, fields: Sequence[tuple[str, int]]) -> None:
+        self.fields = [(str(lab), int(n)) for lab, n in fields]
+        self.total = sum(n for _, n in self.fields)
+        self.prefix = _cdr_prefix(self.fields)
+        self.size = len(self.prefix) + 8 * self.total
+        bounds = np.cumsum([0] + [n for _, n in self.fields])
+        self.slices = [(lab, slice(int(a), int(b)))
+                       for (lab, _), a, b in zip(self.fields, bounds[:-1], bounds[1:])]
+
+    def encode(self, values: Sequence[ArrayLike]) -> bytes:
+        """The serialized message of ``values``, one array per field, in layout order."""
+        data = np.concatenate([np.asarray(v, dtype="<f8").reshape(-1) for v in values])
+        if data.size != self.total:
+            raise MessageError(f"{data.size} values for a layout of {self.total}")
+        return self.prefix + data.tobytes()
+
+    def decode(self, raw: bytes) -> dict[str, FloatArray]:
+        """The fields of a serialized message, checked as :func:`unpack` checks them."""
+        if len(raw) != self.size or not raw.startswith(self.prefix):
+            from rclpy.serialization import deserialize_message
+            from std_msgs.msg import Float64MultiArray
+
+            try:
+                msg = deserialize_message(raw, Float64MultiArray)
+            except Exception as exc:  # any undecodable bytes
+                raise MessageError(f"not a Float64MultiArray: {exc}") from None
+            return unpack(msg, self.fields)
+        data = np.frombuffer(raw, dtype="<f8", offset=len(self.prefix)).astype(float)
+        if not math.isfinite(float(data.sum())):
+            raise MessageError("message holds NaN or Inf")
+        return {lab: data[s] for lab, s in self.slices}
+
+
+def _cdr_prefix(fields: Sequence[tuple[str, int]]) -> bytes:
+    """Every byte of a ``Float64MultiArray`` before its data, padding zeroed.
+
+    Little-endian plain CDR (encapsulation ``00 01 00 00``; alignment counted from the
+    end of that header): ``layout.dim`` (a sequence of label string, size, stride),
+    ``layout.data_offset`` = 0, the length of ``data``, then ``data`` aligned to 8.
+    Zeroed padding makes the bytes a function of the message alone (rclpy leaves
+    padding bytes as it finds them in memory).
+    """
+    import struct
+
+    body = bytearray()
+
+    def align(k: int) -> None:
+        body.extend(b"\0" * (-len(body) % k))
+
+    body += struct.pack("<I", len(fields))
+    total = 0
+    for lab, n in fields:
+        label = lab.encode() + b"\0"
+        align(4)
+        body += struct.pack("<I", len(label)) + label
+        align(4)
+        body += struct.pack("<II", n, n)
+        total += n
+    align(4)
+    body += struct.pack("<II", 0, total)
+    align(8)
+    return b"\x00\x01\x00\x00" + bytes(body)
+
+
+@functools.lru_cache(maxsize=64)
+def codec(fields: tuple[tuple[str, int], ...]) -> ArrayCodec:
+    """The :class:`ArrayCodec` of a layout, built once per process."""
+    return ArrayCodec(fields)
+
+
+def pack_raw(fields: Sequence[tuple[str, ArrayLike]]) -> bytes:
+    """:func:`pack`, serialized: the bytes rclpy would send for that message (padding
+    zeroed)."""
+    arrays = [np.asarray(v, dtype=float).reshape(-1) for _, v in fields]
+    layout = tuple((str(lab), int(a.size)) for (lab, _), a in zip(fields, arrays))
+    return codec(layout).encode(arrays)
+
+
+def unpack_raw(raw: bytes, expected: Sequence[tuple[str, int]]) -> dict[str, FloatArray]:
+    """:func:`unpack` of a serialized message (a ``raw=True`` subscription's bytes)."""
+    return codec(tuple((str(lab), int(n)) for lab, n in expected)).decode(raw)
 
 
 def stamp_of(t: float):  # -> builtin_interfaces/Time

@@ -88,8 +88,9 @@ class BankNode:
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                         self.on_estimate, q)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                                         self.on_estimate, q, raw=True)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                         raw=True)
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, projections {self.bank.projection_count}",
@@ -119,7 +120,7 @@ class BankNode:
 
             def on_estimate(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack(msg, [("step", 1), ("xhat", self.bank.n)])
+                    f = msgs.unpack_raw(msg, [("step", 1), ("xhat", self.bank.n)])
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected state estimate: {exc}")
@@ -137,7 +138,7 @@ class BankNode:
                 valid = prev_errors is not None
                 if not valid:
                     prev_errors = np.zeros((self.bank.N, self.bank.n))
-                self.pub.publish(msgs.pack([("step", [k]), ("theta", self.bank.theta),
+                self.pub.publish(msgs.pack_raw([("step", [k]), ("theta", self.bank.theta),
                                             ("prev_errors", prev_errors),
                                             ("prev_valid", [1.0 if valid else 0.0])]))
 

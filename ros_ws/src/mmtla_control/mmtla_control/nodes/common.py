@@ -353,12 +353,13 @@ class StepSequencer:
                 return
 
 
-def unpack_cmd(node: Any, msg: Any, m: int) -> dict[str, Any] | None:
-    """The fields of a ``cmd`` message, or None (counted in ``node.rejected``, logged)."""
+def unpack_cmd(node: Any, msg: bytes, m: int) -> dict[str, Any] | None:
+    """The fields of a serialized ``cmd`` message (a ``raw=True`` subscription), or None
+    (counted in ``node.rejected``, logged)."""
     from .. import messages as msgs
 
     try:
-        return msgs.unpack(msg, [("step", 1), ("u", m), ("saturated", 1)])
+        return msgs.unpack_raw(msg, [("step", 1), ("u", m), ("saturated", 1)])
     except msgs.MessageError as exc:
         node.rejected += 1
         node.get_logger().warn(f"rejected command: {exc}")

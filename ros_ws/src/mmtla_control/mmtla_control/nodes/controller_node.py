@@ -113,8 +113,9 @@ class ControllerNode:
                 self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
                 self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                         self.on_estimate, q)
-                self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q)
+                                         self.on_estimate, q, raw=True)
+                self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q,
+                                         raw=True)
                 add_diagnostics(self, self.diagnose)
                 self.create_timer(0.002, self._watch, clock=steady_clock())
 
@@ -236,7 +237,7 @@ class ControllerNode:
 
             def on_estimate(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack(msg, [("step", 1), ("xhat", self.n)])
+                    f = msgs.unpack_raw(msg, [("step", 1), ("xhat", self.n)])
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected state estimate: {exc}")
@@ -253,7 +254,7 @@ class ControllerNode:
 
             def on_theta(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack(msg, [("step", 1), ("theta_s", self.p), ("w", self.N)])
+                    f = msgs.unpack_raw(msg, [("step", 1), ("theta_s", self.p), ("w", self.N)])
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected theta_s: {exc}")
@@ -312,8 +313,8 @@ class ControllerNode:
                 yd = self.reference.derivatives(k * self.dt, self.order)
                 u = self.ctl(x, theta, yd)
                 sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
-                self.pub_cmd.publish(msgs.pack([("step", [k]), ("u", u), ("saturated", [sat])]))
-                self.pub_ref.publish(msgs.pack([("step", [k]), ("yd", yd)]))
+                self.pub_cmd.publish(msgs.pack_raw([("step", [k]), ("u", u), ("saturated", [sat])]))
+                self.pub_ref.publish(msgs.pack_raw([("step", [k]), ("yd", yd)]))
                 if self.next_k in self.pending:  # its estimate may already be here
                     self._try(self.next_k)
 

@@ -66,7 +66,8 @@ class EKFNode:
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
                 self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                         raw=True)
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected + self.seq.stale > 0)[0],
                     f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
@@ -109,7 +110,7 @@ class EKFNode:
 
             def _correct(self, k: int, y: Any) -> None:
                 self.ekf.update(y)
-                self.pub.publish(msgs.pack([("step", [k]), ("xhat", self.ekf.x)]))
+                self.pub.publish(msgs.pack_raw([("step", [k]), ("xhat", self.ekf.x)]))
 
             def _predict(self, k: int, u: Any) -> None:
                 if u is None:  # real time, command late: the plant holds the last one too

@@ -130,7 +130,8 @@ class PlantNode:
                 # reliable, keep-last 1000 like the step topics, so a recorder that lags
                 # loses no tick (rclpy's time sources read it best effort, depth 1)
                 self.pub_clock = self.create_publisher(Clock, "/clock", q)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q)
+                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                         raw=True)
                 self.create_service(Trigger, "start", self.on_start)
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected > 0 or self.trips > 0)[0],
@@ -147,7 +148,7 @@ class PlantNode:
                     clock = Clock()
                     clock.clock = msgs.stamp_of(t)
                     self.pub_clock.publish(clock)
-                self.pub_true.publish(msgs.pack([("step", [self.k]), ("x", self.plant.state),
+                self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
                                                  ("theta", self.plant.theta)]))
                 self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
                 if self.realtime:
@@ -195,7 +196,7 @@ class PlantNode:
                 self.tripped = stale
                 u = np.zeros(self.m) if stale else self.last_u
                 self.plant.step(u, self.dt)
-                self.pub_applied.publish(msgs.pack([("step", [self.k]), ("u", u),
+                self.pub_applied.publish(msgs.pack_raw([("step", [self.k]), ("u", u),
                                                     ("watchdog", [1.0 if stale else 0.0])]))
                 self.k += 1
                 self.publish_step()
@@ -221,7 +222,7 @@ class PlantNode:
                     self.rejected += 1
                     return
                 self.plant.step(f["u"], self.dt)
-                self.pub_applied.publish(msgs.pack([("step", [self.k]), ("u", f["u"]),
+                self.pub_applied.publish(msgs.pack_raw([("step", [self.k]), ("u", f["u"]),
                                                     ("watchdog", [0.0])]))
                 self.k += 1
                 if self.k < self.K:

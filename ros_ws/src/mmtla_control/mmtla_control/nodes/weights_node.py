@@ -65,7 +65,7 @@ class WeightsNode:
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
-                                         self.on_models, q)
+                                         self.on_models, q, raw=True)
                 add_diagnostics(self, lambda: (
                     level_of(self.rejected + self.stale > 0)[0],
                     f"rejected {self.rejected}, stale {self.stale}",
@@ -85,7 +85,7 @@ class WeightsNode:
 
             def on_models(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack(msg, self.layout)
+                    f = msgs.unpack_raw(msg, self.layout)
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected bank models: {exc}")
@@ -104,7 +104,7 @@ class WeightsNode:
                     th_s = theta[0].copy()
                 else:
                     th_s = self.weights.combine(theta, self.lower, self.upper)
-                self.pub.publish(msgs.pack([("step", [k]), ("theta_s", th_s),
+                self.pub.publish(msgs.pack_raw([("step", [k]), ("theta_s", th_s),
                                             ("w", self.weights.w)]))
 
         return _Weights()

@@ -1,0 +1,122 @@
+"""The serialized fast path of the node messages (``messages.ArrayCodec``).
+
+The nodes publish and take their Float64MultiArray topics as bytes; these tests pin
+those bytes to what rclpy itself serializes, and the decoding to :func:`unpack`,
+its checks and its reasons, for any layout and for messages of other encodings.
+"""
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+
+pytest.importorskip("std_msgs")
+
+from rclpy.serialization import deserialize_message, serialize_message
+from std_msgs.msg import Float64MultiArray, MultiArrayDimension
+
+from mmtla_control import messages as msgs
+
+names = st.sampled_from(["step", "u", "saturated", "xhat", "theta", "prev_errors", "w", "a" * 9])
+layouts = st.lists(st.tuples(names, st.integers(1, 9)), min_size=1, max_size=5,
+                   unique_by=lambda f: f[0])
+finite = st.floats(allow_nan=False, allow_infinity=False, width=64)
+
+
+def _typestore():
+    from rosbags.typesys import Stores, get_typestore
+
+    return get_typestore(Stores.ROS2_JAZZY)
+
+
+def _rosbags_msg(ts, layout, values, data_offset=0):
+    M = ts.types["std_msgs/msg/Float64MultiArray"]
+    L = ts.types["std_msgs/msg/MultiArrayLayout"]
+    D = ts.types["std_msgs/msg/MultiArrayDimension"]
+    return M(layout=L(dim=[D(label=lab, size=n, stride=n) for lab, n in layout],
+                      data_offset=data_offset),
+             data=np.concatenate([np.asarray(v, dtype=float) for v in values]))
+
+
+@settings(max_examples=200, deadline=None)
+@given(layouts, st.data())
+def test_pack_raw_is_the_cdr_of_the_message_and_unpack_raw_inverts_it(layout, data):
+    vals = [np.array(data.draw(st.lists(finite, min_size=n, max_size=n))) for _, n in layout]
+    fields = list(zip([lab for lab, _ in layout], vals))
+    raw = msgs.pack_raw(fields)
+    # byte for byte the CDR of rosbags (which zeroes padding, as pack_raw does) ...
+    ts = _typestore()
+    assert raw == bytes(ts.serialize_cdr(_rosbags_msg(ts, layout, vals),
+                                         "std_msgs/msg/Float64MultiArray"))
+    # ... and what rclpy reads back as the message pack() builds
+    m = deserialize_message(raw, Float64MultiArray)
+    assert [(d.label, d.size, d.stride) for d in m.layout.dim] == [(a, n, n) for a, n in layout]
+    np.testing.assert_array_equal(np.asarray(m.data), np.concatenate(vals))
+    # rclpy's own serialization (its padding bytes as it finds them) decodes alike
+    for blob in (raw, bytes(serialize_message(msgs.pack(fields)))):
+        try:
+            back = msgs.unpack_raw(blob, layout)
+        except msgs.MessageError as exc:  # finite values whose sum overflows: as unpack
+            assert "NaN or Inf" in str(exc) and not np.isfinite(np.concatenate(vals).sum())
+            continue
+        assert list(back) == [lab for lab, _ in layout]
+        for lab, v in fields:
+            np.testing.assert_array_equal(back[lab], v)
+
+
+def _layout_msg(dims, data):
+    m = Float64MultiArray()
+    m.layout.dim = [MultiArrayDimension(label=lab, size=n, stride=n) for lab, n in dims]
+    m.data = [float(x) for x in data]
+    return bytes(serialize_message(m))
+
+
+CMD = [("step", 1), ("u", 2), ("saturated", 1)]
+
+
+@pytest.mark.parametrize("dims,data,reason", [
+    ([("step", 1), ("u", 3), ("saturated", 1)], [0.0] * 5, "does not match the expected"),
+    ([("step", 1), ("v", 2), ("saturated", 1)], [0.0] * 4, "does not match the expected"),
+    ([("step", 1), ("u", 2), ("saturated", 1)], [0.0] * 3, "3 values for a layout of 4"),
+    ([("step", 1), ("u", 2), ("saturated", 1)], [0.0, float("nan"), 1.0, 0.0], "NaN or Inf"),
+    ([("step", 1), ("u", 2), ("saturated", 1)], [0.0, 1.0, float("inf"), 0.0], "NaN or Inf"),
+])
+def test_unpack_raw_rejects_what_unpack_rejects_with_the_same_reason(dims, data, reason):
+    raw = _layout_msg(dims, data)
+    with pytest.raises(msgs.MessageError, match=reason):
+        msgs.unpack_raw(raw, CMD)
+    with pytest.raises(msgs.MessageError, match=reason):
+        msgs.unpack(deserialize_message(raw, Float64MultiArray), CMD)
+
+
+@pytest.mark.parametrize("cut", [0, 3, 4, 20, 60])
+def test_unpack_raw_rejects_bytes_that_are_no_message(cut):
+    raw = msgs.pack_raw([("step", [1.0]), ("u", [0.5, -0.5]), ("saturated", [0.0])])
+    bad = raw[:cut]
+    with pytest.raises(msgs.MessageError):
+        msgs.unpack_raw(bad, CMD)
+
+
+def test_a_valid_message_in_another_encoding_takes_the_general_path():
+    """Big-endian CDR (any DDS may send it) and a non-zero data_offset are not the fast
+    path's bytes, yet the same message: decoded through deserialization."""
+    ts = _typestore()
+    msg = _rosbags_msg(ts, CMD, [[7.0], [0.25, -1.5], [1.0]])
+    big = bytes(ts.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray", little_endian=False))
+    little = bytes(ts.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray"))
+    assert little == msgs.pack_raw([("step", [7.0]), ("u", [0.25, -1.5]),
+                                    ("saturated", [1.0])])
+    assert big != little
+    for raw in (big, little):
+        f = msgs.unpack_raw(raw, CMD)
+        assert f["step"][0] == 7.0 and list(f["u"]) == [0.25, -1.5] and f["saturated"][0] == 1
+    msg.layout.data_offset = 3  # unused by the nodes: a different prefix, same fields
+    f = msgs.unpack_raw(bytes(ts.serialize_cdr(msg, "std_msgs/msg/Float64MultiArray")), CMD)
+    assert list(f["u"]) == [0.25, -1.5]
+
+
+def test_decoded_arrays_are_writable_copies():
+    raw = msgs.pack_raw([("step", [1.0]), ("u", [0.5, -0.5]), ("saturated", [0.0])])
+    f = msgs.unpack_raw(raw, CMD)
+    f["u"][0] = 9.0  # a node may update in place; the bytes are not touched
+    assert msgs.unpack_raw(raw, CMD)["u"][0] == 0.5
