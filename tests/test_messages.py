@@ -120,3 +120,74 @@ def test_decoded_arrays_are_writable_copies():
     f = msgs.unpack_raw(raw, CMD)
     f["u"][0] = 9.0  # a node may update in place; the bytes are not touched
     assert msgs.unpack_raw(raw, CMD)["u"][0] == 0.5
+
+
+joint_names = st.lists(st.sampled_from(["pitch", "yaw", "elevation", "travel", "j" * 7]),
+                       min_size=1, max_size=4, unique=True)
+
+
+@settings(max_examples=150, deadline=None)
+@given(joint_names, st.data(), st.floats(0.0, 1e6))
+def test_joint_state_codec_is_the_cdr_of_the_message_and_inverts_it(names, data, t):
+    from sensor_msgs.msg import JointState
+
+    y = np.array(data.draw(st.lists(finite, min_size=len(names), max_size=len(names))))
+    c = msgs.JointStateCodec(names)
+    raw = c.encode(y, t)
+    ts = _typestore()
+    T = ts.types["builtin_interfaces/msg/Time"]
+    H = ts.types["std_msgs/msg/Header"]
+    JS = ts.types["sensor_msgs/msg/JointState"]
+    st_ = msgs.stamp_of(t)
+    ref = JS(header=H(stamp=T(sec=st_.sec, nanosec=st_.nanosec), frame_id=""), name=names,
+             position=y, velocity=np.zeros(0), effort=np.zeros(0))
+    assert raw == bytes(ts.serialize_cdr(ref, "sensor_msgs/msg/JointState"))
+    m = deserialize_message(raw, JointState)
+    assert list(m.name) == names and list(m.position) == list(y)
+    t_back, y_back = c.decode(raw)  # fast path
+    assert t_back == st_.sec + 1e-9 * st_.nanosec
+    np.testing.assert_array_equal(y_back, y)
+    # rclpy's serialization of the same message, names in another order: the general way
+    rev = bytes(serialize_message(msgs.joint_state(names[::-1], y[::-1], t)))
+    t2, y2 = c.decode(rev)
+    assert t2 == t_back
+    np.testing.assert_array_equal(y2, y)
+
+
+def test_joint_state_codec_rejects_with_a_reason():
+    c = msgs.JointStateCodec(("pitch", "yaw"))
+    with pytest.raises(msgs.MessageError, match="NaN or Inf"):
+        c.decode(c.encode([0.1, float("nan")], 0.5))
+    other = bytes(serialize_message(msgs.joint_state(("pitch", "roll"), [0.1, 0.2], 0.5)))
+    with pytest.raises(msgs.MessageError, match="lacks"):
+        c.decode(other)
+    with pytest.raises(msgs.MessageError, match="not a JointState"):
+        c.decode(c.encode([0.1, 0.2], 0.5)[:30])
+    with pytest.raises(msgs.MessageError, match="positions for the joints"):
+        c.encode([0.1], 0.5)
+    # velocities and efforts filled in (a real driver's message): the general way, read
+    from sensor_msgs.msg import JointState
+
+    m = JointState(name=["yaw", "pitch"], position=[0.2, 0.1], velocity=[1.0, 2.0],
+                   effort=[3.0, 4.0])
+    m.header.stamp.sec, m.header.stamp.nanosec = 2, 5_000_000
+    t, y = c.decode(bytes(serialize_message(m)))
+    assert t == pytest.approx(2.005) and list(y) == [0.1, 0.2]
+
+
+@settings(max_examples=300, deadline=None)
+@given(st.binary(max_size=200), st.integers(0, 120), st.binary(max_size=8))
+def test_decoders_on_damaged_bytes_raise_message_error_or_return_finite(noise, at, patch):
+    """Random bytes, and valid messages with bytes overwritten: a MessageError or finite
+    values, never another exception or a NaN."""
+    good_a = msgs.pack_raw([("step", [3.0]), ("u", [0.5, -0.5]), ("saturated", [0.0])])
+    good_j = msgs.JointStateCodec(("pitch", "yaw")).encode([0.1, 0.2], 0.003)
+    for good, decode in ((good_a, lambda b: msgs.unpack_raw(b, CMD)),
+                         (good_j, lambda b: msgs.JointStateCodec(("pitch", "yaw")).decode(b)[1])):
+        for blob in (noise, good[:at] + patch + good[at + len(patch):]):
+            try:
+                out = decode(blob)
+            except msgs.MessageError:
+                continue
+            vals = out.values() if isinstance(out, dict) else [out]
+            assert all(np.all(np.isfinite(v)) for v in vals)

@@ -20,6 +20,7 @@ from numpy.typing import ArrayLike, NDArray
 __all__ = [
     "FIELDS",
     "ArrayCodec",
+    "JointStateCodec",
     "MessageError",
     "codec",
     "joint_positions",
@@ -132,6 +133,31 @@ class ArrayCodec:
         return {lab: data[s] for lab, s in self.slices}
 
 
+class _Cdr:
+    """A little-endian plain-CDR body being written (alignment from its start)."""
+
+    def __init__(self) -> None:
+        self.body = bytearray()
+
+    def align(self, k: int) -> _Cdr:
+        self.body.extend(b"\0" * (-len(self.body) % k))
+        return self
+
+    def u32(self, *values: int) -> _Cdr:
+        import struct
+
+        self.align(4).body.extend(struct.pack(f"<{len(values)}I", *values))
+        return self
+
+    def string(self, text: str) -> _Cdr:
+        raw = text.encode() + b"\0"
+        self.u32(len(raw)).body.extend(raw)
+        return self
+
+
+CDR_LE = b"\x00\x01\x00\x00"  # encapsulation header: plain CDR, little endian
+
+
 def _cdr_prefix(fields: Sequence[tuple[str, int]]) -> bytes:
     """Every byte of a ``Float64MultiArray`` before its data, padding zeroed.
 
@@ -141,26 +167,11 @@ def _cdr_prefix(fields: Sequence[tuple[str, int]]) -> bytes:
     Zeroed padding makes the bytes a function of the message alone (rclpy leaves
     padding bytes as it finds them in memory).
     """
-    import struct
-
-    body = bytearray()
-
-    def align(k: int) -> None:
-        body.extend(b"\0" * (-len(body) % k))
-
-    body += struct.pack("<I", len(fields))
-    total = 0
+    w = _Cdr().u32(len(fields))
     for lab, n in fields:
-        label = lab.encode() + b"\0"
-        align(4)
-        body += struct.pack("<I", len(label)) + label
-        align(4)
-        body += struct.pack("<II", n, n)
-        total += n
-    align(4)
-    body += struct.pack("<II", 0, total)
-    align(8)
-    return b"\x00\x01\x00\x00" + bytes(body)
+        w.string(lab).u32(n, n)
+    w.u32(0, sum(n for _, n in fields)).align(8)  # data_offset, len(data); doubles at 8
+    return CDR_LE + bytes(w.body)
 
 
 @functools.lru_cache(maxsize=64)
@@ -180,6 +191,59 @@ def pack_raw(fields: Sequence[tuple[str, ArrayLike]]) -> bytes:
 def unpack_raw(raw: bytes, expected: Sequence[tuple[str, int]]) -> dict[str, FloatArray]:
     """:func:`unpack` of a serialized message (a ``raw=True`` subscription's bytes)."""
     return codec(tuple((str(lab), int(n)) for lab, n in expected)).decode(raw)
+
+
+class JointStateCodec:
+    """Serialized ``sensor_msgs/JointState`` of fixed joint names <-> (stamp, positions).
+
+    The plant's ``encoders`` messages: header (stamp, empty ``frame_id``), the names,
+    the positions, no velocities or efforts; little-endian CDR, padding zeroed.
+    :meth:`decode` reads such bytes in place and takes anything else (other names or
+    order, velocities, another encoding) the general way, :func:`joint_positions`.
+    """
+
+    def __init__(self, names: Sequence[str]) -> None:
+        self.names = tuple(str(n) for n in names)
+        w = _Cdr().u32(0, 0).string("").u32(len(self.names))  # stamp placeholder, frame_id
+        for n in self.names:
+            w.string(n)
+        w.u32(len(self.names)).align(8)  # position: length, then doubles at 8
+        self.mid = bytes(w.body[8:])
+        self.tail = bytes(_Cdr().u32(0, 0).body)  # no velocities, no efforts
+        self.size = len(CDR_LE) + 8 + len(self.mid) + 8 * len(self.names) + len(self.tail)
+        self._data_at = len(CDR_LE) + 8 + len(self.mid)
+
+    def encode(self, positions: ArrayLike, t: float) -> bytes:
+        import struct
+
+        y = np.asarray(positions, dtype="<f8").reshape(-1)
+        if y.size != len(self.names):
+            raise MessageError(f"{y.size} positions for the joints {list(self.names)}")
+        st = stamp_of(t)
+        return (CDR_LE + struct.pack("<iI", st.sec, st.nanosec) + self.mid + y.tobytes()
+                + self.tail)
+
+    def decode(self, raw: bytes) -> tuple[float, FloatArray]:
+        """``(stamp in s, positions of the names in order)``; bad input -> MessageError."""
+        import struct
+
+        if (len(raw) == self.size and raw.startswith(CDR_LE) and raw.endswith(self.tail)
+                and raw[12:self._data_at] == self.mid):
+            sec, nsec = struct.unpack_from("<iI", raw, 4)
+            y = np.frombuffer(raw, dtype="<f8", count=len(self.names),
+                              offset=self._data_at).astype(float)
+            if not np.all(np.isfinite(y)):
+                raise MessageError("joint state holds NaN or Inf")
+            return sec + 1e-9 * nsec, y
+        from rclpy.serialization import deserialize_message
+        from sensor_msgs.msg import JointState
+
+        try:
+            msg = deserialize_message(raw, JointState)
+        except Exception as exc:  # any undecodable bytes
+            raise MessageError(f"not a JointState: {exc}") from None
+        return (msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec,
+                joint_positions(msg, self.names))
 
 
 def stamp_of(t: float):  # -> builtin_interfaces/Time

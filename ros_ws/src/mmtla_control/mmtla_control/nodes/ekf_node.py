@@ -65,7 +65,9 @@ class EKFNode:
                                     "R": lambda v: self._cov("R", v)})
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
-                self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q)
+                self.enc = msgs.JointStateCodec(self.joints)
+                self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
+                                         raw=True)
                 self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
                                          raw=True)
                 add_diagnostics(self, lambda: (
@@ -88,12 +90,11 @@ class EKFNode:
 
             def on_encoders(self, msg: Any) -> None:
                 try:
-                    y = msgs.joint_positions(msg, self.joints)
+                    t, y = self.enc.decode(msg)
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected encoder message: {exc}")
                     return
-                t = msg.header.stamp.sec + 1e-9 * msg.header.stamp.nanosec
                 k = int(round(t / self.dt))
                 if abs(t - k * self.dt) > 0.01 * self.dt or k < 0:
                     self.rejected += 1  # not a sample of this loop's control grid

@@ -115,6 +115,7 @@ class PlantNode:
                 self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
                 self.joints = JOINTS[self.scn.plant]
+                self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
                 self.dt = self.scn.control_period
                 self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
                 self.clock_every = max(1, int(round(float(vals["clock_period"]) / self.dt)))
@@ -150,7 +151,7 @@ class PlantNode:
                     self.pub_clock.publish(clock)
                 self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
                                                  ("theta", self.plant.theta)]))
-                self.pub_enc.publish(msgs.joint_state(self.joints, self.plant.measure(), t))
+                self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
                 if self.realtime:
                     self.sent_at[self.k] = time.monotonic()
                     self.sent_at.pop(self.k - 1000, None)  # commands that never came
