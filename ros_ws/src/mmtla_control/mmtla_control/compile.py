@@ -12,8 +12,14 @@ import time
 import numpy as np
 
 
-def compile_all() -> list[str]:
-    """Call each kernel once with the types the code uses; return what was warmed."""
+def compile_all(plants: tuple[str, ...] = ("trms", "heli")) -> list[str]:
+    """Call each kernel once with the types the code uses; return what was warmed.
+
+    The nodes call it for their own plant before they start: numba loads a cached
+    kernel at its first call (LLVM start-up included, about a second a process on
+    this machine), which would otherwise stall the first control steps, in real time
+    for longer than the whole start-up (measured: misses after a 1 s warm-up).
+    """
     from .core.kernels import compile_all as core_kernels
     from .plants import heli, trms
 
@@ -23,6 +29,8 @@ def compile_all() -> list[str]:
     x, u = np.full(6, 0.1), np.array([1.0, 0.5])
     for name, model, th in (("trms", trms.TRMSModel(), trms.NOMINAL_THETA),
                             ("heli", heli.HeliModel(), heli.NOMINAL_THETA)):
+        if name not in plants:
+            continue
         model.regressor(x, u)
         model.f(x, u, th)
         model.rk4(x, u, th, 1e-3)
@@ -33,6 +41,8 @@ def compile_all() -> list[str]:
             model.extension_terms(x, u, th)
         done.append(f"{name} model")
     for mod, cls in (("trms_sim.model", "TRMSPlant"), ("heli_sim.model", "HeliPlant")):
+        if mod.split("_")[0] not in plants:
+            continue
         try:
             plant_cls = getattr(__import__(mod, fromlist=[cls]), cls)
         except ImportError:  # the simulator package is not installed

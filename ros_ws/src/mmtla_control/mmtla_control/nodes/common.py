@@ -241,6 +241,7 @@ SCENARIO_PARAMS = (
 
 def load_parts(node: Any) -> tuple[Any, Any]:
     """The scenario and the core objects of the node's scheme (see ``mimo_runner``)."""
+    from ..compile import compile_all
     from ..mimo_runner import build_parts
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
@@ -250,7 +251,9 @@ def load_parts(node: Any) -> tuple[Any, Any]:
     specs = {s.name: s for s in scn.schemes}
     if vals["scheme"] not in specs:
         raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")
-    return scn, build_parts(scn, specs[vals["scheme"]])
+    parts = build_parts(scn, specs[vals["scheme"]])
+    compile_all((scn.plant,))  # load the compiled kernels now, not at the first step
+    return scn, parts
 
 
 #: Later A messages that show the A stream has resumed past a step it will never send

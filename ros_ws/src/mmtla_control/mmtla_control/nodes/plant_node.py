@@ -114,6 +114,9 @@ class PlantNode:
                 self.lockstep_rate = float("nan")
                 self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
+                from ..compile import compile_all
+
+                compile_all((self.scn.plant,))  # compiled kernels loaded before the start
                 self.joints = JOINTS[self.scn.plant]
                 self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
                 self.dt = self.scn.control_period
