@@ -6,7 +6,8 @@ command; the EKF, bank (N = 4), weights and controller nodes follow it. The plan
 measures, for every sample, the time from publishing the encoder angles to the arrival
 of the command computed from them (p50 / p99 / max), and counts the periods whose
 command had not arrived when the next tick came (missed periods). Targets at 200 Hz:
-p99 under 2 ms, misses under 0.1 %.
+p99 under 2 ms, misses under 0.1 %. This process follows only the plant's
+``/diagnostics`` unless ``--watch cmd``.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200]
 [--executor events|single]``
@@ -35,6 +36,10 @@ def main() -> None:
     ap.add_argument("--warmup", type=float, default=1.0,
                     help="seconds at the start left out of the statistics (discovery, first "
                          "calls into each node)")
+    ap.add_argument("--watch", choices=["diagnostics", "cmd"], default="diagnostics",
+                    help="what this process subscribes to: the plant's /diagnostics only "
+                         "(default: no sixth process woken by every command), or also "
+                         "every command (as the integration tests do)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -56,11 +61,11 @@ def main() -> None:
                                horizon=float(args.seconds), control_period=1.0 / args.rate)
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
                     plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
-                                  "stats_warmup": str(args.warmup)})
+                                  "stats_warmup": str(args.warmup)}, watch=args.watch)
         try:
             loop.start()
             deadline = time.monotonic() + args.seconds + 30.0
-            while len(loop.cmds) < steps and time.monotonic() < deadline:
+            while loop.n_cmds < steps - 1 and time.monotonic() < deadline:
                 loop.spin_until(steps, timeout=1.0)
             time.sleep(0.5)  # the plant's last tick and its summary line
         finally:
@@ -76,8 +81,9 @@ def main() -> None:
           f"p99 {float(vals['latency_p99_ms']):.3f} ms, max {float(vals['latency_max_ms']):.3f}"
           f" ms (target p99 < 2 ms) over {vals['commands_timed']} commands")
     print(f"missed periods: {missed} of {periods} = {100.0 * missed / max(periods, 1):.3f} % "
-          f"(target < 0.1 %); commands received by the observer {len(loop.cmds)}; "
-          f"exit codes {codes}")
+          f"(target < 0.1 %); " + (f"commands received by the observer {len(loop.cmds)}; "
+                                   if args.watch == "cmd" else "")
+          + f"exit codes {codes}")
 
 
 if __name__ == "__main__":
