@@ -40,6 +40,9 @@ def main() -> None:
                     help="what this process subscribes to: the plant's /diagnostics only "
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
+    ap.add_argument("--nice-second-level", type=int, default=0, metavar="N",
+                    help="run the bank and weights nodes, which prepare the next step off "
+                         "the sample-to-command path, at nice N (MMTLA_NICE; no privilege)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -55,13 +58,17 @@ def main() -> None:
     print(f"{os.cpu_count()} cores; five-node TRMS loop (mmtla, N = 4) in real time at "
           f"{args.rate:g} Hz for {args.seconds:g} s ({steps} periods, {kind} executor; the first "
           f"{args.warmup:g} s left out of the statistics"
-          + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "") + ")")
+          + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
+          + (f"; bank and weights at nice {args.nice_second_level}"
+             if args.nice_second_level else "") + ")")
     with tempfile.TemporaryDirectory() as tmp:
         scn = scenario_variant("trms_step", tmp, name="trms_step_realtime",
                                horizon=float(args.seconds), control_period=1.0 / args.rate)
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
                     plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
-                                  "stats_warmup": str(args.warmup)}, watch=args.watch)
+                                  "stats_warmup": str(args.warmup)}, watch=args.watch,
+                    node_env={n: {"MMTLA_NICE": str(args.nice_second_level)}
+                              for n in ("bank", "weights") if args.nice_second_level})
         try:
             loop.start()
             deadline = time.monotonic() + args.seconds + 30.0

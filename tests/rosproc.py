@@ -51,11 +51,12 @@ class NodeProcesses:
         self.params = params
         self.procs: dict[str, subprocess.Popen[bytes]] = {}
 
-    def start(self, name: str, exe: str, extra: dict[str, str] | None = None) -> None:
+    def start(self, name: str, exe: str, extra: dict[str, str] | None = None,
+              env: dict[str, str] | None = None) -> None:
         args = [str(BIN / exe), "--ros-args", "-r", f"__ns:={self.namespace}"]
         for k, v in {**self.params, **(extra or {})}.items():
             args += ["-p", f"{k}:={v}"]
-        self.procs[name] = subprocess.Popen(args, env=ros_env(self.domain),
+        self.procs[name] = subprocess.Popen(args, env={**ros_env(self.domain), **(env or {})},
                                             stdout=subprocess.PIPE, stderr=subprocess.STDOUT)
 
     def dead(self) -> list[str]:

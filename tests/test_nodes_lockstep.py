@@ -47,7 +47,8 @@ class Loop:
     def __init__(self, scheme: str, steps: int, domain: int, scenario: str = "trms_step",
                  plant: str = "trms-plant", plant_params: dict[str, str] | None = None,
                  watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
-                 record_reference: bool = False, sim_time: bool | None = None) -> None:
+                 record_reference: bool = False, sim_time: bool | None = None,
+                 node_env: dict[str, dict[str, str]] | None = None) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
@@ -59,7 +60,8 @@ class Loop:
                 sim_time = (plant_params or {}).get("mode") != "realtime"  # runs them
             if sim_time:
                 extra["use_sim_time"] = "true"
-            self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})})
+            self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})},
+                             env=(node_env or {}).get(name))
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
@@ -408,3 +410,35 @@ def test_tunable_parameters_reject_bad_values_with_a_reason():
     assert read_only.returncode == 1  # structural parameters are read-only
     assert "-1.0" not in q_now.stdout  # the rejected value left the node unchanged
     assert all(c == 0 for c in codes.values()), codes
+
+
+@pytest.mark.parametrize("value,ok", [("7", True), ("0", False), ("x", False)])
+def test_mmtla_nice_lowers_the_whole_process_or_refuses_a_bad_value(value, ok):
+    """MMTLA_NICE (the bank / weights off the sample-to-command path in real time): every
+    thread of the node, the DDS threads created by rclpy.init included, runs at that
+    niceness; a bad value stops the node with the reason."""
+    import subprocess
+
+    env = {**ros_env(_domain(7) + 60), "MMTLA_NICE": value}
+    p = subprocess.Popen([str(Path(sys.executable).parent / "mmtla-weights"), "--ros-args",
+                          "-r", "__ns:=/nice"], env=env, stdout=subprocess.PIPE,
+                         stderr=subprocess.STDOUT, text=True)
+    try:
+        if not ok:
+            out, _ = p.communicate(timeout=30)
+            assert p.returncode != 0 and "MMTLA_NICE must be an integer 1-19" in out
+            return
+        deadline = time.monotonic() + 30
+        tasks: list[str] = []
+        while time.monotonic() < deadline and len(tasks) < 3:
+            assert p.poll() is None, p.stdout.read() if p.stdout else ""
+            tasks = os.listdir(f"/proc/{p.pid}/task")
+            time.sleep(0.2)
+        assert len(tasks) >= 3, tasks  # the main thread and DDS threads
+        for tid in tasks:
+            stat = Path(f"/proc/{p.pid}/task/{tid}/stat").read_text().rsplit(")", 1)[1].split()
+            assert int(stat[16]) == 7, (tid, stat[16])  # field 19 of stat: nice
+    finally:
+        if p.poll() is None:
+            p.terminate()
+            p.wait(timeout=15)

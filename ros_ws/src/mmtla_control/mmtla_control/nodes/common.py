@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import argparse
 import faulthandler
+import gc
 import os
 import signal
 import sys
@@ -150,6 +151,34 @@ def set_rt_priority() -> None:
               file=sys.stderr, flush=True)
 
 
+def set_nice() -> None:
+    """``MMTLA_NICE=N`` (1-19): lower this process's CPU priority by N (no privilege).
+
+    For the nodes off the sample-to-command path in real time (the bank and the second
+    level prepare the *next* step): at normal priority they then yield the two cores to
+    the plant, the EKF and the controller whenever those wake (``bench_realtime.py
+    --nice-second-level``). Applied before ``rclpy.init`` so that the DDS threads
+    inherit it.
+    """
+    raw = os.environ.get("MMTLA_NICE", "")
+    if not raw:
+        return
+    try:
+        n = int(raw)
+        if not 1 <= n <= 19:
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"MMTLA_NICE must be an integer 1-19, got {raw!r}") from None
+    target = min(19, os.getpriority(os.PRIO_PROCESS, 0) + n)
+    # niceness is per thread on Linux: the threads already there (numpy's BLAS pool)
+    # as well; the DDS threads created later inherit it from the main thread
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            os.setpriority(os.PRIO_PROCESS, int(tid), target)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
@@ -166,6 +195,7 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
 
     args = sys.argv if argv is None else argv
     set_rt_priority()  # before rclpy.init: the DDS threads inherit the policy
+    set_nice()
     rclpy.init(args=args)
 
     def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean exit as SIGINT
@@ -184,6 +214,13 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
             print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
             return 2
         executor.add_node(node)
+        # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand
+        # objects that the cyclic GC's full collections would scan again mid-run: one
+        # of them took 70-380 ms in a 60 s real-time run (gc.callbacks, every node).
+        # Collected once now and frozen out of later collections, a mid-run full
+        # collection takes 0.2-2 ms.
+        gc.collect()
+        gc.freeze()
         if prof_dir:
             import cProfile
 
