@@ -129,21 +129,29 @@ def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
     threading.Thread(target=watch, name="shutdown-guard", daemon=True).start()
 
 
+def _env_int(name: str, low: int, high: int) -> int | None:
+    """An integer setting from the environment (unset or empty: None); else exit, saying why."""
+    raw = os.environ.get(name, "")
+    if not raw:
+        return None
+    try:
+        value = int(raw)
+        if not low <= value <= high:
+            raise ValueError
+    except ValueError:
+        raise SystemExit(f"{name} must be an integer {low}-{high}, got {raw!r}") from None
+    return value
+
+
 def set_rt_priority() -> None:
     """``MMTLA_RT_PRIORITY=N`` (1-99): run this process under SCHED_FIFO at priority N.
 
     For the real-time mode on a lab machine (needs root or CAP_SYS_NICE); without the
     permission the node says so on stderr and runs at normal priority.
     """
-    raw = os.environ.get("MMTLA_RT_PRIORITY", "")
-    if not raw:
+    prio = _env_int("MMTLA_RT_PRIORITY", 1, 99)
+    if prio is None:
         return
-    try:
-        prio = int(raw)
-        if not 1 <= prio <= 99:
-            raise ValueError
-    except ValueError:
-        raise SystemExit(f"MMTLA_RT_PRIORITY must be an integer 1-99, got {raw!r}") from None
     try:
         os.sched_setscheduler(0, os.SCHED_FIFO, os.sched_param(prio))
     except (PermissionError, OSError) as exc:
@@ -160,15 +168,9 @@ def set_nice() -> None:
     --nice-second-level``). Applied before ``rclpy.init`` so that the DDS threads
     inherit it.
     """
-    raw = os.environ.get("MMTLA_NICE", "")
-    if not raw:
+    n = _env_int("MMTLA_NICE", 1, 19)
+    if n is None:
         return
-    try:
-        n = int(raw)
-        if not 1 <= n <= 19:
-            raise ValueError
-    except ValueError:
-        raise SystemExit(f"MMTLA_NICE must be an integer 1-19, got {raw!r}") from None
     target = min(19, os.getpriority(os.PRIO_PROCESS, 0) + n)
     # niceness is per thread on Linux: the threads already there (numpy's BLAS pool)
     # as well; the DDS threads created later inherit it from the main thread
