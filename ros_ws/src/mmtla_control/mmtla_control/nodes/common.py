@@ -122,8 +122,8 @@ def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
 
     def watch() -> None:
         time.sleep(grace)
-        print(f"{prog}: did not shut down within {grace:g} s; exiting", file=sys.stderr,
-              flush=True)
+        # os.write, not print: no lock of sys.stderr that a stuck main thread may hold
+        os.write(2, f"{prog}: did not shut down within {grace:g} s; exiting\n".encode())
         os._exit(0)
 
     threading.Thread(target=watch, name="shutdown-guard", daemon=True).start()
@@ -256,6 +256,15 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
             profiler.disable()
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
         if node is not None:
+            # the executor lets go of the node's entities first, so that no DDS listener
+            # thread of the EventsExecutor calls into one while it is destroyed (a demo
+            # run's controller hung 8 s in that teardown, the GIL held, and was ended
+            # with code 1 by the watchdog)
+            try:
+                executor.remove_node(node)
+            except Exception as exc:  # teardown goes on regardless
+                print(f"{prog}: removing the node from the executor: {exc}",
+                      file=sys.stderr, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
     return 0
