@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import functools
 import math
+import struct
 from collections.abc import Sequence
 
 import numpy as np
@@ -144,8 +145,6 @@ class _Cdr:
         return self
 
     def u32(self, *values: int) -> _Cdr:
-        import struct
-
         self.align(4).body.extend(struct.pack(f"<{len(values)}I", *values))
         return self
 
@@ -214,19 +213,14 @@ class JointStateCodec:
         self._data_at = len(CDR_LE) + 8 + len(self.mid)
 
     def encode(self, positions: ArrayLike, t: float) -> bytes:
-        import struct
-
         y = np.asarray(positions, dtype="<f8").reshape(-1)
         if y.size != len(self.names):
             raise MessageError(f"{y.size} positions for the joints {list(self.names)}")
-        st = stamp_of(t)
-        return (CDR_LE + struct.pack("<iI", st.sec, st.nanosec) + self.mid + y.tobytes()
+        return (CDR_LE + struct.pack("<iI", *_sec_nsec(t)) + self.mid + y.tobytes()
                 + self.tail)
 
     def decode(self, raw: bytes) -> tuple[float, FloatArray]:
         """``(stamp in s, positions of the names in order)``; bad input -> MessageError."""
-        import struct
-
         if (len(raw) == self.size and raw.startswith(CDR_LE) and raw.endswith(self.tail)
                 and raw[12:self._data_at] == self.mid):
             sec, nsec = struct.unpack_from("<iI", raw, 4)
@@ -246,11 +240,18 @@ class JointStateCodec:
                 joint_positions(msg, self.names))
 
 
+def _sec_nsec(t: float) -> tuple[int, int]:
+    """Whole seconds and nanoseconds of a time in seconds (a stamp's two fields)."""
+    sec = math.floor(t)
+    nsec = int(round((t - sec) * 1e9))
+    return (int(sec) + 1, 0) if nsec == 1_000_000_000 else (int(sec), nsec)
+
+
 def stamp_of(t: float):  # -> builtin_interfaces/Time
     from builtin_interfaces.msg import Time
 
-    sec = math.floor(t)
-    return Time(sec=int(sec), nanosec=int(round((t - sec) * 1e9)) % 1_000_000_000)
+    sec, nsec = _sec_nsec(t)
+    return Time(sec=sec, nanosec=nsec)
 
 
 def joint_state(names: Sequence[str], positions: ArrayLike, t: float):  # -> JointState
