@@ -43,6 +43,12 @@ def main() -> None:
     ap.add_argument("--nice-second-level", type=int, default=0, metavar="N",
                     help="run the bank and weights nodes, which prepare the next step off "
                          "the sample-to-command path, at nice N (MMTLA_NICE; no privilege)")
+    ap.add_argument("--hops", action="store_true",
+                    help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
+                         "goes, hop by hop, and what caused each missed period")
+    ap.add_argument("--trace-dir", default=None, metavar="DIR",
+                    help="with --hops: keep the nodes' traces in DIR (default: a temporary "
+                         "directory)")
     args = ap.parse_args()
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -62,6 +68,9 @@ def main() -> None:
           + (f"; bank and weights at nice {args.nice_second_level}"
              if args.nice_second_level else "") + ")")
     with tempfile.TemporaryDirectory() as tmp:
+        if args.hops:
+            os.environ["MMTLA_TRACE_DIR"] = args.trace_dir or os.path.join(tmp, "trace")
+            os.makedirs(os.environ["MMTLA_TRACE_DIR"], exist_ok=True)
         scn = scenario_variant("trms_step", tmp, name="trms_step_realtime",
                                horizon=float(args.seconds), control_period=1.0 / args.rate)
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
@@ -78,6 +87,10 @@ def main() -> None:
         finally:
             codes = loop.close()
         log = loop.procs.output("plant")
+        if args.hops:
+            from mmtla_control.nodes import trace
+
+            traces = trace.load_traces(os.environ["MMTLA_TRACE_DIR"])
     m = re.search(r"realtime summary: (.*)", log)
     if not m:
         sys.exit(f"no summary from the plant (exit codes {codes}):\n{log[-2000:]}")
@@ -91,6 +104,24 @@ def main() -> None:
           f"(target < 0.1 %); " + (f"commands received by the observer {len(loop.cmds)}; "
                                    if args.watch == "cmd" else "")
           + f"exit codes {codes}")
+    if args.hops:
+        print_hops(traces, 1.0 / args.rate, int(round(args.warmup * args.rate)), missed)
+
+
+def print_hops(traces: dict, dt: float, first: int, missed_by_plant: int) -> None:
+    from mmtla_control.nodes import trace
+
+    path = trace.critical_path(traces)
+    print("where the latency goes (ms, from the nodes' traces):")
+    print(f"  {'hop':30s} {'p50':>7s} {'p99':>7s} {'max':>8s}")
+    for hop, p50, p99, mx in trace.hop_table(path, first):
+        print(f"  {hop:30s} {p50:7.3f} {p99:7.3f} {mx:8.3f}")
+    m = trace.attribute_misses(path, dt, first)
+    hops = ", ".join(f"{h} {n}" for h, n in m["slow_by_hop"].items() if n)
+    print(f"missed periods from the traces: {m['missed']} (the plant counted "
+          f"{missed_by_plant}): {m['slow_loop']} with a latency over one period"
+          + (f" (longest hop: {hops})" if hops else "")
+          + f", {m['late_sample']} answered within a period of a sample that went out late")
 
 
 if __name__ == "__main__":

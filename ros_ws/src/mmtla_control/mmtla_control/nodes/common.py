@@ -12,6 +12,8 @@ from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
+from . import trace
+
 __all__ = ["TOPICS", "Param", "declare", "lockstep_qos", "run"]
 
 #: Relative topic names (under the plant's namespace) of the lockstep loop.
@@ -207,6 +209,7 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     prog = os.path.basename(args[0]) if args else "node"
     prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
     profiler = None
+    tracer = trace.tracer_from_env()  # developer aid: MMTLA_TRACE_DIR, per-hop timing
     node = None
     try:
         executor = make_executor()
@@ -215,6 +218,8 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         except (ParameterException, ValueError, OSError) as exc:
             print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
             return 2
+        if tracer is not None:
+            tracer.install(node)
         executor.add_node(node)
         # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand
         # objects that the cyclic GC's full collections would scan again mid-run: one
@@ -255,6 +260,8 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         if profiler is not None and node is not None:
             profiler.disable()
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
+        if node is not None:
+            trace.dump_from_env(tracer, node.get_name())
         if node is not None:
             # the executor lets go of the node's entities first, so that no DDS listener
             # thread of the EventsExecutor calls into one while it is destroyed (a demo
