@@ -109,19 +109,22 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        need = {"encoders": 1, "state_estimate": 2, "bank/models": 1,
-                "theta_s": 1, "cmd": 4 if self.watch == "cmd" else 3}
+        from mmtla_control.nodes.common import LOOP_NODES, LOOP_SUBSCRIBERS, MatchingWatch
+
+        need = {t: n + (t == "cmd" and self.watch == "cmd")
+                for t, n in LOOP_SUBSCRIBERS.items()}
         client = self.node.create_client(Trigger, "start")
+        watch = MatchingWatch(self.node, [f"{self.ns}/{n}" for n in LOOP_NODES])
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:
             assert not self.procs.dead(), f"node died during start-up: {self.procs.dead()}"
             self.ex.spin_once(timeout_sec=0.05)
             ready = all(self.node.count_subscribers(f"{self.ns}/{t}") >= n
                         for t, n in need.items())
-            if ready and client.service_is_ready():
+            if ready and client.service_is_ready() and not watch.missing():
                 break
         else:
-            pytest.fail("graph not ready within 60 s")
+            pytest.fail(f"graph not ready within 60 s: {watch.missing()}")
         from mmtla_control.nodes.common import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),

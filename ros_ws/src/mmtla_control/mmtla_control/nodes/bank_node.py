@@ -26,6 +26,7 @@ from .common import (
     MAX_LAG,
     TOPICS,
     Param,
+    ReportsMatching,
     StepSequencer,
     add_diagnostics,
     add_tunables,
@@ -45,7 +46,7 @@ class BankNode:
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
 
-        class _Bank(Node):
+        class _Bank(ReportsMatching, Node):
             def __init__(self) -> None:
                 super().__init__("estimator_bank")
                 self.scn, parts = load_parts(self)

@@ -14,7 +14,8 @@ from typing import Any
 
 from . import trace
 
-__all__ = ["TOPICS", "Param", "declare", "lockstep_qos", "run"]
+__all__ = ["TOPICS", "MatchingWatch", "Param", "ReportsMatching", "declare",
+           "lockstep_qos", "run"]
 
 #: Relative topic names (under the plant's namespace) of the lockstep loop.
 TOPICS = {
@@ -26,6 +27,14 @@ TOPICS = {
     "cmd": "cmd",
     "reference": "reference",
 }
+
+#: The loop's own subscriptions of each loop topic (the graph shows at least these
+#: before a run starts; recorders and observers come on top).
+LOOP_SUBSCRIBERS = {"encoders": 1, "state_estimate": 2, "bank/models": 1, "theta_s": 1,
+                    "cmd": 3}
+
+#: The loop's node names (under the plant's namespace).
+LOOP_NODES = ("plant", "ekf", "estimator_bank", "second_level_weights", "controller")
 
 
 def lockstep_qos() -> Any:
@@ -434,12 +443,108 @@ def record_qos() -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Topics outside the loop (not in a plant's namespace), left out of the matching report.
+GLOBAL_TOPICS = frozenset({"/diagnostics", "/parameter_events", "/rosout", "/clock"})
+
+
+def matching(node: Any) -> dict[str, int]:
+    """The DDS matching of a node's loop publishers and subscriptions.
+
+    ``{"pub:<topic>": matched subscriptions, "sub:<topic>": matched publishers}`` as the
+    node's own middleware sees them: a subscription that the rest of the graph already
+    shows is not yet one that this publisher delivers to (seen: the EKF's first estimate
+    matched to the bank but not to the controller, which got it 0.5-1.2 s later).
+    """
+    out = {}
+    for pub in node.publishers:
+        if pub.topic_name not in GLOBAL_TOPICS:
+            out[f"pub:{pub.topic_name}"] = pub.get_subscription_count()
+    for sub in node.subscriptions:
+        if sub.topic_name not in GLOBAL_TOPICS:
+            out[f"sub:{sub.topic_name}"] = sub.get_publisher_count()
+    return out
+
+
+class ReportsMatching:
+    """Mixin for the loop's rclpy nodes (``class _EKF(ReportsMatching, Node)``): a new
+    DDS match of a loop publisher or subscription publishes the node's diagnostics at
+    once, so that an orchestrator waiting for the graph (:class:`MatchingWatch`) sees it
+    without waiting for the next one-second report."""
+
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
+                         **kw: Any) -> Any:
+        if not topic.startswith("/"):
+            from rclpy.event_handler import PublisherEventCallbacks
+
+            kw.setdefault("event_callbacks", PublisherEventCallbacks(matched=self._matched))
+        return super().create_publisher(msg_type, topic, qos_profile, **kw)  # type: ignore[misc]
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Any,
+                            qos_profile: Any, **kw: Any) -> Any:
+        if not topic.startswith("/"):
+            from rclpy.event_handler import SubscriptionEventCallbacks
+
+            kw.setdefault("event_callbacks",
+                          SubscriptionEventCallbacks(matched=self._matched))
+        return super().create_subscription(  # type: ignore[misc]
+            msg_type, topic, callback, qos_profile, **kw)
+
+    def _matched(self, info: Any) -> None:
+        report = getattr(self, "_diagnostics_now", None)
+        if report is not None and info.current_count_change > 0:  # start-up, not teardown
+            report()
+
+
+class MatchingWatch:
+    """Graph readiness from the nodes' own matching, read from their ``/diagnostics``.
+
+    ``missing()`` lists what is not ready yet: a node with no status so far, a loop
+    publisher that has matched fewer subscriptions than ``node`` (the orchestrator's
+    node) sees on its topic, or a subscription with fewer matched publishers than the
+    graph shows (at least one). Empty: every message published from now on reaches
+    every subscriber there is, the recorder included.
+    """
+
+    def __init__(self, node: Any, names: Sequence[str]) -> None:
+        from diagnostic_msgs.msg import DiagnosticArray
+
+        self.node, self.names = node, list(names)
+        self.status: dict[str, dict[str, str]] = {}
+        node.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, 50)
+
+    def _on_status(self, msg: Any) -> None:
+        for st in msg.status:
+            if st.name in self.names:
+                self.status[st.name] = {kv.key: kv.value for kv in st.values}
+
+    def missing(self) -> list[str]:
+        out = []
+        for name in self.names:
+            values = self.status.get(name)
+            if values is None:
+                out.append(f"{name}: no diagnostics yet")
+                continue
+            for key, value in values.items():
+                kind, _, topic = key.partition(":")
+                if kind == "pub":
+                    need = self.node.count_subscribers(topic)
+                elif kind == "sub":
+                    need = max(1, self.node.count_publishers(topic))
+                else:
+                    continue
+                if int(value) < need:
+                    out.append(f"{name} {key}: matched {value} of {need}")
+        return out
+
+
 def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, Any]]],
                     period: float = 1.0) -> Any:
     """Publish ``/diagnostics`` (DiagnosticArray) every ``period`` seconds.
 
     ``report()`` returns ``(level, message, values)`` with level 0 OK, 1 WARN, 2 ERROR
-    (``diagnostic_msgs/DiagnosticStatus``) and the counters as key-value pairs.
+    (``diagnostic_msgs/DiagnosticStatus``) and the counters as key-value pairs; the
+    node's :func:`matching` is added to the values. A :class:`ReportsMatching` node
+    also publishes at once when one of its loop entities matches a new peer.
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -449,11 +554,13 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
         level, message, values = report()
         st = DiagnosticStatus(level=bytes([int(level)]), name=node.get_fully_qualified_name(),
                               message=message, hardware_id="mmtla")
-        st.values = [KeyValue(key=str(k), value=str(v)) for k, v in values.items()]
+        st.values = [KeyValue(key=str(k), value=str(v))
+                     for k, v in {**values, **matching(node)}.items()]
         arr = DiagnosticArray(status=[st])
         arr.header.stamp = node.get_clock().now().to_msg()
         pub.publish(arr)
 
+    node._diagnostics_now = tick
     return node.create_timer(period, tick, clock=steady_clock())
 
 

@@ -18,6 +18,7 @@ from .common import (
     MAX_LAG,
     TOPICS,
     Param,
+    ReportsMatching,
     StepSequencer,
     add_diagnostics,
     add_tunables,
@@ -39,7 +40,7 @@ class EKFNode:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        class _EKF(Node):
+        class _EKF(ReportsMatching, Node):
             def __init__(self) -> None:
                 super().__init__("ekf")
                 self.scn, parts = load_parts(self)

@@ -37,8 +37,6 @@ __all__ = ["main", "run_experiment"]
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
          ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
-NEED = {"encoders": 1, "state_estimate": 2, "bank/models": 1,
-        "theta_s": 1, "cmd": 4}
 
 
 class SpaceError(RuntimeError):
@@ -157,7 +155,13 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from rclpy.context import Context
     from std_srvs.srv import Trigger
 
-    from ..nodes.common import call_start, make_executor
+    from ..nodes.common import (
+        LOOP_NODES,
+        LOOP_SUBSCRIBERS,
+        MatchingWatch,
+        call_start,
+        make_executor,
+    )
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder
@@ -212,6 +216,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
             return [n for n, p in procs.items() if p.poll() is not None]
 
         client = rnode.create_client(Trigger, "start")
+        # ready: the graph shows the loop's subscriptions (and the recorder's own), and
+        # every node's publishers and subscriptions have matched all of them in DDS
+        watch = MatchingWatch(rnode, [f"{ns}/{n}" for n in LOOP_NODES])
         deadline = time.monotonic() + 60.0
         while True:
             if dead():
@@ -225,11 +232,14 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 raise (ParamsError if refused else ExperimentError)(
                     f"node(s) {dead()} exited during start-up: {why} (logs in {run_dir})")
             ex.spin_once(timeout_sec=0.05)
-            if all(rnode.count_subscribers(f"{ns}/{t}") >= n for t, n in NEED.items()) \
-                    and client.service_is_ready():
+            if (all(rnode.count_subscribers(f"{ns}/{t}") >= n + 1
+                    for t, n in LOOP_SUBSCRIBERS.items())
+                    and client.service_is_ready() and not watch.missing()):
                 break
             if time.monotonic() > deadline:
-                raise ExperimentError("the node graph did not become ready within 60 s")
+                raise ExperimentError("the node graph did not become ready within 60 s: "
+                                      + ("; ".join(watch.missing()) or "subscriptions or "
+                                         "the plant's start service not seen"))
         _check_declared(rnode, ex, ns, overrides or {})
         try:
             call_start(client, lambda: ex.spin_once(timeout_sec=0.05),
