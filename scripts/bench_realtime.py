@@ -87,6 +87,10 @@ def main() -> None:
         finally:
             codes = loop.close()
         log = loop.procs.output("plant")
+        for name, code in codes.items():  # a node that did not exit cleanly: its last words
+            if code != 0:
+                print(f"--- {name} exited with {code}; the end of its log:\n"
+                      + loop.procs.output(name)[-3000:], file=sys.stderr)
         if args.hops:
             from mmtla_control.nodes import trace
 

@@ -136,3 +136,8 @@ def test_traced_node_processes_write_one_time_per_message(tmp_path, monkeypatch)
         assert np.all(path[h] >= 0.0), h
     # lockstep: the plant publishes sample k + 1 only after the command of step k
     assert trace.attribute_misses(path, 0.01)["missed"] == 0
+    # the run starts only once every publisher has matched every subscriber
+    # (MatchingWatch): the first messages are not held back until a late DDS match
+    # (before it, the EKF's first estimate reached the controller 0.5-1.2 s late)
+    for hop in ("sample -> EKF", "EKF -> controller", "controller -> plant"):
+        assert path[hop][:3].max() < 0.3, (hop, path[hop][:3])

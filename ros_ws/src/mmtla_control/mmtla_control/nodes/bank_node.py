@@ -26,7 +26,6 @@ from .common import (
     MAX_LAG,
     TOPICS,
     Param,
-    ReportsMatching,
     StepSequencer,
     add_diagnostics,
     add_tunables,
@@ -46,7 +45,7 @@ class BankNode:
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
 
-        class _Bank(ReportsMatching, Node):
+        class _Bank(Node):
             def __init__(self) -> None:
                 super().__init__("estimator_bank")
                 self.scn, parts = load_parts(self)

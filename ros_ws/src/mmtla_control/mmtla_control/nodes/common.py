@@ -14,8 +14,7 @@ from typing import Any
 
 from . import trace
 
-__all__ = ["TOPICS", "MatchingWatch", "Param", "ReportsMatching", "declare",
-           "lockstep_qos", "run"]
+__all__ = ["TOPICS", "MatchingWatch", "Param", "declare", "lockstep_qos", "run"]
 
 #: Relative topic names (under the plant's namespace) of the lockstep loop.
 TOPICS = {
@@ -443,6 +442,9 @@ def record_qos() -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: Seconds after a node's start during which it publishes a change of its matching at once.
+MATCH_WATCH = 10.0
+
 #: Topics outside the loop (not in a plant's namespace), left out of the matching report.
 GLOBAL_TOPICS = frozenset({"/diagnostics", "/parameter_events", "/rosout", "/clock"})
 
@@ -463,36 +465,6 @@ def matching(node: Any) -> dict[str, int]:
         if sub.topic_name not in GLOBAL_TOPICS:
             out[f"sub:{sub.topic_name}"] = sub.get_publisher_count()
     return out
-
-
-class ReportsMatching:
-    """Mixin for the loop's rclpy nodes (``class _EKF(ReportsMatching, Node)``): a new
-    DDS match of a loop publisher or subscription publishes the node's diagnostics at
-    once, so that an orchestrator waiting for the graph (:class:`MatchingWatch`) sees it
-    without waiting for the next one-second report."""
-
-    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
-                         **kw: Any) -> Any:
-        if not topic.startswith("/"):
-            from rclpy.event_handler import PublisherEventCallbacks
-
-            kw.setdefault("event_callbacks", PublisherEventCallbacks(matched=self._matched))
-        return super().create_publisher(msg_type, topic, qos_profile, **kw)  # type: ignore[misc]
-
-    def create_subscription(self, msg_type: Any, topic: str, callback: Any,
-                            qos_profile: Any, **kw: Any) -> Any:
-        if not topic.startswith("/"):
-            from rclpy.event_handler import SubscriptionEventCallbacks
-
-            kw.setdefault("event_callbacks",
-                          SubscriptionEventCallbacks(matched=self._matched))
-        return super().create_subscription(  # type: ignore[misc]
-            msg_type, topic, callback, qos_profile, **kw)
-
-    def _matched(self, info: Any) -> None:
-        report = getattr(self, "_diagnostics_now", None)
-        if report is not None and info.current_count_change > 0:  # start-up, not teardown
-            report()
 
 
 class MatchingWatch:
@@ -543,8 +515,12 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
 
     ``report()`` returns ``(level, message, values)`` with level 0 OK, 1 WARN, 2 ERROR
     (``diagnostic_msgs/DiagnosticStatus``) and the counters as key-value pairs; the
-    node's :func:`matching` is added to the values. A :class:`ReportsMatching` node
-    also publishes at once when one of its loop entities matches a new peer.
+    node's :func:`matching` is added to the values. For the first ``MATCH_WATCH`` seconds
+    the matching is also checked ten times a second and a change published at once, so
+    that an orchestrator waiting for the graph (:class:`MatchingWatch`) sees it without
+    waiting for the next report. (Not through DDS "matched" event callbacks: they would
+    add an event handler to every publisher and subscription, and rclpy's teardown of
+    event handlers under the EventsExecutor is where a node once hung.)
     """
     from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
@@ -560,7 +536,20 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
         arr.header.stamp = node.get_clock().now().to_msg()
         pub.publish(arr)
 
-    node._diagnostics_now = tick
+    import time
+
+    seen: list[dict[str, int]] = [matching(node)]
+    until = time.monotonic() + MATCH_WATCH
+
+    def watch() -> None:
+        now = matching(node)
+        if now != seen[0]:
+            seen[0] = now
+            tick()
+        if time.monotonic() > until:
+            watcher.cancel()
+
+    watcher = node.create_timer(0.1, watch, clock=steady_clock())
     return node.create_timer(period, tick, clock=steady_clock())
 
 

@@ -42,7 +42,6 @@ from ..core.reference import (
 from .common import (
     TOPICS,
     Param,
-    ReportsMatching,
     add_diagnostics,
     add_tunables,
     checked,
@@ -62,7 +61,7 @@ class ControllerNode:
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
 
-        class _Controller(ReportsMatching, Node):
+        class _Controller(Node):
             def __init__(self) -> None:
                 super().__init__("controller")
                 self.scn, parts = load_parts(self)

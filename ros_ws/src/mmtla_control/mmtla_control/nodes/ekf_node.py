@@ -18,7 +18,6 @@ from .common import (
     MAX_LAG,
     TOPICS,
     Param,
-    ReportsMatching,
     StepSequencer,
     add_diagnostics,
     add_tunables,
@@ -40,7 +39,7 @@ class EKFNode:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        class _EKF(ReportsMatching, Node):
+        class _EKF(Node):
             def __init__(self) -> None:
                 super().__init__("ekf")
                 self.scn, parts = load_parts(self)

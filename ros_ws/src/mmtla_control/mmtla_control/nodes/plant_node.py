@@ -27,7 +27,6 @@ from .. import messages as msgs
 from .common import (
     TOPICS,
     Param,
-    ReportsMatching,
     add_diagnostics,
     declare,
     level_of,
@@ -77,7 +76,7 @@ class PlantNode:
         from ..scenario import resolve_scenario
         from ..scenario_mimo import load_mimo_scenario
 
-        class _Plant(ReportsMatching, Node):
+        class _Plant(Node):
             def __init__(self) -> None:
                 super().__init__("plant")
                 vals = declare(self, [

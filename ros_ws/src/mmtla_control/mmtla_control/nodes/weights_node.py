@@ -21,7 +21,6 @@ from .. import messages as msgs
 from .common import (
     TOPICS,
     Param,
-    ReportsMatching,
     add_diagnostics,
     declare,
     level_of,
@@ -40,7 +39,7 @@ class WeightsNode:
 
         from ..core.weights import SecondLevelWeights
 
-        class _Weights(ReportsMatching, Node):
+        class _Weights(Node):
             def __init__(self) -> None:
                 super().__init__("second_level_weights")
                 self.scn, parts = load_parts(self)
