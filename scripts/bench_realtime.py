@@ -87,10 +87,8 @@ def main() -> None:
         finally:
             codes = loop.close()
         log = loop.procs.output("plant")
-        for name, code in codes.items():  # a node that did not exit cleanly: its last words
-            if code != 0:
-                print(f"--- {name} exited with {code}; the end of its log:\n"
-                      + loop.procs.output(name)[-3000:], file=sys.stderr)
+        # a node that did not exit cleanly: its last words, printed at the end
+        failed_logs = {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0}
         if args.hops:
             from mmtla_control.nodes import trace
 
@@ -110,6 +108,8 @@ def main() -> None:
           + f"exit codes {codes}")
     if args.hops:
         print_hops(traces, 1.0 / args.rate, int(round(args.warmup * args.rate)), missed)
+    for name, text in failed_logs.items():
+        print(f"--- {name} exited with {codes[name]}; the end of its log:\n{text}")
 
 
 def print_hops(traces: dict, dt: float, first: int, missed_by_plant: int) -> None:
