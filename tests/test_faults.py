@@ -39,7 +39,10 @@ def _children(pid: int) -> dict[str, int]:
     return kids
 
 
-def _start_experiment(out: Path, domain: int, horizon: str = "30") -> subprocess.Popen:
+def _start_experiment(out: Path, domain: int, horizon: str = "300") -> subprocess.Popen:
+    """The TRMS step experiment; by default long enough (300 s of simulated time, about
+    a minute of wall time here) to be still running when a test interrupts it: 30 s had
+    come to an end in the 5 s a test lets it run once the loop made 500 steps a second."""
     return subprocess.Popen(
         [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
          "--scheme", "mmtla", "--out", str(out), "--horizon", horizon, "--no-progress"],

@@ -257,7 +257,16 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
                 else (lambda: executor.spin_until_future_complete(never, timeout_sec=0.1)))
         while rclpy.ok():
             faulthandler.dump_traceback_later(live, exit=True)
-            spin()
+            try:
+                spin()
+            except RuntimeError:
+                # SIGINT shuts the context down from rclpy's signal handler; one that
+                # lands while the SingleThreadedExecutor builds its wait set surfaces
+                # here as RCLError "context is not valid" (seen in CI): that is the
+                # shutdown asked for, anything else is an error
+                if rclpy.ok():
+                    raise
+                break
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
