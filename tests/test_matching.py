@@ -71,3 +71,61 @@ def test_matching_reports_loop_entities_only():
         subscriptions = (Ent("/trms/theta_s", 1), Ent("/clock", 1))
 
     assert matching(Node()) == {"pub:/trms/cmd": 3, "sub:/trms/theta_s": 1}
+
+
+def test_loop_entities_have_no_event_handlers_and_an_incompatible_peer_shows_as_unmatched():
+    """``WithoutEventHandlers``: no QoS event handler on any publisher or subscription
+    (their teardown is where nodes hung); a publisher with an incompatible QoS (volatile,
+    offered to a transient-local subscription) is still told: it stays unmatched in
+    :func:`matching` and :class:`MatchingWatch` names it."""
+    import os
+    import time
+
+    import rclpy
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rclpy.node import Node
+    from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
+    from std_msgs.msg import Float64MultiArray
+
+    from mmtla_control.nodes.common import WithoutEventHandlers, lockstep_qos
+
+    os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
+    os.environ["ROS_DOMAIN_ID"] = str(170 + os.getpid() % 20)
+    ctx = Context()
+    rclpy.init(context=ctx)
+
+    class Loop(WithoutEventHandlers, Node):
+        pass
+
+    try:
+        loop = Loop("ekf", namespace="/m", context=ctx)
+        pub = loop.create_publisher(Float64MultiArray, "state_estimate", lockstep_qos())
+        sub = loop.create_subscription(Float64MultiArray, "cmd", lambda m: None, lockstep_qos())
+        assert pub.event_handlers == [] and sub.event_handlers == []
+        assert loop._parameter_event_publisher.event_handlers == []
+        other = Node("other", namespace="/m", context=ctx)
+        volatile = QoSProfile(depth=10, reliability=ReliabilityPolicy.RELIABLE,
+                              durability=DurabilityPolicy.VOLATILE)
+        other.create_publisher(Float64MultiArray, "cmd", volatile)  # incompatible
+        other.create_subscription(Float64MultiArray, "state_estimate", lambda m: None,
+                                  volatile)  # compatible: volatile takes transient-local
+        ex = SingleThreadedExecutor(context=ctx)
+        ex.add_node(loop)
+        ex.add_node(other)
+        deadline = time.monotonic() + 10.0
+        while time.monotonic() < deadline and (
+                other.count_publishers("/m/cmd") < 1 or pub.get_subscription_count() < 1):
+            ex.spin_once(timeout_sec=0.05)
+        time.sleep(0.3)
+        ex.spin_once(timeout_sec=0.05)
+        assert matching(loop) == {"pub:/m/state_estimate": 1, "sub:/m/cmd": 0}
+        g = Graph({"/m/state_estimate": other.count_subscribers("/m/state_estimate")},
+                  {"/m/cmd": other.count_publishers("/m/cmd")})
+        w = MatchingWatch(g, ["/m/ekf"])
+        st = DiagnosticStatus(name="/m/ekf", values=[KeyValue(key=k, value=str(v))
+                                                     for k, v in matching(loop).items()])
+        g.callback(DiagnosticArray(status=[st]))
+        assert w.missing() == ["/m/ekf sub:/m/cmd: matched 0 of 1"]
+    finally:
+        rclpy.try_shutdown(context=ctx)

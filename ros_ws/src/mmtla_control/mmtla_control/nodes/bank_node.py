@@ -27,6 +27,7 @@ from .common import (
     TOPICS,
     Param,
     StepSequencer,
+    WithoutEventHandlers,
     add_diagnostics,
     add_tunables,
     checked,
@@ -45,7 +46,7 @@ class BankNode:
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
 
-        class _Bank(Node):
+        class _Bank(WithoutEventHandlers, Node):
             def __init__(self) -> None:
                 super().__init__("estimator_bank")
                 self.scn, parts = load_parts(self)

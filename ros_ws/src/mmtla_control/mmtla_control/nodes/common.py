@@ -14,7 +14,8 @@ from typing import Any
 
 from . import trace
 
-__all__ = ["TOPICS", "MatchingWatch", "Param", "declare", "lockstep_qos", "run"]
+__all__ = ["TOPICS", "MatchingWatch", "Param", "WithoutEventHandlers", "declare",
+           "lockstep_qos", "run"]
 
 #: Relative topic names (under the plant's namespace) of the lockstep loop.
 TOPICS = {
@@ -270,8 +271,13 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     except (KeyboardInterrupt, ExternalShutdownException):
         pass
     finally:
-        # stopping: the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog
-        # ends the process (code 1, tracebacks) if even that cannot run
+        # stopping: no further SIGINT / SIGTERM (one SIGINT both shuts the rclpy context
+        # down and leaves Python a KeyboardInterrupt to raise at some later bytecode:
+        # seen raised in here, a traceback and exit code 1 after a clean run)
+        for sig in (signal.SIGINT, signal.SIGTERM):
+            signal.signal(sig, signal.SIG_IGN)
+        # the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog ends the
+        # process (code 1, tracebacks) if even that cannot run
         faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
         _bounded_shutdown(prog)
         if profiler is not None and node is not None:
@@ -474,6 +480,37 @@ def matching(node: Any) -> dict[str, int]:
         if sub.topic_name not in GLOBAL_TOPICS:
             out[f"sub:{sub.topic_name}"] = sub.get_publisher_count()
     return out
+
+
+class WithoutEventHandlers:
+    """Mixin for the loop's rclpy nodes (``class _EKF(WithoutEventHandlers, Node)``):
+    their publishers and subscriptions get no QoS event handlers.
+
+    rclpy gives every publisher and subscription two by default (incompatible QoS,
+    incompatible type), each a middleware listener; the node hangs that ended with the
+    liveness watchdog's code 1 (a demo run's controller, a CI run's bank) were both in
+    the teardown of one (``event_handler.__exit__`` under ``destroy_node``) while the
+    peers were leaving too. What the incompatible-QoS warning told is now on
+    ``/diagnostics``: a subscription whose publisher offers an incompatible QoS stays
+    at ``sub:<topic>`` 0 with the publisher in the graph, and :class:`MatchingWatch`
+    names it ("matched 0 of 1").
+    """
+
+    def create_publisher(self, msg_type: Any, topic: str, qos_profile: Any,
+                         **kw: Any) -> Any:
+        from rclpy.event_handler import PublisherEventCallbacks
+
+        kw.setdefault("event_callbacks", PublisherEventCallbacks(use_default_callbacks=False))
+        return super().create_publisher(msg_type, topic, qos_profile, **kw)  # type: ignore[misc]
+
+    def create_subscription(self, msg_type: Any, topic: str, callback: Any,
+                            qos_profile: Any, **kw: Any) -> Any:
+        from rclpy.event_handler import SubscriptionEventCallbacks
+
+        kw.setdefault("event_callbacks",
+                      SubscriptionEventCallbacks(use_default_callbacks=False))
+        return super().create_subscription(  # type: ignore[misc]
+            msg_type, topic, callback, qos_profile, **kw)
 
 
 class MatchingWatch:

@@ -42,6 +42,7 @@ from ..core.reference import (
 from .common import (
     TOPICS,
     Param,
+    WithoutEventHandlers,
     add_diagnostics,
     add_tunables,
     checked,
@@ -61,7 +62,7 @@ class ControllerNode:
         from rclpy.node import Node
         from std_msgs.msg import Float64MultiArray
 
-        class _Controller(Node):
+        class _Controller(WithoutEventHandlers, Node):
             def __init__(self) -> None:
                 super().__init__("controller")
                 self.scn, parts = load_parts(self)

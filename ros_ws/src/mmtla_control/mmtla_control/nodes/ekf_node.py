@@ -19,6 +19,7 @@ from .common import (
     TOPICS,
     Param,
     StepSequencer,
+    WithoutEventHandlers,
     add_diagnostics,
     add_tunables,
     checked,
@@ -39,7 +40,7 @@ class EKFNode:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        class _EKF(Node):
+        class _EKF(WithoutEventHandlers, Node):
             def __init__(self) -> None:
                 super().__init__("ekf")
                 self.scn, parts = load_parts(self)

@@ -27,6 +27,7 @@ from .. import messages as msgs
 from .common import (
     TOPICS,
     Param,
+    WithoutEventHandlers,
     add_diagnostics,
     declare,
     level_of,
@@ -76,7 +77,7 @@ class PlantNode:
         from ..scenario import resolve_scenario
         from ..scenario_mimo import load_mimo_scenario
 
-        class _Plant(Node):
+        class _Plant(WithoutEventHandlers, Node):
             def __init__(self) -> None:
                 super().__init__("plant")
                 vals = declare(self, [

@@ -21,6 +21,7 @@ from .. import messages as msgs
 from .common import (
     TOPICS,
     Param,
+    WithoutEventHandlers,
     add_diagnostics,
     declare,
     level_of,
@@ -39,7 +40,7 @@ class WeightsNode:
 
         from ..core.weights import SecondLevelWeights
 
-        class _Weights(Node):
+        class _Weights(WithoutEventHandlers, Node):
             def __init__(self) -> None:
                 super().__init__("second_level_weights")
                 self.scn, parts = load_parts(self)
