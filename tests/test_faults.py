@@ -39,7 +39,8 @@ def _children(pid: int) -> dict[str, int]:
     return kids
 
 
-def _start_experiment(out: Path, domain: int, horizon: str = "300") -> subprocess.Popen:
+def _start_experiment(out: Path, domain: int, horizon: str = "300",
+                      sigint_ignored: bool = False) -> subprocess.Popen:
     """The TRMS step experiment; by default long enough (300 s of simulated time, about
     a minute of wall time here) to be still running when a test interrupts it: 30 s had
     come to an end in the 5 s a test lets it run once the loop made 500 steps a second."""
@@ -47,7 +48,9 @@ def _start_experiment(out: Path, domain: int, horizon: str = "300") -> subproces
         [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
          "--scheme", "mmtla", "--out", str(out), "--horizon", horizon, "--no-progress"],
         env=ros_env(domain), stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-        start_new_session=True)
+        start_new_session=True,
+        preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+        if sigint_ignored else None)
 
 
 def _cleanup(proc: subprocess.Popen) -> None:
@@ -130,12 +133,18 @@ def test_killed_node_is_named_the_others_stop_and_the_bag_stays_readable(tmp_pat
                  f"named, others stopped, exit 3, bag readable ({n_cmd} steps)", "0")
 
 
-@pytest.mark.parametrize("sig,code", [("SIGINT", 130), ("SIGTERM", 143)])
-def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path, sig, code):
+@pytest.mark.parametrize("sig,code,ignored", [("SIGINT", 130, False), ("SIGTERM", 143, False),
+                                              ("SIGINT", 130, True)])
+def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path, sig, code,
+                                                                        ignored):
+    """``ignored``: the orchestrator was started with SIGINT ignored (as a shell starts a
+    command with & without job control; Python keeps the disposition): it installs its
+    handler, so SIGINT still stops it (before, it ran on to the horizon)."""
     from mmtla_control.tools.score import read_bag
 
     out = tmp_path / "exp"
-    proc = _start_experiment(out, 50 + os.getpid() % 20 + (1 if sig == "SIGINT" else 2))
+    proc = _start_experiment(out, 50 + os.getpid() % 20 + (1 if sig == "SIGINT" else 2)
+                             + (3 if ignored else 0), sigint_ignored=ignored)
     bag = out / "mmtla" / "bag"
     try:
         _wait_running(proc, bag)

@@ -316,16 +316,23 @@ def test_every_node_reports_on_diagnostics():
 
 
 @pytest.mark.parametrize("executor", ["events", "single"])
-@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM"])
+@pytest.mark.parametrize("sig", ["SIGINT", "SIGTERM", "SIGINT, started with it ignored"])
 def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig, executor):
+    """Also when started with SIGINT ignored (a shell does that to a command started
+    with & without job control, and Python keeps it ignored): the orchestrator's SIGINT
+    still stops it (rclpy's own handler and the one the node installs)."""
     import signal
     import subprocess
 
     env = ros_env(_domain(5) + 60)
     env["MMTLA_EXECUTOR"] = executor
+    ignored = sig.endswith("ignored")
     p = subprocess.Popen([str(Path(sys.executable).parent / "mmtla-controller"), "--ros-args",
                           "-p", "scenario:=trms_step"], env=env, stdout=subprocess.PIPE,
-                         stderr=subprocess.STDOUT)
+                         stderr=subprocess.STDOUT,
+                         preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
+                         if ignored else None)
+    sig = sig.split(",")[0]
     time.sleep(3.0)
     assert p.poll() is None, p.stdout.read()
     p.send_signal(getattr(signal, sig))

@@ -209,6 +209,10 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     args = sys.argv if argv is None else argv
     set_rt_priority()  # before rclpy.init: the DDS threads inherit the policy
     set_nice()
+    # the orchestrator stops a node with SIGINT: handled even if this process was started
+    # with SIGINT ignored (a shell does that to a command started with & without job
+    # control, and Python then keeps it ignored); rclpy.init chains its handler to this
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     rclpy.init(args=args)
 
     def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean exit as SIGINT

@@ -390,6 +390,10 @@ def main(argv: list[str] | None = None) -> int:
         raise KeyboardInterrupt
 
     signal.signal(signal.SIGTERM, on_term)
+    # SIGINT stops the run even when this process was started with SIGINT ignored (as
+    # a shell does for a command started with & without job control, and so Python):
+    # the caller's SIGINT must still end it cleanly
+    signal.signal(signal.SIGINT, signal.default_int_handler)
     from ..scenario import ScenarioError, resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .sim_cli import format_table
