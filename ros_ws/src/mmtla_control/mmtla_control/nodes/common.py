@@ -278,8 +278,13 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         # stopping: no further SIGINT / SIGTERM (one SIGINT both shuts the rclpy context
         # down and leaves Python a KeyboardInterrupt to raise at some later bytecode:
         # seen raised in here, a traceback and exit code 1 after a clean run)
-        for sig in (signal.SIGINT, signal.SIGTERM):
-            signal.signal(sig, signal.SIG_IGN)
+        while True:
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+                break
+            except KeyboardInterrupt:  # the one pending, raised inside signal.signal (CI)
+                pass
         # the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog ends the
         # process (code 1, tracebacks) if even that cannot run
         faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
