@@ -41,26 +41,15 @@ class Tracer:
     def __init__(self) -> None:
         self.times: dict[str, list[float]] = {}
 
-    def _series(self, key: str) -> list[float]:
-        return self.times.setdefault(key, [])
-
-    def wrap_callback(self, topic: str, callback: Callable[[Any], Any]) -> Callable[[Any], Any]:
-        series = self._series("in:" + topic)
+    def timed(self, key: str, fn: Callable[[Any], Any]) -> Callable[[Any], Any]:
+        """``fn`` that first appends the time to the series ``key`` (``in:/ns/topic``
+        for a callback, ``out:/ns/topic`` for a publish)."""
+        series = self.times.setdefault(key, [])
         now = time.monotonic
 
         def traced(msg: Any) -> Any:
             series.append(now())
-            return callback(msg)
-
-        return traced
-
-    def wrap_publish(self, topic: str, publish: Callable[[Any], Any]) -> Callable[[Any], Any]:
-        series = self._series("out:" + topic)
-        now = time.monotonic
-
-        def traced(msg: Any) -> Any:
-            series.append(now())
-            return publish(msg)
+            return fn(msg)
 
         return traced
 
@@ -68,9 +57,9 @@ class Tracer:
         """Wrap every subscription callback and publisher of ``node`` (an rclpy node),
         before it is added to an executor."""
         for sub in node.subscriptions:
-            sub.callback = self.wrap_callback(sub.topic_name, sub.callback)
+            sub.callback = self.timed("in:" + sub.topic_name, sub.callback)
         for pub in node.publishers:
-            pub.publish = self.wrap_publish(pub.topic_name, pub.publish)
+            pub.publish = self.timed("out:" + pub.topic_name, pub.publish)
 
     def dump(self, path: str | os.PathLike[str]) -> None:
         Path(path).write_text(json.dumps(self.times))
