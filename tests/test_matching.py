@@ -129,3 +129,14 @@ def test_loop_entities_have_no_event_handlers_and_an_incompatible_peer_shows_as_
         assert w.missing() == ["/m/ekf sub:/m/cmd: matched 0 of 1"]
     finally:
         rclpy.try_shutdown(context=ctx)
+
+
+def test_loop_watch_waits_for_the_loop_subscriptions_and_the_orchestrators_own():
+    from mmtla_control.nodes.common import LOOP_NODES, LOOP_SUBSCRIBERS, loop_watch
+
+    g = Graph({f"/trms/{t}": n for t, n in LOOP_SUBSCRIBERS.items()}, {})
+    w = loop_watch(g, "/trms", {"cmd": 1})  # an observer that also reads cmd
+    assert w.names == [f"/trms/{n}" for n in LOOP_NODES]
+    assert w.missing()[0] == "/trms/cmd: the graph shows 3 of 4 subscriptions"
+    g.subscribers["/trms/cmd"] = 4
+    assert all("no diagnostics yet" in m for m in w.missing())

@@ -109,19 +109,15 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        from mmtla_control.nodes.common import LOOP_NODES, LOOP_SUBSCRIBERS, MatchingWatch
+        from mmtla_control.nodes.common import loop_watch
 
-        need = {t: n + (t == "cmd" and self.watch == "cmd")
-                for t, n in LOOP_SUBSCRIBERS.items()}
         client = self.node.create_client(Trigger, "start")
-        watch = MatchingWatch(self.node, [f"{self.ns}/{n}" for n in LOOP_NODES])
+        watch = loop_watch(self.node, self.ns, {"cmd": 1} if self.watch == "cmd" else {})
         deadline = time.monotonic() + 60.0
         while time.monotonic() < deadline:
             assert not self.procs.dead(), f"node died during start-up: {self.procs.dead()}"
             self.ex.spin_once(timeout_sec=0.05)
-            ready = all(self.node.count_subscribers(f"{self.ns}/{t}") >= n
-                        for t, n in need.items())
-            if ready and client.service_is_ready() and not watch.missing():
+            if client.service_is_ready() and not watch.missing():
                 break
         else:
             pytest.fail(f"graph not ready within 60 s: {watch.missing()}")

@@ -8,6 +8,7 @@ import gc
 import os
 import signal
 import sys
+import time
 from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
@@ -129,7 +130,6 @@ def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
     experimental EventsExecutor's teardown seen under heavy load.
     """
     import threading
-    import time
 
     def watch() -> None:
         time.sleep(grace)
@@ -294,7 +294,6 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
         if node is not None:
             trace.dump_from_env(tracer, node.get_name())
-        if node is not None:
             # the executor lets go of the node's entities first, so that no DDS listener
             # thread of the EventsExecutor calls into one while it is destroyed (a demo
             # run's controller hung 8 s in that teardown, the GIL held, and was ended
@@ -525,17 +524,21 @@ class WithoutEventHandlers:
 class MatchingWatch:
     """Graph readiness from the nodes' own matching, read from their ``/diagnostics``.
 
-    ``missing()`` lists what is not ready yet: a node with no status so far, a loop
-    publisher that has matched fewer subscriptions than ``node`` (the orchestrator's
-    node) sees on its topic, or a subscription with fewer matched publishers than the
-    graph shows (at least one). Empty: every message published from now on reaches
-    every subscriber there is, the recorder included.
+    ``missing()`` lists what is not ready yet: a topic of ``subscribers`` on which
+    ``node`` (the orchestrator's) sees fewer subscriptions than required, a node with no
+    status so far, a loop publisher that has matched fewer subscriptions than ``node``
+    sees on its topic, or a subscription with fewer matched publishers than the graph
+    shows (at least one). Empty: every message published from now on reaches every
+    subscriber there is, the recorder included. :func:`loop_watch` builds the one of a
+    plant's loop.
     """
 
-    def __init__(self, node: Any, names: Sequence[str]) -> None:
+    def __init__(self, node: Any, names: Sequence[str],
+                 subscribers: dict[str, int] | None = None) -> None:
         from diagnostic_msgs.msg import DiagnosticArray
 
         self.node, self.names = node, list(names)
+        self.subscribers = dict(subscribers or {})
         self.status: dict[str, dict[str, str]] = {}
         node.create_subscription(DiagnosticArray, "/diagnostics", self._on_status, 50)
 
@@ -546,6 +549,10 @@ class MatchingWatch:
 
     def missing(self) -> list[str]:
         out = []
+        for topic, need in self.subscribers.items():
+            have = self.node.count_subscribers(topic)
+            if have < need:
+                out.append(f"{topic}: the graph shows {have} of {need} subscriptions")
         for name in self.names:
             values = self.status.get(name)
             if values is None:
@@ -562,6 +569,15 @@ class MatchingWatch:
                 if int(value) < need:
                     out.append(f"{name} {key}: matched {value} of {need}")
         return out
+
+
+def loop_watch(node: Any, ns: str, own: dict[str, int] | None = None) -> MatchingWatch:
+    """The readiness of the loop under ``ns``: its :data:`LOOP_NODES`, and the graph
+    showing :data:`LOOP_SUBSCRIBERS` plus ``own`` (the orchestrator's own subscriptions,
+    by topic) on each loop topic."""
+    own = own or {}
+    return MatchingWatch(node, [f"{ns}/{n}" for n in LOOP_NODES],
+                         {f"{ns}/{t}": n + own.get(t, 0) for t, n in LOOP_SUBSCRIBERS.items()})
 
 
 def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, Any]]],
@@ -591,15 +607,14 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
         arr.header.stamp = node.get_clock().now().to_msg()
         pub.publish(arr)
 
-    import time
-
-    seen: list[dict[str, int]] = [matching(node)]
+    seen = matching(node)
     until = time.monotonic() + MATCH_WATCH
 
     def watch() -> None:
+        nonlocal seen
         now = matching(node)
-        if now != seen[0]:
-            seen[0] = now
+        if now != seen:
+            seen = now
             tick()
         if time.monotonic() > until:
             watcher.cancel()
@@ -670,15 +685,13 @@ def call_start(client: Any, spin_once: Callable[[], None], started: Callable[[],
     "already running" from a repeated call counts as started. Raises
     ``TimeoutError`` if nothing starts within ``timeout`` seconds.
     """
-    import time as _time
-
     from std_srvs.srv import Trigger
 
-    deadline = _time.monotonic() + timeout
-    while _time.monotonic() < deadline:
+    deadline = time.monotonic() + timeout
+    while time.monotonic() < deadline:
         fut = client.call_async(Trigger.Request())
-        again = _time.monotonic() + retry_after
-        while not fut.done() and _time.monotonic() < again:
+        again = time.monotonic() + retry_after
+        while not fut.done() and time.monotonic() < again:
             spin_once()
             if started():
                 return

@@ -25,6 +25,7 @@ late), and it leaves the mode at the first step whose fresh estimate arrives in 
 from __future__ import annotations
 
 import math
+import time
 from typing import Any
 
 import numpy as np
@@ -246,11 +247,9 @@ class ControllerNode:
                 k = int(f["step"][0])
                 if k < self.next_k:
                     return  # already computed (held estimate); nothing to do
-                import time as _time
-
                 slot = self._slot(k)
                 slot["x"] = f["xhat"].copy()
-                slot["t"] = _time.monotonic()
+                slot["t"] = time.monotonic()
                 self._try(k)
 
             def on_theta(self, msg: Any) -> None:
@@ -285,13 +284,11 @@ class ControllerNode:
 
             def _watch(self) -> None:
                 """Degraded mode: hold the last combined estimate when none comes in time."""
-                import time as _time
-
                 s = self.pending.get(self.next_k)
                 if s is None or "x" not in s or "theta" in s or self.last_theta is None:
                     return
                 wait = 0.005 if self.degraded and not self.stream_back else self.estimate_timeout
-                if _time.monotonic() - s["t"] < wait:
+                if time.monotonic() - s["t"] < wait:
                     return
                 if not self.degraded:
                     self.degraded = True

@@ -156,10 +156,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from std_srvs.srv import Trigger
 
     from ..nodes.common import (
-        LOOP_NODES,
         LOOP_SUBSCRIBERS,
-        MatchingWatch,
         call_start,
+        loop_watch,
         make_executor,
     )
     from ..scenario import resolve_scenario
@@ -218,7 +217,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         client = rnode.create_client(Trigger, "start")
         # ready: the graph shows the loop's subscriptions (and the recorder's own), and
         # every node's publishers and subscriptions have matched all of them in DDS
-        watch = MatchingWatch(rnode, [f"{ns}/{n}" for n in LOOP_NODES])
+        watch = loop_watch(rnode, ns, {t: 1 for t in LOOP_SUBSCRIBERS})
         deadline = time.monotonic() + 60.0
         while True:
             if dead():
@@ -232,14 +231,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 raise (ParamsError if refused else ExperimentError)(
                     f"node(s) {dead()} exited during start-up: {why} (logs in {run_dir})")
             ex.spin_once(timeout_sec=0.05)
-            if (all(rnode.count_subscribers(f"{ns}/{t}") >= n + 1
-                    for t, n in LOOP_SUBSCRIBERS.items())
-                    and client.service_is_ready() and not watch.missing()):
+            if client.service_is_ready() and not watch.missing():
                 break
             if time.monotonic() > deadline:
                 raise ExperimentError("the node graph did not become ready within 60 s: "
-                                      + ("; ".join(watch.missing()) or "subscriptions or "
-                                         "the plant's start service not seen"))
+                                      + ("; ".join(watch.missing())
+                                         or "the plant's start service not seen"))
         _check_declared(rnode, ex, ns, overrides or {})
         try:
             call_start(client, lambda: ex.spin_once(timeout_sec=0.05),
