@@ -52,7 +52,8 @@ class Loop:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
-        self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})})
+        self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})},
+                         env=(node_env or {}).get("plant"))
         for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
                           ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}

@@ -90,3 +90,100 @@ def test_realtime_stats_match_hand_computed_figures():
     assert s["latency_p99_ms"] == pytest.approx(99.01)
     assert s["latency_max_ms"] == pytest.approx(100.0)
     assert (s["commands_timed"], s["periods"], s["missed_periods"]) == (100, 200, 3)
+
+
+# -- the real-time process settings of the nodes (MMTLA_CPUS, MMTLA_CPU_DMA_LATENCY) --
+
+
+def test_parse_cpus_reads_taskset_lists_and_refuses_bad_ones():
+    from mmtla_control.nodes.common import parse_cpus
+
+    assert parse_cpus("0", {0, 1}) == {0}
+    assert parse_cpus("0,1", {0, 1}) == {0, 1}
+    assert parse_cpus(" 1-3 ", {0, 1, 2, 3}) == {1, 2, 3}
+    assert parse_cpus("0,2-3", {0, 1, 2, 3}) == {0, 2, 3}
+    for bad, why in (("", "expected CPU numbers"), ("x", "expected CPU numbers"),
+                     ("0,", "expected CPU numbers"), ("-1", "expected CPU numbers"),
+                     ("3-1", "runs backwards"), ("2", "not available")):
+        with pytest.raises(ValueError, match=why):
+            parse_cpus(bad, {0, 1})
+
+
+def _start_weights(env_extra: dict[str, str], domain: int):
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    env = {**ros_env(domain), **env_extra}
+    return subprocess.Popen([str(Path(sys.executable).parent / "mmtla-weights"),
+                             "--ros-args", "-r", "__ns:=/rtset"], env=env,
+                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+
+
+def _threads_when_up(p, at_least: int = 3) -> list[str]:
+    """The thread ids of process ``p`` once rclpy's DDS threads are there."""
+    deadline = time.monotonic() + 30
+    tasks: list[str] = []
+    while time.monotonic() < deadline and len(tasks) < at_least:
+        assert p.poll() is None, p.stdout.read() if p.stdout else ""
+        tasks = os.listdir(f"/proc/{p.pid}/task")
+        time.sleep(0.2)
+    time.sleep(1.0)  # node built: every thread it starts is there
+    tasks = os.listdir(f"/proc/{p.pid}/task")
+    assert len(tasks) >= at_least, tasks
+    return tasks
+
+
+def _stop(p) -> None:
+    if p.poll() is None:
+        p.terminate()
+        p.wait(timeout=15)
+
+
+def test_mmtla_cpus_pins_every_thread_of_a_node():
+    """MMTLA_CPUS: every thread, the DDS threads created by rclpy.init and the node
+    included, may run on the CPUs given and only there."""
+    cpu = min(os.sched_getaffinity(0))
+    p = _start_weights({"MMTLA_CPUS": str(cpu)}, 120 + os.getpid() % 20)
+    try:
+        for tid in _threads_when_up(p):
+            assert os.sched_getaffinity(int(tid)) == {cpu}, tid
+    finally:
+        _stop(p)
+
+
+@pytest.mark.parametrize("value,why", [("x", "expected CPU numbers"),
+                                       ("4096", "not available")])
+def test_mmtla_cpus_refuses_a_bad_list_with_the_reason(value, why):
+    p = _start_weights({"MMTLA_CPUS": value}, 120 + os.getpid() % 20)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode != 0 and "MMTLA_CPUS" in out and why in out, out
+
+
+def test_mmtla_cpu_dma_latency_holds_the_pm_qos_request_while_the_node_runs():
+    """MMTLA_CPU_DMA_LATENCY=0: the node holds /dev/cpu_dma_latency open with 0 written
+    (the kernel's effective request, read back from the file, is 0 while it runs);
+    without the permission it says so and runs."""
+    import struct
+
+    dev = "/dev/cpu_dma_latency"
+    p = _start_weights({"MMTLA_CPU_DMA_LATENCY": "0"}, 120 + os.getpid() % 20)
+    try:
+        _threads_when_up(p)
+        held = [os.readlink(f"/proc/{p.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{p.pid}/fd")]
+        if os.access(dev, os.W_OK):
+            assert dev in held, held
+            with open(dev, "rb") as f:
+                assert struct.unpack("i", f.read(4))[0] == 0
+        else:
+            assert dev not in held
+            _stop(p)
+            assert "MMTLA_CPU_DMA_LATENCY=0: not available" in p.stdout.read()
+    finally:
+        _stop(p)
+
+
+def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
+    p = _start_weights({"MMTLA_CPU_DMA_LATENCY": "-1"}, 120 + os.getpid() % 20)
+    out, _ = p.communicate(timeout=60)
+    assert p.returncode != 0 and "MMTLA_CPU_DMA_LATENCY must be an integer 0-10000" in out

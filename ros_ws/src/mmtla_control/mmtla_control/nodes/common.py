@@ -192,6 +192,84 @@ def set_nice() -> None:
             pass
 
 
+def parse_cpus(raw: str, allowed: set[int] | None = None) -> set[int]:
+    """A CPU list in ``taskset -c`` form (``"0"``, ``"0,2"``, ``"1-3"``) as a set.
+
+    ValueError with the reason if it is malformed, empty, or names a CPU this process
+    may not run on (``allowed``, default ``os.sched_getaffinity(0)``).
+    """
+    allowed = set(os.sched_getaffinity(0)) if allowed is None else allowed
+    cpus: set[int] = set()
+    for part in raw.replace(" ", "").split(","):
+        lo, sep, hi = part.partition("-")
+        if not lo.isdigit() or (sep and not hi.isdigit()):
+            raise ValueError(f"expected CPU numbers like 0 or 0,2 or 1-3, got {raw!r}")
+        a, b = int(lo), int(hi) if sep else int(lo)
+        if b < a:
+            raise ValueError(f"range {part!r} runs backwards")
+        cpus.update(range(a, b + 1))
+    if not cpus <= allowed:
+        raise ValueError(f"CPU {sorted(cpus - allowed)} not available (this process may "
+                         f"run on {sorted(allowed)})")
+    return cpus
+
+
+def set_cpus() -> None:
+    """``MMTLA_CPUS=LIST`` (``taskset -c`` form): run every thread of this node on those CPUs.
+
+    For the real-time mode: the sample-to-command path (plant, EKF, controller) on one
+    core and the bank and second level, which prepare the *next* step, on the other
+    (``bench_realtime.py --cpus 0:1``). Applied to the threads already there and before
+    ``rclpy.init``, so that the DDS threads created later inherit it. A bad list stops
+    the node with the reason.
+    """
+    raw = os.environ.get("MMTLA_CPUS", "")
+    if not raw:
+        return
+    try:
+        cpus = parse_cpus(raw)
+    except ValueError as exc:
+        raise SystemExit(f"MMTLA_CPUS: {exc}") from None
+    for tid in os.listdir("/proc/self/task"):  # affinity is per thread on Linux
+        try:
+            os.sched_setaffinity(int(tid), cpus)
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
+#: The PM QoS request of ``MMTLA_CPU_DMA_LATENCY`` (an open file), held until exit.
+_CPU_LATENCY_REQUEST: int | None = None
+
+
+def hold_cpu_latency(path: str = "/dev/cpu_dma_latency") -> None:
+    """``MMTLA_CPU_DMA_LATENCY=US`` (0-10000): keep the CPUs out of idle states slower to
+    leave than US microseconds while this process runs (Linux PM QoS, as ``cyclictest``
+    does).
+
+    For the real-time mode: an idle CPU of a virtual machine halts, and each control
+    step then starts on a cold vCPU (measured here: publishing a message after 5 ms idle
+    took 54 us, 6 us with the request held; ``bench_realtime.py --cpu-dma-latency 0``).
+    The request covers the whole machine, costs the power of CPUs that poll instead of
+    sleeping, and ends when the process exits (the kernel drops it with the file). Needs
+    root (the file is 0600); without the permission the node says so on stderr and
+    runs without it.
+    """
+    global _CPU_LATENCY_REQUEST
+    us = _env_int("MMTLA_CPU_DMA_LATENCY", 0, 10_000)
+    if us is None or _CPU_LATENCY_REQUEST is not None:
+        return
+    import struct
+
+    try:
+        fd = os.open(path, os.O_WRONLY)
+        os.write(fd, struct.pack("i", us))
+    except OSError as exc:
+        print(f"MMTLA_CPU_DMA_LATENCY={us}: not available ({exc}); the CPUs may idle "
+              "deeply", file=sys.stderr, flush=True)
+        return
+    _CPU_LATENCY_REQUEST = fd
+
+
 def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
@@ -209,6 +287,8 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     args = sys.argv if argv is None else argv
     set_rt_priority()  # before rclpy.init: the DDS threads inherit the policy
     set_nice()
+    set_cpus()
+    hold_cpu_latency()
     # the orchestrator stops a node with SIGINT: handled even if this process was started
     # with SIGINT ignored (a shell does that to a command started with & without job
     # control, and Python then keeps it ignored); rclpy.init chains its handler to this

@@ -119,7 +119,12 @@ class ControllerNode:
                 self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q,
                                          raw=True)
                 add_diagnostics(self, self.diagnose)
-                self.create_timer(0.002, self._watch, clock=steady_clock())
+                # one-shot: armed only while the estimate of the next step waits for its
+                # combined estimate (no periodic wake-ups on the sample-to-command path)
+                self.watch_timer = self.create_timer(self.estimate_timeout, self._watch,
+                                                     clock=steady_clock())
+                self.watch_timer.cancel()
+                self.watch_armed = False
 
             def diagnose(self) -> tuple[int, str, dict[str, Any]]:
                 info = self.ctl.info
@@ -251,6 +256,7 @@ class ControllerNode:
                 slot["x"] = f["xhat"].copy()
                 slot["t"] = time.monotonic()
                 self._try(k)
+                self._arm()
 
             def on_theta(self, msg: Any) -> None:
                 try:
@@ -269,6 +275,7 @@ class ControllerNode:
                     return
                 self._slot(k)["theta"] = f["theta_s"].copy()
                 self._try(k)
+                self._arm()
 
             def _try(self, k: int) -> None:
                 s = self.pending.get(k, {})
@@ -282,14 +289,39 @@ class ControllerNode:
                     self.stream_back = False
                 self._compute(k, s["x"], s["theta"])
 
-            def _watch(self) -> None:
-                """Degraded mode: hold the last combined estimate when none comes in time."""
+            def _waiting(self) -> float | None:
+                """Seconds left before the next step holds the last combined estimate
+                (<= 0: now), or None when it is not waiting for one."""
                 s = self.pending.get(self.next_k)
                 if s is None or "x" not in s or "theta" in s or self.last_theta is None:
-                    return
+                    return None
                 wait = 0.005 if self.degraded and not self.stream_back else self.estimate_timeout
-                if time.monotonic() - s["t"] < wait:
+                return wait - (time.monotonic() - s["t"])
+
+            def _arm(self) -> None:
+                """Arm the one-shot watch for the step that waits, or cancel it."""
+                left = self._waiting()
+                if left is None:
+                    if self.watch_armed:
+                        self.watch_timer.cancel()
+                        self.watch_armed = False
                     return
+                if not self.watch_armed:
+                    self.watch_timer.timer_period_ns = max(int(left * 1e9), 100_000)
+                    self.watch_timer.reset()
+                    self.watch_armed = True
+
+            def _watch(self) -> None:
+                """Degraded mode: hold the last combined estimate when none comes in time."""
+                self.watch_timer.cancel()
+                self.watch_armed = False
+                left = self._waiting()
+                if left is None:
+                    return
+                if left > 0:  # fired early (the wait was armed for another estimate)
+                    self._arm()
+                    return
+                s = self.pending[self.next_k]
                 if not self.degraded:
                     self.degraded = True
                     self.held_from = self.next_k - 1
@@ -299,6 +331,7 @@ class ControllerNode:
                         f"{self.held_from} (degraded mode)")
                 self.degraded_steps += 1
                 self._compute(self.next_k, s["x"], self.last_theta)
+                self._arm()
 
             def _compute(self, k: int, x: Any, theta: Any) -> None:
                 for j in [j for j in self.pending if j <= k]:
