@@ -10,7 +10,7 @@ default this process follows only ``/diagnostics`` (``--watch diagnostics``) so 
 takes no CPU per step from the two cores; ``--watch cmd`` also receives and checks every
 command here, as the integration tests do (a sixth subscriber, and slower).
 
-Usage: ``python scripts/bench_nodes.py [--steps 3000]``
+Usage: ``python scripts/bench_nodes.py [--steps 3000] [--cpus 0:1] [--cpu-dma-latency 0]``
 """
 
 from __future__ import annotations
@@ -24,6 +24,7 @@ from pathlib import Path
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
 import numpy as np
+from rosproc import add_process_options, process_settings
 
 
 def main() -> None:
@@ -39,7 +40,9 @@ def main() -> None:
                          "mmtla-experiment runs them; each then also takes every /clock)")
     ap.add_argument("--watch", choices=["diagnostics", "cmd"], default="diagnostics",
                     help="what this process subscribes to (see above)")
+    add_process_options(ap)
     args = ap.parse_args()
+    node_env, settings = process_settings(ap, args)
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
     if args.rt_priority:
@@ -52,9 +55,9 @@ def main() -> None:
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "
           f"({args.scheme}, N = {4 if args.scheme == 'mmtla' else 1}, {kind} executor"
           + (f", SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
-          + (", wall clock" if args.no_sim_time else ", sim time") + ")")
+          + (", wall clock" if args.no_sim_time else ", sim time") + settings + ")")
     loop = Loop(args.scheme, args.steps, 90 + os.getpid() % 40, watch=args.watch,
-                sim_time=not args.no_sim_time)
+                sim_time=not args.no_sim_time, node_env=node_env)
     try:
         loop.start()
         t0 = time.perf_counter()

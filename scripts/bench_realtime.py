@@ -10,8 +10,7 @@ p99 under 2 ms, misses under 0.1 %. This process follows only the plant's
 ``/diagnostics`` unless ``--watch cmd``.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200]
-[--executor events|single] [--cpus 0:1]
-[--cpu-dma-latency 0] [--hops]``
+[--executor events|single] [--cpus 0:1] [--cpu-dma-latency 0] [--hops]``
 """
 
 from __future__ import annotations
@@ -26,8 +25,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-PATH = ("plant", "ekf", "controller")  # the sample-to-command path
-SECOND = ("bank", "weights")  # prepare the next step off it
+from rosproc import add_process_options, process_settings
 
 
 def main() -> None:
@@ -44,17 +42,7 @@ def main() -> None:
                     help="what this process subscribes to: the plant's /diagnostics only "
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
-    ap.add_argument("--nice-second-level", type=int, default=0, metavar="N",
-                    help="run the bank and weights nodes, which prepare the next step off "
-                         "the sample-to-command path, at nice N (MMTLA_NICE; no privilege)")
-    ap.add_argument("--cpus", default=None, metavar="PATH:SECOND",
-                    help="pin the sample-to-command path (plant, EKF, controller) to the CPUs "
-                         "PATH and the bank and weights to SECOND, taskset -c lists (e.g. "
-                         "0:1; MMTLA_CPUS per node; no privilege)")
-    ap.add_argument("--cpu-dma-latency", type=int, default=None, metavar="US",
-                    help="the plant holds a PM QoS request keeping the CPUs out of idle "
-                         "states slower to leave than US microseconds (0: poll when idle) "
-                         "for the run (MMTLA_CPU_DMA_LATENCY; root)")
+    add_process_options(ap)
     ap.add_argument("--hops", action="store_true",
                     help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
                          "goes, hop by hop, and what caused each missed period")
@@ -62,25 +50,7 @@ def main() -> None:
                     help="with --hops: keep the nodes' traces in DIR (default: a temporary "
                          "directory)")
     args = ap.parse_args()
-    node_env: dict[str, dict[str, str]] = {n: {} for n in PATH + SECOND}
-    if args.nice_second_level:
-        for n in SECOND:
-            node_env[n]["MMTLA_NICE"] = str(args.nice_second_level)
-    if args.cpus:
-        from mmtla_control.nodes.common import parse_cpus
-
-        path_cpus, sep, second_cpus = args.cpus.partition(":")
-        try:
-            if not sep:
-                raise ValueError("expected PATH:SECOND, e.g. 0:1")
-            for names, cpus in ((PATH, path_cpus), (SECOND, second_cpus)):
-                parse_cpus(cpus)
-                for n in names:
-                    node_env[n]["MMTLA_CPUS"] = cpus
-        except ValueError as exc:
-            ap.error(f"--cpus {args.cpus}: {exc}")
-    if args.cpu_dma_latency is not None:
-        node_env["plant"]["MMTLA_CPU_DMA_LATENCY"] = str(args.cpu_dma_latency)
+    node_env, settings = process_settings(ap, args)
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
     if args.rt_priority:
@@ -96,12 +66,7 @@ def main() -> None:
           f"{args.rate:g} Hz for {args.seconds:g} s ({steps} periods, {kind} executor; the first "
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
-          + (f"; bank and weights at nice {args.nice_second_level}"
-             if args.nice_second_level else "")
-          + (f"; plant, EKF, controller on CPU {path_cpus}, bank and weights on CPU "
-             f"{second_cpus}" if args.cpus else "")
-          + (f"; CPU idle exit latency <= {args.cpu_dma_latency} us"
-             if args.cpu_dma_latency is not None else "") + ")")
+          + settings + ")")
     with tempfile.TemporaryDirectory() as tmp:
         if args.hops:
             os.environ["MMTLA_TRACE_DIR"] = args.trace_dir or os.path.join(tmp, "trace")

@@ -42,6 +42,56 @@ def ros_env(domain: int) -> dict[str, str]:
     return env
 
 
+#: The loop's nodes on the sample-to-command path, and those preparing the next step.
+PATH_NODES = ("plant", "ekf", "controller")
+SECOND_NODES = ("bank", "weights")
+
+
+def add_process_options(ap) -> None:
+    """The benchmarks' options for the node processes' CPU settings (argparse)."""
+    ap.add_argument("--cpus", default=None, metavar="PATH:SECOND",
+                    help="pin the sample-to-command path (plant, EKF, controller) to the CPUs "
+                         "PATH and the bank and weights to SECOND, taskset -c lists (e.g. "
+                         "0:1; MMTLA_CPUS per node; no privilege)")
+    ap.add_argument("--cpu-dma-latency", type=int, default=None, metavar="US",
+                    help="the plant holds a PM QoS request keeping the CPUs out of idle "
+                         "states slower to leave than US microseconds (0: poll when idle) "
+                         "for the run (MMTLA_CPU_DMA_LATENCY; root)")
+    ap.add_argument("--nice-second-level", type=int, default=0, metavar="N",
+                    help="run the bank and weights nodes, which prepare the next step off "
+                         "the sample-to-command path, at nice N (MMTLA_NICE; no privilege)")
+
+
+def process_settings(ap, args) -> tuple[dict[str, dict[str, str]], str]:
+    """Per-node environment for :func:`add_process_options`'s options, and their
+    description for the benchmark's header (``ap.error`` on a bad ``--cpus``)."""
+    from mmtla_control.nodes.common import parse_cpus
+
+    env: dict[str, dict[str, str]] = {n: {} for n in PATH_NODES + SECOND_NODES}
+    said = []
+    if args.nice_second_level:
+        for n in SECOND_NODES:
+            env[n]["MMTLA_NICE"] = str(args.nice_second_level)
+        said.append(f"bank and weights at nice {args.nice_second_level}")
+    if args.cpus:
+        path_cpus, sep, second_cpus = args.cpus.partition(":")
+        try:
+            if not sep:
+                raise ValueError("expected PATH:SECOND, e.g. 0:1")
+            for names, cpus in ((PATH_NODES, path_cpus), (SECOND_NODES, second_cpus)):
+                parse_cpus(cpus)
+                for n in names:
+                    env[n]["MMTLA_CPUS"] = cpus
+        except ValueError as exc:
+            ap.error(f"--cpus {args.cpus}: {exc}")
+        said.append(f"plant, EKF, controller on CPU {path_cpus}, bank and weights on CPU "
+                    f"{second_cpus}")
+    if args.cpu_dma_latency is not None:
+        env["plant"]["MMTLA_CPU_DMA_LATENCY"] = str(args.cpu_dma_latency)
+        said.append(f"CPU idle exit latency <= {args.cpu_dma_latency} us")
+    return {n: e for n, e in env.items() if e}, "".join("; " + s for s in said)
+
+
 class NodeProcesses:
     """Start console-script nodes under a namespace; stop them with SIGINT."""
 
