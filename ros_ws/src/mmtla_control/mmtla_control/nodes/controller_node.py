@@ -20,6 +20,9 @@ or is restarting), the controller holds the last combined estimate it had and go
 on, WARN on ``/diagnostics`` with the step it holds since; while degraded it waits
 only a few milliseconds per step (until fresh estimates are seen again, even a step
 late), and it leaves the mode at the first step whose fresh estimate arrives in time.
+The wait is a one-shot timer armed only while an estimate waits for its combined
+estimate (usually the combined estimate is there first), so the controller wakes only
+for messages in normal operation.
 """
 
 from __future__ import annotations
