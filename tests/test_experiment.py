@@ -38,6 +38,27 @@ def _in_process_metrics(scheme, scenario="trms_step"):
             for i, o in enumerate(scn.outputs)}
 
 
+def _check_layouts(b: dict, model, N: int = 4) -> None:
+    """Every array topic in the bag has the layout of ``messages.FIELDS`` (the one the
+    receivers unpack with), with the sizes of this loop's ``model``."""
+    from mmtla_control.messages import layout
+    from mmtla_control.nodes.common import TOPICS
+
+    n, p, m = model.n, model.p, model.m
+
+    want = {"state_estimate": layout("state_estimate", xhat=n),
+            "bank_models": layout("bank_models", theta=N * p, prev_errors=N * n),
+            "theta_s": layout("theta_s", theta_s=p, w=N),
+            "cmd": layout("cmd", u=m),
+            "reference": layout("reference", yd=b["reference"]["labels"][1][1]),
+            "true_state": layout("true_state", x=n, theta=p),
+            "applied": layout("applied", u=m)}
+    for key, lay in want.items():
+        topic = TOPICS.get(key, "debug/" + key)
+        assert [tuple(x) for x in b[topic]["labels"]] == list(lay), (topic, b[topic]["labels"])
+    assert b["reference"]["labels"][1][1] % m == 0  # y_d and its derivatives per output
+
+
 @pytest.mark.parametrize("storage", ["mcap", "sqlite3"])
 def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_path, storage):
     domain = 30 + 2 * (os.getpid() % 20) + (0 if storage == "mcap" else 1)
@@ -57,6 +78,9 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     for topic in ("encoders", "debug/true_state", "state_estimate", "bank/models",
                   "theta_s", "cmd", "reference"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
+    from mmtla_control.plants.trms import TRMSModel
+
+    _check_layouts(b, TRMSModel())
     # the experiment's own clock (remapped under its namespace): one tick every
     # clock_period (the plant's default, 0.01 s = 10 steps), none lost
     np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(0, steps, 10) * 1e-3,
@@ -99,6 +123,9 @@ def test_helicopter_experiment_records_every_topic_and_scores_like_the_in_proces
                   "bank/models", "theta_s", "cmd", "reference"):
         assert len(b[topic]["t"]) == steps, (topic, len(b[topic]["t"]))
     assert b["encoders"]["names"] == ["elevation", "pitch", "travel"]
+    from mmtla_control.plants.heli import HeliModel
+
+    _check_layouts(b, HeliModel())
     ours = score_bag(bag)  # the outputs told by the joint names: elevation, travel
     assert set(ours) == {"elevation", "travel"}
     ref = _in_process_metrics("mmtla", "heli_square")

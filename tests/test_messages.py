@@ -191,3 +191,16 @@ def test_decoders_on_damaged_bytes_raise_message_error_or_return_finite(noise, a
                 continue
             vals = out.values() if isinstance(out, dict) else [out]
             assert all(np.all(np.isfinite(v)) for v in vals)
+
+
+def test_layout_fills_the_variable_sizes_of_a_topic_and_names_what_is_wrong():
+    from mmtla_control.messages import FIELDS, layout
+
+    assert layout("cmd", u=2) == (("step", 1), ("u", 2), ("saturated", 1))
+    assert layout("theta_s", theta_s=16, w=4) == (("step", 1), ("theta_s", 16), ("w", 4))
+    assert [lab for lab, _ in layout("bank_models", theta=64, prev_errors=24)] == [
+        lab for lab, _ in FIELDS["bank_models"]]
+    with pytest.raises(ValueError, match="size of 'w' is needed"):
+        layout("theta_s", theta_s=16)
+    with pytest.raises(ValueError, match=r"no field \['v'\]"):
+        layout("cmd", u=2, v=3)

@@ -26,6 +26,7 @@ __all__ = [
     "codec",
     "joint_positions",
     "joint_state",
+    "layout",
     "pack",
     "pack_raw",
     "stamp_of",
@@ -40,8 +41,10 @@ class MessageError(ValueError):
     """A message that does not have the expected layout or holds non-finite data."""
 
 
-#: Field layouts of the lockstep topics, ``name -> [(field, size or None), ...]``
-#: (None: the size is given by the node's parameters and checked against them).
+#: Field layouts of the lockstep topics, ``name -> [(field, size or None), ...]``, keyed
+#: as ``nodes.common.TOPICS`` (None: the size is given by the node's parameters and
+#: checked against them). Receivers unpack with :func:`layout`; the tests check every
+#: recorded message against it.
 FIELDS: dict[str, list[tuple[str, int | None]]] = {
     "state_estimate": [("step", 1), ("xhat", None)],
     "bank_models": [("step", 1), ("theta", None), ("prev_errors", None), ("prev_valid", 1)],
@@ -49,7 +52,25 @@ FIELDS: dict[str, list[tuple[str, int | None]]] = {
     "cmd": [("step", 1), ("u", None), ("saturated", 1)],
     "reference": [("step", 1), ("yd", None)],
     "true_state": [("step", 1), ("x", None), ("theta", None)],
+    "applied": [("step", 1), ("u", None), ("watchdog", 1)],
 }
+
+
+def layout(topic: str, **sizes: int) -> tuple[tuple[str, int], ...]:
+    """The layout of ``topic`` (:data:`FIELDS`) with the sizes of its variable fields,
+    e.g. ``layout("cmd", u=2)``; ValueError naming a size missing or a field unknown."""
+    out = []
+    left = dict(sizes)
+    for label, n in FIELDS[topic]:
+        if n is None:
+            if label not in left:
+                raise ValueError(f"layout of {topic}: the size of {label!r} is needed")
+            n = int(left.pop(label))
+        out.append((label, n))
+    if left:
+        raise ValueError(f"layout of {topic}: no field {sorted(left)} (fields "
+                         f"{[lab for lab, _ in FIELDS[topic]]})")
+    return tuple(out)
 
 
 def pack(fields: Sequence[tuple[str, ArrayLike]]):  # -> Float64MultiArray

@@ -52,6 +52,7 @@ class BankNode:
                 self.scn, parts = load_parts(self)
                 self.scheme = parts.scheme
                 self.bank = parts.scheme.bank
+                self.estimate_layout = msgs.layout("state_estimate", xhat=self.bank.n)
                 self.m = parts.model.m
                 g0 = float(self.bank.Gamma[0, 0]) if self.bank.adapt else 0.0
                 vals = declare(self, [
@@ -121,7 +122,7 @@ class BankNode:
 
             def on_estimate(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack_raw(msg, [("step", 1), ("xhat", self.bank.n)])
+                    f = msgs.unpack_raw(msg, self.estimate_layout)
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected state estimate: {exc}")

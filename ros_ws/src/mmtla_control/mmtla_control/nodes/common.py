@@ -528,7 +528,7 @@ def unpack_cmd(node: Any, msg: bytes, m: int) -> dict[str, Any] | None:
     from .. import messages as msgs
 
     try:
-        return msgs.unpack_raw(msg, [("step", 1), ("u", m), ("saturated", 1)])
+        return msgs.unpack_raw(msg, msgs.layout("cmd", u=m))
     except msgs.MessageError as exc:
         node.rejected += 1
         node.get_logger().warn(f"rejected command: {exc}")

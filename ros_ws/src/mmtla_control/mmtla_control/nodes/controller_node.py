@@ -76,6 +76,8 @@ class ControllerNode:
                 self.n, self.p, self.m = parts.model.n, parts.model.p, parts.model.m
                 self.N = parts.scheme.bank.N
                 self.dt = self.scn.control_period
+                self.estimate_layout = msgs.layout("state_estimate", xhat=self.n)
+                self.theta_layout = msgs.layout("theta_s", theta_s=self.p, w=self.N)
                 table = [Param(f"gains_{o}", [float(v) for v in c],
                                f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
                          for o, c in zip(self.scn.outputs, self.ctl.c)]
@@ -247,7 +249,7 @@ class ControllerNode:
 
             def on_estimate(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack_raw(msg, [("step", 1), ("xhat", self.n)])
+                    f = msgs.unpack_raw(msg, self.estimate_layout)
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected state estimate: {exc}")
@@ -263,7 +265,7 @@ class ControllerNode:
 
             def on_theta(self, msg: Any) -> None:
                 try:
-                    f = msgs.unpack_raw(msg, [("step", 1), ("theta_s", self.p), ("w", self.N)])
+                    f = msgs.unpack_raw(msg, self.theta_layout)
                 except msgs.MessageError as exc:
                     self.rejected += 1
                     self.get_logger().warn(f"rejected theta_s: {exc}")

@@ -61,8 +61,8 @@ class WeightsNode:
                 self.stale = 0
                 self.skipped = 0
                 self.k: int | None = None  # the last step combined
-                self.layout = [("step", 1), ("theta", self.N * self.p),
-                               ("prev_errors", self.N * self.n), ("prev_valid", 1)]
+                self.layout = msgs.layout("bank_models", theta=self.N * self.p,
+                                          prev_errors=self.N * self.n)
                 q = lockstep_qos()
                 self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
                 self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
