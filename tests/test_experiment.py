@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from rosproc import ros_env
+from rosproc import ros_env, scenario_variant
 
 pytest.importorskip("rclpy")
 
@@ -249,3 +249,32 @@ def test_experiment_params_file_sets_node_parameters_and_refuses_bad_ones(tmp_pa
     assert own.returncode == 2 and "--horizon" in own.stderr, own.stderr
     unknown = experiment("unknown", {"planner": {"x": 1.0}}, base + 3)
     assert unknown.returncode == 2 and "planner" in unknown.stderr
+
+
+def test_a_seeded_lockstep_run_records_the_same_bag_every_time(tmp_path):
+    """Determinism: two lab-fidelity runs (seeded encoder noise, quantization, delay) with
+    the same seed record the same messages on every loop topic, bit for bit and at the
+    same stamps; another seed records other encoder readings."""
+    from mmtla_control.tools.score import read_bag
+
+    def run(name: str, seed: int) -> dict:
+        scn = scenario_variant("trms_step", tmp_path, name=f"trms_step_seed{seed}", seed=seed)
+        out = tmp_path / name
+        proc = subprocess.run(
+            [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", str(scn),
+             "--scheme", "mmtla", "--fidelity", "lab", "--out", str(out), "--horizon",
+             str(HORIZON), "--no-progress"],
+            env=ros_env(38 + 2 * (os.getpid() % 20) + len(name) % 2), capture_output=True,
+            text=True, timeout=180)
+        assert proc.returncode == 0, proc.stdout + proc.stderr
+        return read_bag(out / "mmtla" / "bag")
+
+    a, b, c = run("a", 3), run("bb", 3), run("c", 4)
+    topics = ("encoders", "debug/true_state", "debug/applied", "state_estimate",
+              "bank/models", "theta_s", "cmd", "reference", "clock")
+    steps = int(round(HORIZON / 1e-3))
+    for topic in topics:
+        assert len(a[topic]["t"]) >= steps // 10, topic
+        np.testing.assert_array_equal(a[topic]["t"], b[topic]["t"], err_msg=topic)
+        np.testing.assert_array_equal(a[topic]["data"], b[topic]["data"], err_msg=topic)
+    assert not np.array_equal(a["encoders"]["data"], c["encoders"]["data"])

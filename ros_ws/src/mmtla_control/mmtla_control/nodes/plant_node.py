@@ -148,17 +148,19 @@ class PlantNode:
                         else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
 
             def publish_step(self) -> None:
+                """The sample of step k first (it starts the loop's step), then the
+                debug topics and the clock, which no loop node waits for."""
                 t = self.k * self.dt
-                if self.k % self.clock_every == 0:
-                    clock = Clock()
-                    clock.clock = msgs.stamp_of(t)
-                    self.pub_clock.publish(clock)
-                self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
-                                                 ("theta", self.plant.theta)]))
                 self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
                 if self.realtime:
                     self.sent_at[self.k] = time.monotonic()
                     self.sent_at.pop(self.k - 1000, None)  # commands that never came
+                self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
+                                                 ("theta", self.plant.theta)]))
+                if self.k % self.clock_every == 0:
+                    clock = Clock()
+                    clock.clock = msgs.stamp_of(t)
+                    self.pub_clock.publish(clock)
 
             def on_start(self, request: Any, response: Any) -> Any:
                 if self.k >= 0:
@@ -201,10 +203,10 @@ class PlantNode:
                 self.tripped = stale
                 u = np.zeros(self.m) if stale else self.last_u
                 self.plant.step(u, self.dt)
-                self.pub_applied.publish(msgs.pack_raw([("step", [self.k]), ("u", u),
-                                                    ("watchdog", [1.0 if stale else 0.0])]))
                 self.k += 1
-                self.publish_step()
+                self.publish_step()  # the next sample goes out first
+                self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
+                                                    ("watchdog", [1.0 if stale else 0.0])]))
 
             def on_cmd(self, msg: Any) -> None:
                 f = unpack_cmd(self, msg, self.m)
@@ -227,12 +229,12 @@ class PlantNode:
                     self.rejected += 1
                     return
                 self.plant.step(f["u"], self.dt)
-                self.pub_applied.publish(msgs.pack_raw([("step", [self.k]), ("u", f["u"]),
-                                                    ("watchdog", [0.0])]))
                 self.k += 1
                 if self.k < self.K:
-                    self.publish_step()
-                elif self.started_at is not None:
+                    self.publish_step()  # the next sample goes out first
+                self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", f["u"]),
+                                                    ("watchdog", [0.0])]))
+                if self.k >= self.K and self.started_at is not None:
                     wall = time.monotonic() - self.started_at
                     self.lockstep_rate = self.K / wall if wall > 0 else float("nan")
                     self.get_logger().info(f"lockstep: {self.K} steps in {wall:.3f} s wall "
