@@ -7,7 +7,9 @@ measures, for every sample, the time from publishing the encoder angles to the a
 of the command computed from them (p50 / p99 / max), and counts the periods whose
 command had not arrived when the next tick came (missed periods). Targets at 200 Hz:
 p99 under 2 ms, misses under 0.1 %. This process follows only the plant's
-``/diagnostics`` unless ``--watch cmd``.
+``/diagnostics`` unless ``--watch cmd``. The real-time configuration that meets them on
+two cores: ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on
+CPU 1, idle CPUs polling; the README's table has the figures with and without).
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200]
 [--executor events|single] [--cpus 0:1] [--cpu-dma-latency 0] [--hops]``
