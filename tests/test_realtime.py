@@ -187,3 +187,68 @@ def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
     p = _start_weights({"MMTLA_CPU_DMA_LATENCY": "-1"}, 120 + os.getpid() % 20)
     out, _ = p.communicate(timeout=60)
     assert p.returncode != 0 and "MMTLA_CPU_DMA_LATENCY must be an integer 0-10000" in out
+
+
+def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
+    """The README's by-hand real-time run: the five nodes started as a user starts them
+    (real-time plant, the process settings of the real-time configuration), the run
+    started with ``mmtla-start``: commands come from the controller at the plant's rate,
+    a second ``mmtla-start`` is refused (exit 1, the plant's reason), a wrong service name
+    gives exit 2, and every node stops with exit code 0."""
+    import subprocess
+    import sys
+    from pathlib import Path
+
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+    from rosproc import scenario_variant
+    from std_msgs.msg import Float64MultiArray
+
+    from mmtla_control.nodes.common import record_qos
+
+    domain = 140 + os.getpid() % 20
+    cpus = sorted(os.sched_getaffinity(0))
+    path_cpu, second_cpu = str(cpus[0]), str(cpus[-1])
+    scn = scenario_variant("trms_step", tmp_path, name="trms_step_by_hand", horizon=20.0,
+                           control_period=0.005)
+    procs = NodeProcesses(domain, "/byhand", {"scenario": str(scn), "scheme": "mmtla"})
+    procs.start("plant", "trms-plant", {"mode": "realtime"},
+                env={"MMTLA_CPUS": path_cpu, "MMTLA_CPU_DMA_LATENCY": "0"})
+    for name, exe, cpu in (("ekf", "mmtla-ekf", path_cpu), ("bank", "mmtla-bank", second_cpu),
+                           ("weights", "mmtla-weights", second_cpu),
+                           ("controller", "mmtla-controller", path_cpu)):
+        procs.start(name, exe, env={"MMTLA_CPUS": cpu})
+    env = ros_env(domain)
+    start = [str(Path(sys.executable).parent / "mmtla-start")]
+    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("by_hand_observer", namespace="/byhand", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    seen: list[float] = []
+    node.create_subscription(Float64MultiArray, "cmd", lambda m: seen.append(time.monotonic()),
+                             record_qos())
+    try:
+        wrong = subprocess.run(start + ["/byhand/no_such_start", "--timeout", "1"], env=env,
+                               capture_output=True, text=True, timeout=60)
+        assert wrong.returncode == 2 and "no service /byhand/no_such_start" in wrong.stderr
+        first = subprocess.run(start + ["/byhand/start", "--timeout", "60"], env=env,
+                               capture_output=True, text=True, timeout=120)
+        assert first.returncode == 0, first.stdout + first.stderr
+        assert "running 4000 steps" in first.stdout
+        deadline = time.monotonic() + 30
+        while len(seen) < 400 and time.monotonic() < deadline:
+            assert not procs.dead(), procs.dead()
+            ex.spin_once(timeout_sec=0.02)
+        assert len(seen) >= 400, len(seen)  # commands flowing
+        rate = (len(seen) - 200) / (seen[-1] - seen[199])  # past the start-up burst
+        assert 150 < rate < 260, rate  # the plant's 200 Hz, in real time
+        again = subprocess.run(start + ["/byhand/start"], env=env, capture_output=True,
+                               text=True, timeout=60)
+        assert again.returncode == 1 and "already running" in again.stderr, again.stderr
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
+        codes = procs.stop()
+    assert codes == dict.fromkeys(("plant", "ekf", "bank", "weights", "controller"), 0), codes

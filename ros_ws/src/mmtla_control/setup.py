@@ -27,6 +27,7 @@ setup(
             "mmtla-experiment = mmtla_control.tools.experiment:main",
             "mmtla-score = mmtla_control.tools.score:main",
             "mmtla-replay = mmtla_control.tools.replay:main",
+            "mmtla-start = mmtla_control.tools.start:main",
             # nodes: `ros2 run mmtla_control <name>` and the same as mmtla-<name> in a venv
             "ekf = mmtla_control.nodes.ekf_node:main",
             "estimator_bank = mmtla_control.nodes.bank_node:main",

@@ -757,27 +757,31 @@ def positive_float(v: Any, what: str = "value") -> float:
 
 
 def call_start(client: Any, spin_once: Callable[[], None], started: Callable[[], bool],
-               timeout: float = 60.0, retry_after: float = 3.0) -> None:
+               timeout: float = 60.0, retry_after: float = 3.0) -> tuple[str, int]:
     """Call the plant's ``start`` service until it answers or the loop is seen running.
 
     A service response can be lost when the server has not yet matched the client's
     response reader (a known discovery race), so an unanswered call is repeated;
-    "already running" from a repeated call counts as started. Raises
-    ``TimeoutError`` if nothing starts within ``timeout`` seconds.
+    "already running" from a repeated call counts as started. Returns the plant's
+    answer ("" if the loop was seen running first) and the number of calls made.
+    Raises ``RuntimeError`` with the plant's reason if it refused, ``TimeoutError`` if
+    nothing starts within ``timeout`` seconds.
     """
     from std_srvs.srv import Trigger
 
     deadline = time.monotonic() + timeout
+    calls = 0
     while time.monotonic() < deadline:
         fut = client.call_async(Trigger.Request())
-        again = time.monotonic() + retry_after
+        calls += 1
+        again = min(deadline, time.monotonic() + retry_after)
         while not fut.done() and time.monotonic() < again:
             spin_once()
             if started():
-                return
+                return "", calls
         if fut.done():
             res = fut.result()
-            if res.success or "already running" in res.message:
-                return
+            if res.success or ("already running" in res.message and calls > 1):
+                return res.message, calls
             raise RuntimeError(f"start refused: {res.message}")
     raise TimeoutError(f"the plant did not start within {timeout:g} s")

@@ -1,0 +1,64 @@
+"""``mmtla-start``: start a plant node's run through its ``start`` service.
+
+Examples::
+
+    mmtla-start /trms/start            # a plant started by hand, lockstep or real time
+    mmtla-start /trms/start --timeout 30
+
+The plant (``trms-plant``, ``heli-plant``) waits for a call of its ``start`` service
+(std_srvs/Trigger) before it publishes the first sample, so that every node can be up
+and matched first. The wheels carry no ``ros2`` CLI, so this is the venv's
+``ros2 service call /trms/start std_srvs/srv/Trigger``. Exit code 0 when the plant
+started (its answer is printed), 1 when it refused (already running), 2 when no such
+service answered within the timeout. An unanswered call is repeated (a response can
+be lost while the plant has not yet matched this client's reader).
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+__all__ = ["main"]
+
+
+def main(argv: list[str] | None = None) -> int:
+    import rclpy
+    from rclpy.utilities import remove_ros_args
+    from std_srvs.srv import Trigger
+
+    from ..nodes.common import call_start
+
+    args_all = sys.argv if argv is None else ["mmtla-start", *argv]
+    ap = argparse.ArgumentParser(prog="mmtla-start", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("service", help="the plant's start service, e.g. /trms/start")
+    ap.add_argument("--timeout", type=float, default=10.0,
+                    help="seconds to wait for the service and its answer")
+    args = ap.parse_args(remove_ros_args(args_all)[1:])
+    rclpy.init(args=args_all)
+    node = rclpy.create_node("mmtla_start")
+    try:
+        client = node.create_client(Trigger, args.service)
+        if not client.wait_for_service(timeout_sec=args.timeout):
+            print(f"mmtla-start: no service {args.service} (is the plant running, in this "
+                  "ROS_DOMAIN_ID?)", file=sys.stderr)
+            return 2
+        try:
+            message, _ = call_start(client, lambda: rclpy.spin_once(node, timeout_sec=0.05),
+                                    lambda: False, timeout=args.timeout)
+        except RuntimeError as exc:  # the plant's reason (already running, ...)
+            print(f"mmtla-start: {args.service}: {exc}", file=sys.stderr)
+            return 1
+        except TimeoutError:
+            print(f"mmtla-start: no answer from {args.service}", file=sys.stderr)
+            return 2
+        print(f"{args.service}: {message}")
+        return 0
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown()
+
+
+if __name__ == "__main__":
+    sys.exit(main())
