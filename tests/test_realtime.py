@@ -192,9 +192,11 @@ def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
 def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     """The README's by-hand real-time run: the five nodes started as a user starts them
     (real-time plant, the process settings of the real-time configuration), the run
-    started with ``mmtla-start``: commands come from the controller at the plant's rate,
-    a second ``mmtla-start`` is refused (exit 1, the plant's reason), a wrong service name
-    gives exit 2, and every node stops with exit code 0."""
+    started with ``mmtla-start``, which waits for the loop to match (called with the plant
+    alone it starts nothing and names what is missing, exit 2): commands come from the
+    controller at the plant's rate, with no watchdog trip at the start, a second
+    ``mmtla-start`` is refused (exit 1, the plant's reason), a wrong service name gives
+    exit 2, and every node stops on SIGINT with exit code 0 and no traceback."""
     import subprocess
     import sys
     from pathlib import Path
@@ -214,12 +216,17 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     procs = NodeProcesses(domain, "/byhand", {"scenario": str(scn), "scheme": "mmtla"})
     procs.start("plant", "trms-plant", {"mode": "realtime"},
                 env={"MMTLA_CPUS": path_cpu, "MMTLA_CPU_DMA_LATENCY": "0"})
+    env = ros_env(domain)
+    start = [str(Path(sys.executable).parent / "mmtla-start")]
+    # the plant alone: its service is there, the loop is not, so nothing is started
+    early = subprocess.run(start + ["/byhand/start", "--timeout", "5"], env=env,
+                           capture_output=True, text=True, timeout=60)
+    assert early.returncode == 2 and "the loop is not ready" in early.stderr, early.stderr
+    assert "/byhand/controller" in early.stderr  # what is missing is named
     for name, exe, cpu in (("ekf", "mmtla-ekf", path_cpu), ("bank", "mmtla-bank", second_cpu),
                            ("weights", "mmtla-weights", second_cpu),
                            ("controller", "mmtla-controller", path_cpu)):
         procs.start(name, exe, env={"MMTLA_CPUS": cpu})
-    env = ros_env(domain)
-    start = [str(Path(sys.executable).parent / "mmtla-start")]
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
     ctx = Context()
     rclpy.init(context=ctx)
@@ -229,6 +236,10 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     seen: list[float] = []
     node.create_subscription(Float64MultiArray, "cmd", lambda m: seen.append(time.monotonic()),
                              record_qos())
+    tripped: list[int] = []  # steps the plant applied zero volts by its watchdog
+    node.create_subscription(
+        Float64MultiArray, "debug/applied",
+        lambda m: tripped.append(int(m.data[0])) if m.data[-1] > 0 else None, record_qos())
     try:
         wrong = subprocess.run(start + ["/byhand/no_such_start", "--timeout", "1"], env=env,
                                capture_output=True, text=True, timeout=60)
@@ -244,6 +255,7 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         assert len(seen) >= 400, len(seen)  # commands flowing
         rate = (len(seen) - 200) / (seen[-1] - seen[199])  # past the start-up burst
         assert 150 < rate < 260, rate  # the plant's 200 Hz, in real time
+        assert not tripped, tripped[:10]  # waited for the loop: commands from the start
         again = subprocess.run(start + ["/byhand/start"], env=env, capture_output=True,
                                text=True, timeout=60)
         assert again.returncode == 1 and "already running" in again.stderr, again.stderr
@@ -252,3 +264,6 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         rclpy.try_shutdown(context=ctx)
         codes = procs.stop()
     assert codes == dict.fromkeys(("plant", "ekf", "bank", "weights", "controller"), 0), codes
+    for name in codes:  # stopped mid-run, between and inside callbacks: no traceback
+        out = procs.output(name)
+        assert "Traceback" not in out and "Exception in" not in out, (name, out[-2000:])

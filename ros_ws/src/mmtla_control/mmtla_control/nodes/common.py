@@ -289,16 +289,24 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     set_nice()
     set_cpus()
     hold_cpu_latency()
-    # the orchestrator stops a node with SIGINT: handled even if this process was started
-    # with SIGINT ignored (a shell does that to a command started with & without job
-    # control, and Python then keeps it ignored); rclpy.init chains its handler to this
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGINT / SIGTERM: before the spin loop a KeyboardInterrupt (start-up stops at
+    # once); while spinning only a request that the loop sees within its 0.1 s slice, so
+    # that no KeyboardInterrupt is raised inside a message callback (the executor logs
+    # that as a FATAL callback exception with a traceback: seen at a Ctrl-C of a
+    # real-time loop). Installed even if this process was started with SIGINT ignored (a
+    # shell does that to a command started with & without job control, and Python then
+    # keeps it ignored); rclpy.init chains its own SIGINT handler (which shuts the
+    # context down) to this one.
+    stop = {"spinning": False, "asked": False}
+
+    def on_stop(signum: int, frame: Any) -> None:
+        if not stop["spinning"]:
+            raise KeyboardInterrupt
+        stop["asked"] = True
+
+    signal.signal(signal.SIGINT, on_stop)
     rclpy.init(args=args)
-
-    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: the same clean exit as SIGINT
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_term)
+    signal.signal(signal.SIGTERM, on_stop)
     prog = os.path.basename(args[0]) if args else "node"
     prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
     profiler = None
@@ -340,7 +348,8 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
         never = Future()
         spin = ((lambda: executor.spin_once(timeout_sec=0.1)) if isinstance(executor, Executor)
                 else (lambda: executor.spin_until_future_complete(never, timeout_sec=0.1)))
-        while rclpy.ok():
+        stop["spinning"] = True
+        while rclpy.ok() and not stop["asked"]:
             faulthandler.dump_traceback_later(live, exit=True)
             try:
                 spin()

@@ -194,14 +194,17 @@ class PlantNode:
                     self.latency.periods += 1
                     if self.last_cmd_step < self.k:
                         self.latency.missed += 1
-                stale = (self.last_u is None or self.last_cmd_time is None
+                # the watchdog: no command for longer than its timeout (counted from the
+                # start before the first one); before the first command there is nothing
+                # to hold, so zero volts, not yet a trip
+                stale = (self.last_cmd_time is None
                          or time.monotonic() - self.last_cmd_time > self.watchdog)
                 if stale and not self.tripped:
                     self.trips += 1
                     self.get_logger().warn("watchdog: no command for "
                                            f"{self.watchdog:g} s, applying zero volts")
                 self.tripped = stale
-                u = np.zeros(self.m) if stale else self.last_u
+                u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
                 self.plant.step(u, self.dt)
                 self.k += 1
                 self.publish_step()  # the next sample goes out first
