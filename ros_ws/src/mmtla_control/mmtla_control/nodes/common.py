@@ -289,14 +289,16 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
     set_nice()
     set_cpus()
     hold_cpu_latency()
-    # SIGINT / SIGTERM: before the spin loop a KeyboardInterrupt (start-up stops at
-    # once); while spinning only a request that the loop sees within its 0.1 s slice, so
-    # that no KeyboardInterrupt is raised inside a message callback (the executor logs
-    # that as a FATAL callback exception with a traceback: seen at a Ctrl-C of a
+    # SIGINT / SIGTERM are this function's alone (rclpy installs no handler): before the
+    # spin loop a KeyboardInterrupt (start-up stops at once); while spinning only a
+    # request that the loop sees within its 0.1 s slice, after which the node is torn
+    # down and the context shut down in order. Neither a KeyboardInterrupt raised inside
+    # a message callback nor rclpy's own handler, which shuts the context down at the
+    # signal while the executor may still be running callbacks that publish, can then
+    # make the executor log a FATAL callback exception (both seen at a Ctrl-C of a
     # real-time loop). Installed even if this process was started with SIGINT ignored (a
     # shell does that to a command started with & without job control, and Python then
-    # keeps it ignored); rclpy.init chains its own SIGINT handler (which shuts the
-    # context down) to this one.
+    # keeps it ignored).
     stop = {"spinning": False, "asked": False}
 
     def on_stop(signum: int, frame: Any) -> None:
@@ -304,9 +306,11 @@ def run(make_node: Callable[[list[str]], Any], argv: list[str] | None = None) ->
             raise KeyboardInterrupt
         stop["asked"] = True
 
+    from rclpy.signals import SignalHandlerOptions
+
     signal.signal(signal.SIGINT, on_stop)
-    rclpy.init(args=args)
     signal.signal(signal.SIGTERM, on_stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     prog = os.path.basename(args[0]) if args else "node"
     prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
     profiler = None
