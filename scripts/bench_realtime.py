@@ -78,7 +78,7 @@ def main() -> None:
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
                     plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
                                   "stats_warmup": str(args.warmup)}, watch=args.watch,
-                    node_env={n: env for n, env in node_env.items() if env})
+                    node_env=node_env)
         try:
             loop.start()
             deadline = time.monotonic() + args.seconds + 30.0

@@ -210,7 +210,9 @@ def pack_raw(fields: Sequence[tuple[str, ArrayLike]]) -> bytes:
 
 def unpack_raw(raw: bytes, expected: Sequence[tuple[str, int]]) -> dict[str, FloatArray]:
     """:func:`unpack` of a serialized message (a ``raw=True`` subscription's bytes)."""
-    return codec(tuple((str(lab), int(n)) for lab, n in expected)).decode(raw)
+    key = expected if isinstance(expected, tuple) else tuple(  # :func:`layout`'s as is
+        (str(lab), int(n)) for lab, n in expected)
+    return codec(key).decode(raw)
 
 
 class JointStateCodec:

@@ -170,6 +170,16 @@ def set_rt_priority() -> None:
               file=sys.stderr, flush=True)
 
 
+def _every_thread(apply: Callable[[int], None]) -> None:
+    """``apply(tid)`` to every thread of this process now (one that ended meanwhile, or
+    refuses, is left)."""
+    for tid in os.listdir("/proc/self/task"):
+        try:
+            apply(int(tid))
+        except (ProcessLookupError, PermissionError):
+            pass
+
+
 def set_nice() -> None:
     """``MMTLA_NICE=N`` (1-19): lower this process's CPU priority by N (no privilege).
 
@@ -185,11 +195,7 @@ def set_nice() -> None:
     target = min(19, os.getpriority(os.PRIO_PROCESS, 0) + n)
     # niceness is per thread on Linux: the threads already there (numpy's BLAS pool)
     # as well; the DDS threads created later inherit it from the main thread
-    for tid in os.listdir("/proc/self/task"):
-        try:
-            os.setpriority(os.PRIO_PROCESS, int(tid), target)
-        except (ProcessLookupError, PermissionError):
-            pass
+    _every_thread(lambda tid: os.setpriority(os.PRIO_PROCESS, tid, target))
 
 
 def parse_cpus(raw: str, allowed: set[int] | None = None) -> set[int]:
@@ -230,11 +236,7 @@ def set_cpus() -> None:
         cpus = parse_cpus(raw)
     except ValueError as exc:
         raise SystemExit(f"MMTLA_CPUS: {exc}") from None
-    for tid in os.listdir("/proc/self/task"):  # affinity is per thread on Linux
-        try:
-            os.sched_setaffinity(int(tid), cpus)
-        except (ProcessLookupError, PermissionError):
-            pass
+    _every_thread(lambda tid: os.sched_setaffinity(tid, cpus))  # per thread on Linux
 
 
 #: The PM QoS request of ``MMTLA_CPU_DMA_LATENCY`` (an open file), held until exit.
@@ -770,13 +772,13 @@ def positive_float(v: Any, what: str = "value") -> float:
 
 
 def call_start(client: Any, spin_once: Callable[[], None], started: Callable[[], bool],
-               timeout: float = 60.0, retry_after: float = 3.0) -> tuple[str, int]:
+               timeout: float = 60.0, retry_after: float = 3.0) -> str:
     """Call the plant's ``start`` service until it answers or the loop is seen running.
 
     A service response can be lost when the server has not yet matched the client's
     response reader (a known discovery race), so an unanswered call is repeated;
     "already running" from a repeated call counts as started. Returns the plant's
-    answer ("" if the loop was seen running first) and the number of calls made.
+    answer ("" if the loop was seen running first).
     Raises ``RuntimeError`` with the plant's reason if it refused, ``TimeoutError`` if
     nothing starts within ``timeout`` seconds.
     """
@@ -791,10 +793,10 @@ def call_start(client: Any, spin_once: Callable[[], None], started: Callable[[],
         while not fut.done() and time.monotonic() < again:
             spin_once()
             if started():
-                return "", calls
+                return ""
         if fut.done():
             res = fut.result()
             if res.success or ("already running" in res.message and calls > 1):
-                return res.message, calls
+                return res.message
             raise RuntimeError(f"start refused: {res.message}")
     raise TimeoutError(f"the plant did not start within {timeout:g} s")

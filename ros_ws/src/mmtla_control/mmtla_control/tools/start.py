@@ -63,8 +63,8 @@ def main(argv: list[str] | None = None) -> int:
                       "anyway)", file=sys.stderr)
                 return 2
         try:
-            message, _ = call_start(client, lambda: rclpy.spin_once(node, timeout_sec=0.05),
-                                    lambda: False, timeout=args.timeout)
+            message = call_start(client, lambda: rclpy.spin_once(node, timeout_sec=0.05),
+                               lambda: False, timeout=args.timeout)
         except RuntimeError as exc:  # the plant's reason (already running, ...)
             print(f"mmtla-start: {args.service}: {exc}", file=sys.stderr)
             return 1
