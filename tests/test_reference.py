@@ -9,7 +9,7 @@ from hypothesis import strategies as st
 
 from mmtla_control.core.reference import (
     REFERENCE_TYPES,
-    ReferenceError,
+    ReferenceSpecError,
     make_reference,
     reference_fields,
     reference_spec,
@@ -28,7 +28,7 @@ from mmtla_control.core.reference import (
     ({"type": "spline"}, None, "unknown reference type"),
 ])
 def test_an_invalid_reference_is_refused_naming_the_field(spec, field, why):
-    with pytest.raises(ReferenceError, match=why) as exc:
+    with pytest.raises(ReferenceSpecError, match=why) as exc:
         make_reference(spec)
     assert exc.value.field == field
     assert isinstance(exc.value, ValueError)  # callers that catch ValueError still do

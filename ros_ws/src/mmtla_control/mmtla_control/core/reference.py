@@ -23,7 +23,7 @@ __all__ = [
     "FilteredSquare",
     "MultiReference",
     "Reference",
-    "ReferenceError",
+    "ReferenceSpecError",
     "Sine",
     "Step",
     "make_reference",
@@ -34,7 +34,7 @@ __all__ = [
 FloatArray = NDArray[np.float64]
 
 
-class ReferenceError(ValueError):
+class ReferenceSpecError(ValueError):
     """An invalid reference setting; ``field`` names the offending field (or None)."""
 
     def __init__(self, message: str, field: str | None = None) -> None:
@@ -153,33 +153,33 @@ def _check_fields(ref: Any, positive: tuple[str, ...] = ()) -> None:
     for f in dataclasses.fields(ref):
         v = getattr(ref, f.name)
         if not math.isfinite(v):
-            raise ReferenceError(f"{f.name} must be finite, got {v!r}", f.name)
+            raise ReferenceSpecError(f"{f.name} must be finite, got {v!r}", f.name)
         if f.name in positive and not v > 0.0:
-            raise ReferenceError(f"{f.name} must be > 0, got {v!r}", f.name)
+            raise ReferenceSpecError(f"{f.name} must be > 0, got {v!r}", f.name)
 
 
 def make_reference(spec: dict[str, object]) -> Reference:
     """Build a reference from a scenario mapping (``type`` plus its fields).
 
-    Raises :class:`ReferenceError` (a ``ValueError``) with the reason, and the field
+    Raises :class:`ReferenceSpecError` (a ``ValueError``) with the reason, and the field
     where there is one, for an unknown type, a missing, unknown, non-numeric or
     non-finite field, or a period or filter bandwidth that is not > 0.
     """
     kind = spec.get("type")
     args = {k: v for k, v in spec.items() if k != "type"}
     if kind not in REFERENCE_TYPES:
-        raise ReferenceError(f"unknown reference type {kind!r}; expected one of "
+        raise ReferenceSpecError(f"unknown reference type {kind!r}; expected one of "
                              f"{sorted(REFERENCE_TYPES)}")
     cls = REFERENCE_TYPES[str(kind)]
     known = [f.name for f in dataclasses.fields(cls)]
     unknown = sorted(set(args) - set(known))
     if unknown:
-        raise ReferenceError(f"reference {kind!r}: unknown field(s) {unknown}; its fields "
+        raise ReferenceSpecError(f"reference {kind!r}: unknown field(s) {unknown}; its fields "
                              f"are {known}", unknown[0])
     values: dict[str, float] = {}
     for k, v in args.items():
         if isinstance(v, bool) or not isinstance(v, (int, float)):
-            raise ReferenceError(f"reference {kind!r}: {k} must be a number, got {v!r}", k)
+            raise ReferenceSpecError(f"reference {kind!r}: {k} must be a number, got {v!r}", k)
         values[k] = float(v)
     try:
         return cls(**values)  # type: ignore[no-any-return]
@@ -187,9 +187,9 @@ def make_reference(spec: dict[str, object]) -> Reference:
         missing = [f.name for f in dataclasses.fields(cls) if f.name not in values
                    and f.default is dataclasses.MISSING]
         why = f"missing field(s) {missing}" if missing else str(exc)
-        raise ReferenceError(f"reference {kind!r}: {why}", (missing or [None])[0]) from None
-    except ReferenceError as exc:
-        raise ReferenceError(f"reference {kind!r}: {exc}", exc.field) from None
+        raise ReferenceSpecError(f"reference {kind!r}: {why}", (missing or [None])[0]) from None
+    except ReferenceSpecError as exc:
+        raise ReferenceSpecError(f"reference {kind!r}: {exc}", exc.field) from None
 
 
 def reference_fields(kind: str) -> dict[str, float | None]:

@@ -38,7 +38,7 @@ from ..core.lyapunov import hurwitz_poly_check
 from ..core.reference import (
     REFERENCE_TYPES,
     MultiReference,
-    ReferenceError,
+    ReferenceSpecError,
     make_reference,
     reference_fields,
     reference_spec,
@@ -186,7 +186,7 @@ class ControllerNode:
                 kind, _ = self.ref_fields[out]
                 try:
                     return make_reference({"type": kind, **self.ref_values[out], **changes})
-                except ReferenceError as exc:
+                except ReferenceSpecError as exc:
                     where = f"reference.{out}" + (f".{exc.field}" if exc.field else "")
                     raise ValueError(f"{lead}{where}: {exc}") from None
 
