@@ -83,6 +83,7 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     _check_layouts(b, TRMSModel())
     # the experiment's own clock (remapped under its namespace): one tick every
     # clock_period (the plant's default, 0.01 s = 10 steps), none lost
+    # a stamp is whole nanoseconds: 1e-9 s is its resolution
     np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(0, steps, 10) * 1e-3,
                                atol=1e-9)
     # the diagnostics of its five nodes, stamped with sim time (the nodes' clock)
@@ -96,6 +97,8 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     ref = _in_process_metrics("mmtla")
     for o in ("pitch", "yaw"):
         for k in ("rmse", "ise", "iae", "tv", "ce", "mp"):
+            # the same step functions on the same doubles (messages carry them bit for bit); as for
+            # the golden files, 1e-9 leaves room only for a reordered floating-point sum
             assert ours[o][k] == pytest.approx(ref[o][k], rel=1e-9, abs=1e-12), (o, k)
     rows = json.loads((out / "metrics.json").read_text())
     assert {r["output"] for r in rows} == {"pitch", "yaw"}
@@ -131,6 +134,8 @@ def test_helicopter_experiment_records_every_topic_and_scores_like_the_in_proces
     ref = _in_process_metrics("mmtla", "heli_square")
     for o in ("elevation", "travel"):
         for k in ("rmse", "ise", "iae", "tv", "ce"):
+            # the same step functions on the same doubles (messages carry them bit for bit); as for
+            # the golden files, 1e-9 leaves room only for a reordered floating-point sum
             assert ours[o][k] == pytest.approx(ref[o][k], rel=1e-9, abs=1e-12), (o, k)
     again = subprocess.run([str(BIN / "mmtla-score"), str(bag)], capture_output=True,
                            text=True, timeout=60)

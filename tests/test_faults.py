@@ -255,6 +255,8 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     assert 300 <= held < steps - k_dead, held  # resumed well before the end
     # up to the fault the run is the undisturbed lockstep run
     ref = _in_process("mmtla", kill_at)
+    # the same step functions on the same doubles (messages carry them bit for bit); as for
+    # the golden files, 1e-9 leaves room only for a reordered floating-point sum
     np.testing.assert_allclose(u[: kill_at - 5], ref[: kill_at - 5], rtol=0, atol=1e-9)
     assert codes["controller"] == 0 and codes[victim] == 0, codes
     record_fault("process", f"{victim} node SIGKILL at step {k_dead}, restarted later",
@@ -377,6 +379,8 @@ def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_pat
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), codes
     ref = _in_process("mmtla", steps, str(scn_file))
+    # the same step functions on the same doubles (messages carry them bit for bit); as for
+    # the golden files, 1e-9 leaves room only for a reordered floating-point sum
     np.testing.assert_allclose(loop.u(), ref, rtol=0, atol=1e-9)
     scn = load_mimo_scenario(scn_file)
     rows = mimo_rows(scn, [run_mimo(scn, scn.schemes[0], make_plant)])

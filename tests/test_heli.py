@@ -28,6 +28,10 @@ def eq_6_19(x, u, th):
 
 
 def test_theta_from_table_6_1_with_the_corrections():
+    # NOMINAL_THETA is printed to 3-4 significant figures: half a unit in the last digit is
+    # at most 1.3e-3 of an entry above 0.1 (-0.378), hence rtol 2e-3; the entries below 0.05
+    # (-0.00116, -0.0227, -0.0061) are printed to 1e-5 / 1e-4, hence atol 1e-4 (measured:
+    # at most 5.5e-4 absolute, on th6 = -6.153)
     np.testing.assert_allclose(HeliParams().theta, NOMINAL_THETA, rtol=2e-3, atol=1e-4)
     # the typo'd J_elevation = 0.086 would put theta_1 far outside every model
     assert HeliParams(J_e=0.086).theta[0] < 2 * BOX_LOWER[0]
@@ -66,6 +70,8 @@ def test_extended_decoupling_matches_finite_differences_and_its_determinant():
                 return MODEL.extension_terms(XX[:6], XX[6:], th)[2][:, k]
             num = (gk(X + h * Xd) - gk(X - h * Xd)) / (2 * h)
             expect = yh[:, k + 1] if k < 3 else B + A @ [ubar, u2]
+            # central difference with h = 1e-6: truncation O(h^2) and round-off O(eps |g| / h),
+            # about 2e-10 |g|; 1e-5 bounds both for these random states, a wrong term is far larger
             np.testing.assert_allclose(num, expect, rtol=1e-5, atol=1e-5)
         assert np.linalg.det(A) == pytest.approx(th[3] * th[7] * th[9] * X[6], rel=1e-9)
         # the static decoupling matrix is singular: u2 is absent from y''
@@ -89,6 +95,8 @@ def test_true_parameters_follow_the_reference_model():
                         record_every=10, outputs=(0, 2))
     e = res.yd[:, :, 0] - res.y
     assert ctl.z[0] > 0  # thrust stayed positive
+    # measured 4.5e-5 and, after 15 s, 2.9e-7: the residue of holding u over each 1 ms step;
+    # the bounds are far below the tracking errors of any estimated theta (Table 6.2)
     assert np.abs(e).max() < 1e-4  # zero initial error; only the hold of u remains
     assert np.abs(e[res.t > 15]).max() < 1e-5
 
@@ -128,6 +136,7 @@ def test_lab_helicopter_quantizes_lags_and_stops():
     assert plant.state[0] <= 0.6 + 1e-12  # elevation stop
     y = plant.measure()
     q = 2 * math.pi / np.array([4096, 4096, 8192])
+    # angles are whole encoder counts times q: y / q recovers them to round-off
     np.testing.assert_allclose(y / q, np.round(y / q), atol=1e-9)
 
 

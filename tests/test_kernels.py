@@ -102,6 +102,8 @@ def test_weights_kernel_equals_the_numpy_law(gamma):
 @settings(max_examples=200, deadline=None)
 @given(arrays(np.float64, st.integers(1, 12), elements=st.floats(-1e6, 1e6)))
 def test_simplex_kernel_equals_the_sort_projection(v):
+    # entries up to 1e6 carry an ulp of 1.2e-10 into the shift by the maximum: 1e-9 is a
+    # few ulps of the largest input
     np.testing.assert_allclose(simplex_projection_1d(v), project_simplex(v), atol=1e-9)
 
 

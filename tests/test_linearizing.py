@@ -28,6 +28,8 @@ def test_true_parameters_give_exact_linearization_and_vanishing_error():
     # The reference starts with y_d''(0) = 2.4 omega != 0 while the arm is at rest, so
     # the error starts nonzero and decays with the triple pole at -5 (e ~ t^2 e^{-5t}).
     assert np.max(np.abs(e)) > 1e-2
+    # at 5 s, t^2 e^{-5t} = 3.5e-10 times the initial error's scale: 1e-5 leaves room
+    # for the integration error of the 1 ms RK4 loop
     assert np.max(np.abs(e[res.t >= 5.0])) < 1e-5
 
 
@@ -72,4 +74,6 @@ def test_exp_rise_sine_derivatives_match_finite_differences():
     d = r.derivatives(t, 3)
     for k in range(3):
         num = (r.derivatives(t + h, 3)[k] - r.derivatives(t - h, 3)[k]) / (2 * h)
+        # h = 1e-5: truncation h^2 / 6 |y^(k+3)| <= 2e-7 (|y^(5)| ~ 2 (1.8 pi)^5 = 1.2e4) and
+        # round-off eps |y^(k)| / h ~ 2e-8; 1e-5 bounds both with margin
         np.testing.assert_allclose(d[k + 1], num, rtol=1e-6, atol=1e-5)

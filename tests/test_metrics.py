@@ -42,6 +42,8 @@ def test_sine_overshoot_and_undershoot_relative_to_amplitude():
     yd = 2.0 * np.sin(t)
     y = 2.2 * np.sin(t)  # 10 % larger: overshoot 0.2 on amplitude 2 -> 10 %
     m = tracking_metrics(t, y, yd, np.zeros_like(t))
+    # sampled at 3.1e-3 rad the peaks are found to 1 - cos(1.6e-3) = 1.2e-6 relative;
+    # 1e-3 is that with margin, a wrong normalization is off by a factor
     assert m["mp"] == pytest.approx(10.0, rel=1e-3)
     assert m["mu"] == pytest.approx(0.0, abs=1e-9)
     m2 = tracking_metrics(t, 0.9 * yd, yd, np.zeros_like(t))

@@ -162,6 +162,8 @@ def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), (  # clean SIGINT shutdown; else say why
         codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
+    # the same step functions on the same doubles (messages carry them bit for bit); as for
+    # the golden files, 1e-9 leaves room only for a reordered floating-point sum
     np.testing.assert_allclose(loop.u(), _in_process(scheme, STEPS), rtol=0, atol=1e-9)
 
 

@@ -45,6 +45,8 @@ def test_hull_distance_of_an_outside_point():
     square = pl.box_vertices([0.0, 0.0], [1.0, 1.0])
     d = pl.hull_distance([2.0, 0.5], square)
     assert not d.inside
+    # the distance comes from an SLSQP solve (placement.hull_distance), accurate to its
+    # stopping tolerance rather than to round-off
     assert d.distance == pytest.approx(1.0, abs=1e-6)
     np.testing.assert_allclose(d.nearest, [1.0, 0.5], atol=1e-6)
     assert pl.hull_distance([0.3, 0.9], square).distance == 0.0

@@ -51,6 +51,8 @@ def test_lie_derivatives_match_finite_differences(model, sim, theta):
         xd = sim(0.0, x, u, theta)
         num = (model.output_derivatives(x + h * xd, theta)[-1]
                - model.output_derivatives(x - h * xd, theta)[-1]) / (2 * h)
+        # central difference with h = 1e-6: truncation O(h^2) and round-off about
+        # eps |y| / h = 2e-10 |y|; 1e-6 bounds both for these random states
         assert analytic == pytest.approx(num, rel=1e-6, abs=1e-6)
         # and each lower derivative is the flow derivative of the one before
         yd = model.output_derivatives(x, theta)

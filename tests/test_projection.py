@@ -33,6 +33,8 @@ def test_simplex_projection_matches_brute_force_nearest_point():
                        bounds=[(0, 1)] * 4,
                        constraints=[{"type": "eq", "fun": lambda w: w.sum() - 1}],
                        options={"ftol": 1e-14})
+        # the brute force is SLSQP, accurate to its stopping tolerance (ftol 1e-14 on the
+        # squared distance: about 1e-7 on w), not to round-off; the sort algorithm is exact
         np.testing.assert_allclose(project_simplex(v), res.x, atol=1e-6)
 
 

@@ -21,6 +21,8 @@ def test_narendra_index_integrates_with_forgetting():
     for _ in range(1000):
         sel.update(E, 1e-3)
     # int_0^1 e^{-2(1-s)} ds = (1 - e^{-2}) / 2
+    # the update integrates e^{-lam (t - s)} in closed form over each step of constant e,
+    # so only the round-off of 1000 steps remains
     assert sel.integral[0] == pytest.approx((1 - np.exp(-2.0)) / 2.0, rel=1e-9)
     assert sel.current == 1
 

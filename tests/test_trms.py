@@ -42,6 +42,9 @@ def eq_5_51(x, u, th):
 
 
 def test_theta_from_table_5_1_matches_the_notes():
+    # NOMINAL_THETA is printed to 4-6 significant figures: half a unit in the last digit is
+    # at most 1.6e-4 of an entry (0.003077), hence rtol 2e-4; atol 1e-5 is twice the half
+    # unit of the five-decimal entries (measured: at most 4.7e-6 absolute)
     np.testing.assert_allclose(TRMSParams().theta, NOMINAL_THETA, rtol=2e-4, atol=1e-5)
 
 
@@ -91,12 +94,16 @@ def test_decoupling_matrix_matches_finite_differences_of_y3_in_u():
         u = RNG.uniform(-2.0, 2.0, size=2)
         B, A = MODEL.lie_terms(x, th)
         np.testing.assert_allclose(A, decoupling_matrix(x, th), rtol=1e-12)
+        # _y3 is a central difference with h = 1e-6: round-off about eps |y''| / h = 2e-10 |y''|
+        # per gradient entry, so 1e-5 / 1e-6 bound its error with margin
         np.testing.assert_allclose(B + A @ u, _y3(x, u, th), rtol=1e-5, atol=1e-6)
         du = 1e-3
         for j in range(2):
             e = np.zeros(2)
             e[j] = du
             col = (_y3(x, u + e, th) - _y3(x, u - e, th)) / (2 * du)
+            # y''' is affine in u, so this difference has no truncation error; what is left is
+            # _y3's round-off (about 2e-10 |y''|) divided by 2 du = 2e-3, well inside 1e-4
             np.testing.assert_allclose(col, A[:, j], rtol=1e-4, atol=1e-6)
         Bc, Ac, yh = MODEL.control_terms(x, th)
         np.testing.assert_allclose(Bc, B, rtol=1e-12)
@@ -107,6 +114,7 @@ def test_decoupling_matrix_matches_finite_differences_of_y3_in_u():
 def test_decoupling_matrix_is_singular_where_the_notes_say():
     th = NOMINAL_THETA
     x = np.array([0.2, 0.0, 0.0, 0.0, -th[1] / (2 * th[0]), 0.5])
+    # the notes print the singular value -1.089 to three decimals
     assert abs(x[4] + 1.089) < 1e-3
     assert abs(np.linalg.det(decoupling_matrix(x, th))) < 1e-12
 
@@ -115,6 +123,8 @@ def test_thesis_placement_does_not_contain_the_nominal_parameters():
     from mmtla_control.core.placement import hull_distance
 
     d = hull_distance(NOMINAL_THETA, THESIS_MODELS)
+    # 1.98 is the distance as the docs quote it (three figures); the claim under test is
+    # that the nominal vector is outside the hull, the distance only has to be that one
     assert not d.inside and d.distance == pytest.approx(1.98, abs=0.02)
 
 
@@ -132,6 +142,8 @@ def test_ekf_recovers_the_unmeasured_rotor_momenta_on_a_noiseless_run():
         plant.step(u, dt)
         ekf.predict(u, NOMINAL_THETA, dt)
     assert err0 > 0.4
+    # noiseless run: the estimate converges to within the integrators' difference
+    # (measured 1.3e-6); 1e-3 is 0.125 % of the initial error of the rotor momenta (0.8)
     assert np.abs(ekf.x[4:] - plant.state[4:]).max() < 1e-3
     assert np.abs(ekf.x - plant.state).max() < 1e-3
 
@@ -151,6 +163,8 @@ def test_true_parameters_give_vanishing_tracking_error():
                         record_every=10)
     e = res.yd[:, :, 0] - res.y
     # zero initial error and a smooth reference: only the zero-order hold of u remains
+    # measured 5.0e-6 and, after 10 s, 1.2e-6; the bounds are far below the tracking
+    # errors of any estimated theta (Tables 5.2-5.7)
     assert np.abs(e).max() < 1e-4
     assert np.abs(e[res.t > 10]).max() < 1e-5
 
@@ -187,10 +201,13 @@ def test_lab_fidelity_quantizes_saturates_and_delays():
     plant.step([10.0, -10.0], 1e-3)  # delayed: the first period still applies 0 V
     assert plant.x[4] == 0.0 and plant.x[5] == 0.0
     plant.step([0.0, 0.0], 1e-3)  # now the saturated +-2.5 V of the previous command
+    # the Euler estimate of one 1 ms step of the first-order motor; the exact response
+    # differs from it by about a dt / 2 = 5e-4 relative (a = 1 / 1.1 s^-1), so 1e-2 holds it
     assert plant.x[4] == pytest.approx(1e-3 * 1.1 / 1.1 * 2.5, rel=1e-2)
     for _ in range(3000):
         plant.step([2.5, 0.0], 1e-3)
     y = plant.measure()
+    # angles are whole encoder counts times q: y / q recovers them to round-off
     np.testing.assert_allclose(y / q, np.round(y / q), atol=1e-9)
     assert plant.state[0] <= 1.0
 

@@ -46,6 +46,8 @@ def test_gradient_law_drives_E_w_to_zero_for_a_static_consistent_E():
     w = SecondLevelWeights(3, gamma=5.0, normalized=False)
     for _ in range(20000):
         w.step(E, 1e-3)
+    # the law converges exponentially (measured 4e-15 after 20 s); 1e-6 asks only that it
+    # has converged, not how fast
     np.testing.assert_allclose(w.w, w_true, atol=1e-6)
 
 
