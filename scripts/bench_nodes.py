@@ -49,7 +49,7 @@ def main() -> None:
         os.environ["MMTLA_RT_PRIORITY"] = str(args.rt_priority)
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
-    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+    from mmtla_control.nodes.executors import DEFAULT_EXECUTOR
 
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
     print(f"{os.cpu_count()} cores; {args.steps} lockstep steps of the five-node TRMS loop "

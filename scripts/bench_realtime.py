@@ -60,7 +60,7 @@ def main() -> None:
     from rosproc import scenario_variant
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
-    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+    from mmtla_control.nodes.executors import DEFAULT_EXECUTOR
 
     steps = int(round(args.seconds * args.rate))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR

@@ -50,7 +50,7 @@ def main() -> None:
     from rosproc import scenario_variant
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
-    from mmtla_control.nodes.common import DEFAULT_EXECUTOR
+    from mmtla_control.nodes.executors import DEFAULT_EXECUTOR
 
     tmp = tempfile.TemporaryDirectory()
     scn = scenario_variant("trms_step", tmp.name, name="trms_step_soak",

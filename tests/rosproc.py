@@ -65,7 +65,7 @@ def add_process_options(ap) -> None:
 def process_settings(ap, args) -> tuple[dict[str, dict[str, str]], str]:
     """Per-node environment for :func:`add_process_options`'s options, and their
     description for the benchmark's header (``ap.error`` on a bad ``--cpus``)."""
-    from mmtla_control.nodes.common import parse_cpus
+    from mmtla_control.nodes.process import parse_cpus
 
     env: dict[str, dict[str, str]] = {n: {} for n in PATH_NODES + SECOND_NODES}
     said = []

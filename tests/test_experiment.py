@@ -42,7 +42,7 @@ def _check_layouts(b: dict, model, N: int = 4) -> None:
     """Every array topic in the bag has the layout of ``messages.FIELDS`` (the one the
     receivers unpack with), with the sizes of this loop's ``model``."""
     from mmtla_control.messages import layout
-    from mmtla_control.nodes.common import TOPICS
+    from mmtla_control.nodes.topics import TOPICS
 
     n, p, m = model.n, model.p, model.m
 
@@ -179,7 +179,7 @@ def test_replaying_a_bag_into_a_fresh_ekf_reproduces_the_recorded_estimates(tmp_
     from std_msgs.msg import Float64MultiArray
 
     from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.nodes.topics import record_qos
 
     os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
     ctx = Context()

@@ -400,7 +400,8 @@ class LoneEKF:
         from sensor_msgs.msg import JointState
         from std_msgs.msg import Float64MultiArray
 
-        from mmtla_control.nodes.common import lockstep_qos, make_executor, record_qos
+        from mmtla_control.nodes.executors import make_executor
+        from mmtla_control.nodes.topics import lockstep_qos, record_qos
 
         self.rclpy, self.ns = rclpy, ns
         self.procs = NodeProcesses(domain, ns, {"scenario": "trms_step"})
@@ -485,7 +486,7 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     from test_nodes_lockstep import Loop
 
     from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.nodes.topics import record_qos
 
     scn = scenario_variant("trms_step", tmp_path, name="trms_step_rt", horizon=8.0,
                            control_period=0.005)

@@ -99,7 +99,7 @@ def test_weight_settings_only_raise_value_error(N, gamma, w0):
 
 
 def test_step_sequencer_rejoins_skips_evicted_commands_and_follows_an_upstream_restart():
-    from mmtla_control.nodes.common import StepSequencer
+    from mmtla_control.nodes.sequencing import StepSequencer
 
     log = []
     seq = StepSequencer(lambda k, p: log.append(("a", k)), lambda k, p: log.append(("b", k)),

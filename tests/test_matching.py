@@ -6,7 +6,7 @@ pytest.importorskip("rclpy")
 
 from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 
-from mmtla_control.nodes.common import MatchingWatch, matching
+from mmtla_control.nodes.matching import MatchingWatch, matching
 
 
 class Graph:
@@ -88,7 +88,8 @@ def test_loop_entities_have_no_event_handlers_and_an_incompatible_peer_shows_as_
     from rclpy.qos import DurabilityPolicy, QoSProfile, ReliabilityPolicy
     from std_msgs.msg import Float64MultiArray
 
-    from mmtla_control.nodes.common import WithoutEventHandlers, lockstep_qos
+    from mmtla_control.nodes.event_handlers import WithoutEventHandlers
+    from mmtla_control.nodes.topics import lockstep_qos
 
     os.environ["ROS_AUTOMATIC_DISCOVERY_RANGE"] = "LOCALHOST"
     os.environ["ROS_DOMAIN_ID"] = str(170 + os.getpid() % 20)
@@ -132,7 +133,8 @@ def test_loop_entities_have_no_event_handlers_and_an_incompatible_peer_shows_as_
 
 
 def test_loop_watch_waits_for_the_loop_subscriptions_and_the_orchestrators_own():
-    from mmtla_control.nodes.common import LOOP_NODES, LOOP_SUBSCRIBERS, loop_watch
+    from mmtla_control.nodes.matching import loop_watch
+    from mmtla_control.nodes.topics import LOOP_NODES, LOOP_SUBSCRIBERS
 
     g = Graph({f"/trms/{t}": n for t, n in LOOP_SUBSCRIBERS.items()}, {})
     w = loop_watch(g, "/trms", {"cmd": 1})  # an observer that also reads cmd

@@ -67,7 +67,7 @@ class Loop:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
 
-        from mmtla_control.nodes.common import record_qos
+        from mmtla_control.nodes.topics import record_qos
 
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -110,7 +110,7 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        from mmtla_control.nodes.common import loop_watch
+        from mmtla_control.nodes.matching import loop_watch
 
         client = self.node.create_client(Trigger, "start")
         watch = loop_watch(self.node, self.ns, {"cmd": 1} if self.watch == "cmd" else {})
@@ -122,7 +122,7 @@ class Loop:
                 break
         else:
             pytest.fail(f"graph not ready within 60 s: {watch.missing()}")
-        from mmtla_control.nodes.common import call_start
+        from mmtla_control.nodes.start_service import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
                    lambda: self.n_cmds > 0)
@@ -355,8 +355,8 @@ def test_a_node_whose_spin_loop_hangs_is_ended_with_its_traceback(executor, tmp_
     script = tmp_path / "hung_node.py"
     script.write_text(
         "import sys, time\n"
-        "from mmtla_control.nodes.common import run\n"
-        "def make(argv):\n"
+        "from mmtla_control.nodes.spin import run\n"
+        "def make():\n"
         "    import rclpy\n"
         "    node = rclpy.create_node('hung')\n"
         "    node.create_timer(0.2, lambda: time.sleep(60))  # a callback that hangs\n"

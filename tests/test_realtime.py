@@ -18,7 +18,7 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
     from std_srvs.srv import Trigger
 
     from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import lockstep_qos, record_qos
+    from mmtla_control.nodes.topics import lockstep_qos, record_qos
 
     domain = 100 + os.getpid() % 20
     timeout = 0.05
@@ -44,7 +44,7 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
         while not (client.service_is_ready() and pub.get_subscription_count() >= 1):
             assert not procs.dead() and time.monotonic() < deadline
             ex.spin_once(timeout_sec=0.05)
-        from mmtla_control.nodes.common import call_start
+        from mmtla_control.nodes.start_service import call_start
 
         call_start(client, lambda: ex.spin_once(timeout_sec=0.01), lambda: len(applied) > 0)
         t_first = time.monotonic()
@@ -96,7 +96,7 @@ def test_realtime_stats_match_hand_computed_figures():
 
 
 def test_parse_cpus_reads_taskset_lists_and_refuses_bad_ones():
-    from mmtla_control.nodes.common import parse_cpus
+    from mmtla_control.nodes.process import parse_cpus
 
     assert parse_cpus("0", {0, 1}) == {0}
     assert parse_cpus("0,1", {0, 1}) == {0, 1}
@@ -206,7 +206,7 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     from rosproc import scenario_variant
     from std_msgs.msg import Float64MultiArray
 
-    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.nodes.topics import record_qos
 
     domain = 140 + os.getpid() % 20
     cpus = sorted(os.sched_getaffinity(0))

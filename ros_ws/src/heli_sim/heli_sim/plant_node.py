@@ -1,15 +1,16 @@
-"""``plant`` node of the simulated 3-DOF helicopter (lockstep).
+"""``plant`` node of the simulated 3-DOF helicopter (lockstep or real time).
 
 See ``mmtla_control.nodes.plant_node``.
 """
 
 from __future__ import annotations
 
-from mmtla_control.nodes.common import run
+from heli_sim import make_plant
 from mmtla_control.nodes.plant_node import PlantNode
+from mmtla_control.nodes.spin import run
+
+__all__ = ["main"]
 
 
-def main(argv: list[str] | None = None) -> int:
-    from heli_sim import make_plant
-
-    return run(lambda args: PlantNode(args, make_plant), argv)
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: PlantNode(make_plant), args)

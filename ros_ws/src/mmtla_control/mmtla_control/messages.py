@@ -42,7 +42,7 @@ class MessageError(ValueError):
 
 
 #: Field layouts of the lockstep topics, ``name -> [(field, size or None), ...]``, keyed
-#: as ``nodes.common.TOPICS`` (None: the size is given by the node's parameters and
+#: as ``nodes.topics.TOPICS`` (None: the size is given by the node's parameters and
 #: checked against them). Receivers unpack with :func:`layout`; the tests check every
 #: recorded message against it.
 FIELDS: dict[str, list[tuple[str, int | None]]] = {

@@ -1,15 +1,16 @@
-"""``plant`` node of the simulated TRMS (lockstep).
+"""``plant`` node of the simulated TRMS (lockstep or real time).
 
 See ``mmtla_control.nodes.plant_node``.
 """
 
 from __future__ import annotations
 
-from mmtla_control.nodes.common import run
 from mmtla_control.nodes.plant_node import PlantNode
+from mmtla_control.nodes.spin import run
+from trms_sim import make_plant
+
+__all__ = ["main"]
 
 
-def main(argv: list[str] | None = None) -> int:
-    from trms_sim import make_plant
-
-    return run(lambda args: PlantNode(args, make_plant), argv)
+def main(args: list[str] | None = None) -> int:
+    return run(lambda: PlantNode(make_plant), args)

@@ -20,150 +20,139 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from .common import (
-    MAX_LAG,
-    TOPICS,
-    Param,
-    StepSequencer,
-    WithoutEventHandlers,
-    add_diagnostics,
-    add_tunables,
-    checked,
-    declare,
-    level_of,
-    load_parts,
-    lockstep_qos,
-    require_structure,
-    run,
-    unpack_cmd,
-)
+from ..core.bank import check_gain
+from .diagnostics import add_diagnostics, level_of
+from .event_handlers import WithoutEventHandlers
+from .params import MAX_LAG, Param, add_tunables, checked, declare, require_structure
+from .parts import load_parts
+from .sequencing import StepSequencer
+from .spin import run
+from .topics import TOPICS, lockstep_qos, unpack_cmd
+
+__all__ = ["EstimatorBankNode", "main"]
 
 
-class BankNode:
-    def __new__(cls, argv: list[str]) -> Any:
-        from rclpy.node import Node
-        from std_msgs.msg import Float64MultiArray
 
-        class _Bank(WithoutEventHandlers, Node):
-            def __init__(self) -> None:
-                super().__init__("estimator_bank")
-                self.scn, parts = load_parts(self)
-                self.scheme = parts.scheme
-                self.bank = parts.scheme.bank
-                self.estimate_layout = msgs.layout("state_estimate", xhat=self.bank.n)
-                self.m = parts.model.m
-                g0 = float(self.bank.Gamma[0, 0]) if self.bank.adapt else 0.0
-                vals = declare(self, [
-                    Param("N", int(self.bank.N), "number of models", read_only=True),
-                    Param("p", int(self.bank.p), "parameters per model", read_only=True),
-                    Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
-                          low=0.0, high=1e6),
-                    MAX_LAG,
-                    Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
-                          " no models are published past it", read_only=True, low=-1,
-                          high=10**9),
-                    *(Param(name, [float(v) for v in np.ravel(val)], desc, read_only=True)
-                      for name, val, desc in self._structure())])
-                require_structure(vals, N=self.bank.N, p=self.bank.p)
-                self.seq = StepSequencer(self._publish, self._step, first=None,  # rejoins
-                                         max_lag=int(vals["max_lag_steps"]))
-                self.last_cmd: Any = None
-                for name, val, _ in self._structure():
-                    if not np.array_equal(np.ravel(vals[name]), np.ravel(val)):
-                        raise ValueError(f"parameter {name}: structural, fixed by the scenario "
-                                         f"({self.scn.source}); got {list(vals[name])}")
-                K = int(vals["horizon_steps"])
-                self.K = K if K >= 0 else int(round(self.scn.horizon / self.scn.control_period))
-                if vals["adaptation_gain"] != g0:
-                    checked("adaptation_gain", lambda: self._gain(vals["adaptation_gain"]))()
+class EstimatorBankNode(WithoutEventHandlers, Node):
+    """The first level (eq. 5.20-5.22): the bank of N identification models."""
 
-                add_tunables(self, {"adaptation_gain": self._gain})
-                self.freeze = self.scn.freeze_when_saturated
-                self.dt = self.scn.control_period
-                self.xh = None
-                self.err: Any = None  # identification errors of the current step
-                self.rejected = 0
-                self.started = False
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("estimator_bank", **kwargs)
+        self.scn, parts = load_parts(self)
+        self.scheme = parts.scheme
+        self.bank = parts.scheme.bank
+        self.estimate_layout = msgs.layout("state_estimate", xhat=self.bank.n)
+        self.m = parts.model.m
+        g0 = float(self.bank.Gamma[0, 0]) if self.bank.adapt else 0.0
+        vals = declare(self, [
+            Param("N", int(self.bank.N), "number of models", read_only=True),
+            Param("p", int(self.bank.p), "parameters per model", read_only=True),
+            Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
+                  low=0.0, high=1e6),
+            MAX_LAG,
+            Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
+                  " no models are published past it", read_only=True, low=-1,
+                  high=10**9),
+            *(Param(name, [float(v) for v in np.ravel(val)], desc, read_only=True)
+              for name, val, desc in self._structure())])
+        require_structure(vals, N=self.bank.N, p=self.bank.p)
+        self.seq = StepSequencer(self._publish, self._step, first=None,  # rejoins
+                                 max_lag=int(vals["max_lag_steps"]))
+        self.last_cmd: Any = None
+        for name, val, _ in self._structure():
+            if not np.array_equal(np.ravel(vals[name]), np.ravel(val)):
+                raise ValueError(f"parameter {name}: structural, fixed by the scenario "
+                                 f"({self.scn.source}); got {list(vals[name])}")
+        K = int(vals["horizon_steps"])
+        self.K = K if K >= 0 else int(round(self.scn.horizon / self.scn.control_period))
+        if vals["adaptation_gain"] != g0:
+            checked("adaptation_gain", lambda: self._gain(vals["adaptation_gain"]))()
 
-                q = lockstep_qos()
-                self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"], q)
-                self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                         self.on_estimate, q, raw=True)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
-                                         raw=True)
-                add_diagnostics(self, lambda: (
-                    level_of(self.rejected + self.seq.stale > 0)[0],
-                    f"rejected {self.rejected}, projections {self.bank.projection_count}",
-                    {"rejected": self.rejected, "stale": self.seq.stale,
-                     "skipped": self.seq.skipped,
-                     "projection_active": self.bank.projection_count, "step": self.seq.k}))
+        add_tunables(self, {"adaptation_gain": self._gain})
+        self.freeze = self.scn.freeze_when_saturated
+        self.dt = self.scn.control_period
+        self.xh = None
+        self.err: Any = None  # identification errors of the current step
+        self.rejected = 0
+        self.started = False
 
-            def _structure(self) -> list[tuple[str, Any, str]]:
-                """Read-only parameters that mirror the scenario's bank (shown, checked)."""
-                b = self.bank
-                return [("box_lower", b.lower, "parameter box, lower bounds (scenario)"),
-                        ("box_upper", b.upper, "parameter box, upper bounds (scenario)"),
-                        ("models", b.theta0, "initial models theta_j(0), N*p row-major"),
-                        ("observer_A", b.A, "observer matrix A, n*n row-major (Hurwitz)")]
+        q = lockstep_qos()
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"], q)
+        self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
+                                 self.on_estimate, q, raw=True)
+        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                 raw=True)
+        add_diagnostics(self, lambda: (
+            level_of(self.rejected + self.seq.stale > 0)[0],
+            f"rejected {self.rejected}, projections {self.bank.projection_count}",
+            {"rejected": self.rejected, "stale": self.seq.stale,
+             "skipped": self.seq.skipped,
+             "projection_active": self.bank.projection_count, "step": self.seq.k}))
 
-            def _gain(self, v: Any) -> Any:
-                from ..core.bank import check_gain
+    def _structure(self) -> list[tuple[str, Any, str]]:
+        """Read-only parameters that mirror the scenario's bank (shown, checked)."""
+        b = self.bank
+        return [("box_lower", b.lower, "parameter box, lower bounds (scenario)"),
+                ("box_upper", b.upper, "parameter box, upper bounds (scenario)"),
+                ("models", b.theta0, "initial models theta_j(0), N*p row-major"),
+                ("observer_A", b.A, "observer matrix A, n*n row-major (Hurwitz)")]
 
-                if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
-                    raise ValueError(f"must be a number >= 0, got {v!r}")
-                G = check_gain(float(v), self.bank.p)
+    def _gain(self, v: Any) -> Any:
+        if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
+            raise ValueError(f"must be a number >= 0, got {v!r}")
+        G = check_gain(float(v), self.bank.p)
 
-                def apply() -> None:
-                    self.bank.Gamma = G
+        def apply() -> None:
+            self.bank.Gamma = G
 
-                return apply
+        return apply
 
-            def on_estimate(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack_raw(msg, self.estimate_layout)
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected state estimate: {exc}")
-                    return
-                self.seq.push_a(int(f["step"][0]), f["xhat"].copy())
+    def on_estimate(self, msg: Any) -> None:
+        try:
+            f = msgs.unpack_raw(msg, self.estimate_layout)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected state estimate: {exc}")
+            return
+        self.seq.push_a(int(f["step"][0]), f["xhat"].copy())
 
-            def on_cmd(self, msg: Any) -> None:
-                f = unpack_cmd(self, msg, self.m)
-                if f is None:
-                    return
-                self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
+    def on_cmd(self, msg: Any) -> None:
+        f = unpack_cmd(self, msg, self.m)
+        if f is None:
+            return
+        self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
 
-            def _models(self, k: int, prev_errors: Any) -> None:
-                """Publish the models of step k with the errors of step k - 1 (or none)."""
-                valid = prev_errors is not None
-                if not valid:
-                    prev_errors = np.zeros((self.bank.N, self.bank.n))
-                self.pub.publish(msgs.pack_raw([("step", [k]), ("theta", self.bank.theta),
-                                            ("prev_errors", prev_errors),
-                                            ("prev_valid", [1.0 if valid else 0.0])]))
+    def _models(self, k: int, prev_errors: Any) -> None:
+        """Publish the models of step k with the errors of step k - 1 (or none)."""
+        valid = prev_errors is not None
+        if not valid:
+            prev_errors = np.zeros((self.bank.N, self.bank.n))
+        self.pub.publish(msgs.pack_raw([("step", [k]), ("theta", self.bank.theta),
+                                    ("prev_errors", prev_errors),
+                                    ("prev_valid", [1.0 if valid else 0.0])]))
 
-            def _publish(self, k: int, xh: Any) -> None:
-                if not self.started:  # zero initial state error (method notes)
-                    self.scheme.reset(xh)
-                    self.started = True
-                    self._models(k, None)
-                self.xh = xh
-                self.err = self.bank.errors(xh)
+    def _publish(self, k: int, xh: Any) -> None:
+        if not self.started:  # zero initial state error (method notes)
+            self.scheme.reset(xh)
+            self.started = True
+            self._models(k, None)
+        self.xh = xh
+        self.err = self.bank.errors(xh)
 
-            def _step(self, k: int, cmd: Any) -> None:
-                if cmd is None:  # real time, command late: hold the last one (as the plant)
-                    cmd = self.last_cmd if self.last_cmd is not None else (
-                        np.zeros(self.m), False)
-                self.last_cmd = cmd
-                u, saturated = cmd
-                self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
-                if k + 1 < self.K:
-                    self._models(k + 1, self.err)
-
-        return _Bank()
+    def _step(self, k: int, cmd: Any) -> None:
+        if cmd is None:  # real time, command late: hold the last one (as the plant)
+            cmd = self.last_cmd if self.last_cmd is not None else (
+                np.zeros(self.m), False)
+        self.last_cmd = cmd
+        u, saturated = cmd
+        self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
+        if k + 1 < self.K:
+            self._models(k + 1, self.err)
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run(BankNode, argv)
+def main(args: list[str] | None = None) -> int:
+    return run(EstimatorBankNode, args)

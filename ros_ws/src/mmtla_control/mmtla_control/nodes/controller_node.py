@@ -32,6 +32,9 @@ import time
 from typing import Any
 
 import numpy as np
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
 from ..core.lyapunov import hurwitz_poly_check
@@ -43,319 +46,308 @@ from ..core.reference import (
     reference_fields,
     reference_spec,
 )
-from .common import (
-    TOPICS,
-    Param,
-    WithoutEventHandlers,
-    add_diagnostics,
-    add_tunables,
-    checked,
-    declare,
-    level_of,
-    load_parts,
-    lockstep_qos,
-    positive_float,
-    run,
-    steady_clock,
-)
+from .clock import steady_clock
+from .diagnostics import add_diagnostics, level_of
+from .event_handlers import WithoutEventHandlers
+from .params import Param, add_tunables, checked, declare, positive_float
+from .parts import load_parts
+from .spin import run
+from .topics import TOPICS, lockstep_qos
+
+__all__ = ["ControllerNode", "main"]
 
 
-class ControllerNode:
-    def __new__(cls, argv: list[str]) -> Any:
-        from rcl_interfaces.msg import SetParametersResult
-        from rclpy.node import Node
-        from std_msgs.msg import Float64MultiArray
 
-        class _Controller(WithoutEventHandlers, Node):
-            def __init__(self) -> None:
-                super().__init__("controller")
-                self.scn, parts = load_parts(self)
-                self.ctl = parts.controller
-                self.reference = self._declare_reference(parts.reference)
-                self.order = parts.order
-                self.n, self.p, self.m = parts.model.n, parts.model.p, parts.model.m
-                self.N = parts.scheme.bank.N
-                self.dt = self.scn.control_period
-                self.estimate_layout = msgs.layout("state_estimate", xhat=self.n)
-                self.theta_layout = msgs.layout("theta_s", theta_s=self.p, w=self.N)
-                table = [Param(f"gains_{o}", [float(v) for v in c],
-                               f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
-                         for o, c in zip(self.scn.outputs, self.ctl.c)]
-                table.append(Param("estimate_timeout", 1.0, "seconds to wait for the "
-                                   "combined estimate of a step before holding the last one "
-                                   "(degraded mode)", low=1e-3, high=60.0))
-                # the limits and guards the controller applies (tunable, > 0)
-                self.limits = {"sigma_min": "sigma_min"}
-                if hasattr(self.ctl, "v_max"):  # helicopter: motor voltage, low-thrust guard
-                    self.limits.update(v_max="v_max", z1_min="z1_min")
-                else:
-                    self.limits["u_limit"] = "u_limit"
-                for name, attr in self.limits.items():
-                    table.append(Param(name, float(getattr(self.ctl, attr)),
-                                       f"controller {name.replace('_', ' ')} (> 0)",
-                                       low=1e-9, high=1e6))
-                vals = declare(self, table)
-                for name, attr in self.limits.items():
-                    setattr(self.ctl, attr, checked(name, lambda n=name: positive_float(
-                        vals[n], n)))
-                add_tunables(self, {
-                    "estimate_timeout": self._positive("estimate_timeout", self,
-                                                       "estimate_timeout"),
-                    **{name: self._positive(name, self.ctl, attr)
-                       for name, attr in self.limits.items()}})
-                self.estimate_timeout = float(vals["estimate_timeout"])
-                self.degraded = False
-                self.stream_back = False
-                self.degraded_steps = 0
-                self.held_from = -1  # step whose combined estimate is being held
-                self.last_theta: Any = None
-                self.next_k = 0
-                self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
-                              for o, c in zip(self.scn.outputs, self.ctl.c)]
-                self.add_on_set_parameters_callback(self.on_set)
-                self.pending: dict[int, dict[str, Any]] = {}
-                self.rejected = 0
-                self.prepared = False
-                q = lockstep_qos()
-                self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
-                self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
-                self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                         self.on_estimate, q, raw=True)
-                self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q,
-                                         raw=True)
-                add_diagnostics(self, self.diagnose)
-                # one-shot: armed only while the estimate of the next step waits for its
-                # combined estimate (no periodic wake-ups on the sample-to-command path)
-                self.watch_timer = self.create_timer(self.estimate_timeout, self._watch,
-                                                     clock=steady_clock())
+class ControllerNode(WithoutEventHandlers, Node):
+    """Reference and feedback-linearizing control of the loop, with degraded mode."""
+
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("controller", **kwargs)
+        self.scn, parts = load_parts(self)
+        self.ctl = parts.controller
+        self.reference = self._declare_reference(parts.reference)
+        self.order = parts.order
+        self.n, self.p, self.m = parts.model.n, parts.model.p, parts.model.m
+        self.N = parts.scheme.bank.N
+        self.dt = self.scn.control_period
+        self.estimate_layout = msgs.layout("state_estimate", xhat=self.n)
+        self.theta_layout = msgs.layout("theta_s", theta_s=self.p, w=self.N)
+        table = [Param(f"gains_{o}", [float(v) for v in c],
+                       f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
+                 for o, c in zip(self.scn.outputs, self.ctl.c)]
+        table.append(Param("estimate_timeout", 1.0, "seconds to wait for the "
+                           "combined estimate of a step before holding the last one "
+                           "(degraded mode)", low=1e-3, high=60.0))
+        # the limits and guards the controller applies (tunable, > 0)
+        self.limits = {"sigma_min": "sigma_min"}
+        if hasattr(self.ctl, "v_max"):  # helicopter: motor voltage, low-thrust guard
+            self.limits.update(v_max="v_max", z1_min="z1_min")
+        else:
+            self.limits["u_limit"] = "u_limit"
+        for name, attr in self.limits.items():
+            table.append(Param(name, float(getattr(self.ctl, attr)),
+                               f"controller {name.replace('_', ' ')} (> 0)",
+                               low=1e-9, high=1e6))
+        vals = declare(self, table)
+        for name, attr in self.limits.items():
+            setattr(self.ctl, attr, checked(name, lambda n=name: positive_float(
+                vals[n], n)))
+        add_tunables(self, {
+            "estimate_timeout": self._positive("estimate_timeout", self,
+                                               "estimate_timeout"),
+            **{name: self._positive(name, self.ctl, attr)
+               for name, attr in self.limits.items()}})
+        self.estimate_timeout = float(vals["estimate_timeout"])
+        self.degraded = False
+        self.stream_back = False
+        self.degraded_steps = 0
+        self.held_from = -1  # step whose combined estimate is being held
+        self.last_theta: Any = None
+        self.next_k = 0
+        self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
+                      for o, c in zip(self.scn.outputs, self.ctl.c)]
+        self.add_on_set_parameters_callback(self.on_set)
+        self.pending: dict[int, dict[str, Any]] = {}
+        self.rejected = 0
+        self.prepared = False
+        q = lockstep_qos()
+        self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
+        self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
+        self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
+                                 self.on_estimate, q, raw=True)
+        self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q,
+                                 raw=True)
+        add_diagnostics(self, self.diagnose)
+        # one-shot: armed only while the estimate of the next step waits for its
+        # combined estimate (no periodic wake-ups on the sample-to-command path)
+        self.watch_timer = self.create_timer(self.estimate_timeout, self._watch,
+                                             clock=steady_clock())
+        self.watch_timer.cancel()
+        self.watch_armed = False
+
+    def diagnose(self) -> tuple[int, str, dict[str, Any]]:
+        info = self.ctl.info
+        level, word = level_of(self.rejected > 0 or info.near_singular > 0
+                               or info.saturated > 0 or self.degraded,
+                               info.non_finite > 0)
+        why = (f"{word}: saturated {info.saturated}, near-singular {info.near_singular}"
+               f" (min sigma {info.min_sigma:.3g}), non-finite {info.non_finite}, "
+               f"rejected messages {self.rejected}")
+        if self.degraded:
+            why = (f"degraded: no fresh combined estimate, holding the one of step "
+                   f"{self.held_from} ({self.degraded_steps} steps so far); " + why)
+        return level, why, {"saturated": info.saturated,
+                            "near_singular": info.near_singular,
+                            "min_sigma": info.min_sigma, "non_finite": info.non_finite,
+                            "rejected": self.rejected, "degraded": self.degraded,
+                            "degraded_steps": self.degraded_steps,
+                            "held_from": self.held_from}
+
+    def _declare_reference(self, scenario: MultiReference) -> MultiReference:
+        """Declare ``reference.<output>.*`` (scenario defaults); the checked result."""
+        specs = [reference_spec(r) for r in scenario.refs]
+        kinds = declare(self, [Param(
+            f"reference.{o}.type", sp["type"], f"reference type of {o}: one of "
+            f"{sorted(REFERENCE_TYPES)} (fields: reference.{o}.<field>)",
+            read_only=True) for o, sp in zip(self.scn.outputs, specs)])
+        table, self.ref_fields = [], {}
+        for o, sp in zip(self.scn.outputs, specs):
+            kind = kinds[f"reference.{o}.type"]
+            fields = checked(f"reference.{o}.type", lambda k=kind: reference_fields(k))
+            self.ref_fields[o] = (kind, list(fields))
+            for name, default in fields.items():
+                v = sp[name] if kind == sp["type"] else default
+                table.append(Param(f"reference.{o}.{name}",
+                                   float("nan") if v is None else float(v),
+                                   f"{kind} reference of {o}: {name} (SI units, rad, "
+                                   "s, rad/s; tunable)"))
+        vals = declare(self, table)
+        self.ref_values = {o: {name: vals[f"reference.{o}.{name}"] for name in names}
+                           for o, (_, names) in self.ref_fields.items()}
+        for (o, (kind, names)), sp in zip(self.ref_fields.items(), specs):
+            for name in names:  # a type other than the scenario's: fields given?
+                v = self.ref_values[o][name]
+                if kind != sp["type"] and isinstance(v, float) and math.isnan(v):
+                    raise ValueError(
+                        f"parameter reference.{o}.{name}: needed by reference.{o}.type"
+                        f" = {kind} (it has no default)")
+        return MultiReference(tuple(self._reference_of(o, {}, "parameter ")
+                                    for o in self.scn.outputs))
+
+    def _reference_of(self, out: str, changes: dict[str, Any], lead: str = "") -> Any:
+        """The reference of ``out`` with ``changes`` applied; ValueError naming the
+        parameter (``reference.<out>.<field>``) and the reason if it is invalid."""
+        kind, _ = self.ref_fields[out]
+        try:
+            return make_reference({"type": kind, **self.ref_values[out], **changes})
+        except ReferenceError as exc:
+            where = f"reference.{out}" + (f".{exc.field}" if exc.field else "")
+            raise ValueError(f"{lead}{where}: {exc}") from None
+
+    def on_set(self, params: list[Any]) -> Any:
+        new = list(self.ctl.c)
+        ref_changes: dict[str, dict[str, Any]] = {}
+        for prm in params:
+            if prm.name.startswith("reference."):
+                out, _, field = prm.name[len("reference."):].rpartition(".")
+                if out not in self.ref_fields or field == "type":
+                    continue  # read-only type: refused by rclpy itself
+                ref_changes.setdefault(out, {})[field] = prm.value
+            if not prm.name.startswith("gains_"):
+                continue
+            out = prm.name[len("gains_"):]
+            if out not in self.scn.outputs:
+                return SetParametersResult(successful=False, reason=f"no output {out}")
+            i = self.scn.outputs.index(out)
+            try:
+                new[i] = self._gains(prm.name, prm.value, new[i].size)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        refs = list(self.reference.refs)
+        for out, changes in ref_changes.items():
+            try:
+                refs[self.scn.outputs.index(out)] = self._reference_of(out, changes)
+            except ValueError as exc:
+                return SetParametersResult(successful=False, reason=str(exc))
+        # all checked: everything takes effect at the next control step
+        for out, changes in ref_changes.items():
+            self.ref_values[out].update(changes)
+        self.reference = MultiReference(tuple(refs))
+        self.ctl.c = new
+        return SetParametersResult(successful=True)
+
+    @staticmethod
+    def _positive(name: str, obj: Any, attr: str) -> Any:
+        """The check of a tunable number > 0 (a limit, the estimate timeout):
+        ``obj.attr`` takes it at the next step."""
+        def check(v: Any) -> Any:
+            x = positive_float(v, name)
+            return lambda: setattr(obj, attr, x)
+
+        return check
+
+    @staticmethod
+    def _gains(name: str, value: Any, size: int) -> Any:
+        """Gains of one output, checked: the size, finite, Hurwitz."""
+        c = np.asarray(value, dtype=float).reshape(-1)
+        if c.size != size:
+            raise ValueError(f"parameter {name} needs {size} gains, got {c.size}")
+        try:
+            hurwitz_poly_check(c)
+        except ValueError as exc:
+            raise ValueError(f"parameter {name}: {exc}") from None
+        return c
+
+    def _slot(self, k: int) -> dict[str, Any]:
+        return self.pending.setdefault(k, {})
+
+    def on_estimate(self, msg: Any) -> None:
+        try:
+            f = msgs.unpack_raw(msg, self.estimate_layout)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected state estimate: {exc}")
+            return
+        k = int(f["step"][0])
+        if k < self.next_k:
+            return  # already computed (held estimate); nothing to do
+        slot = self._slot(k)
+        slot["x"] = f["xhat"].copy()
+        slot["t"] = time.monotonic()
+        self._try(k)
+        self._arm()
+
+    def on_theta(self, msg: Any) -> None:
+        try:
+            f = msgs.unpack_raw(msg, self.theta_layout)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected theta_s: {exc}")
+            return
+        k = int(f["step"][0])
+        if k < self.next_k:  # late: that step was computed with the held estimate
+            if self.degraded and k >= self.next_k - 2:
+                # the stream is back, one step behind: hold the freshest estimate
+                # and wait for the next step's as in normal operation
+                self.last_theta = f["theta_s"].copy()
+                self.stream_back = True
+            return
+        self._slot(k)["theta"] = f["theta_s"].copy()
+        self._try(k)
+        self._arm()
+
+    def _try(self, k: int) -> None:
+        s = self.pending.get(k, {})
+        if k != self.next_k or "x" not in s or "theta" not in s:
+            return
+        if self.degraded:
+            self.get_logger().info(f"fresh combined estimates again at step {k}: "
+                                   f"left degraded mode after {self.degraded_steps} "
+                                   "steps")
+            self.degraded = False
+            self.stream_back = False
+        self._compute(k, s["x"], s["theta"])
+
+    def _waiting(self) -> float | None:
+        """Seconds left before the next step holds the last combined estimate
+        (<= 0: now), or None when it is not waiting for one."""
+        s = self.pending.get(self.next_k)
+        if s is None or "x" not in s or "theta" in s or self.last_theta is None:
+            return None
+        wait = 0.005 if self.degraded and not self.stream_back else self.estimate_timeout
+        return wait - (time.monotonic() - s["t"])
+
+    def _arm(self) -> None:
+        """Arm the one-shot watch for the step that waits, or cancel it."""
+        left = self._waiting()
+        if left is None:
+            if self.watch_armed:
                 self.watch_timer.cancel()
                 self.watch_armed = False
+            return
+        if not self.watch_armed:
+            self.watch_timer.timer_period_ns = max(int(left * 1e9), 100_000)
+            self.watch_timer.reset()
+            self.watch_armed = True
 
-            def diagnose(self) -> tuple[int, str, dict[str, Any]]:
-                info = self.ctl.info
-                level, word = level_of(self.rejected > 0 or info.near_singular > 0
-                                       or info.saturated > 0 or self.degraded,
-                                       info.non_finite > 0)
-                why = (f"{word}: saturated {info.saturated}, near-singular {info.near_singular}"
-                       f" (min sigma {info.min_sigma:.3g}), non-finite {info.non_finite}, "
-                       f"rejected messages {self.rejected}")
-                if self.degraded:
-                    why = (f"degraded: no fresh combined estimate, holding the one of step "
-                           f"{self.held_from} ({self.degraded_steps} steps so far); " + why)
-                return level, why, {"saturated": info.saturated,
-                                    "near_singular": info.near_singular,
-                                    "min_sigma": info.min_sigma, "non_finite": info.non_finite,
-                                    "rejected": self.rejected, "degraded": self.degraded,
-                                    "degraded_steps": self.degraded_steps,
-                                    "held_from": self.held_from}
+    def _watch(self) -> None:
+        """Degraded mode: hold the last combined estimate when none comes in time."""
+        self.watch_timer.cancel()
+        self.watch_armed = False
+        left = self._waiting()
+        if left is None:
+            return
+        if left > 0:  # fired early (the wait was armed for another estimate)
+            self._arm()
+            return
+        s = self.pending[self.next_k]
+        if not self.degraded:
+            self.degraded = True
+            self.held_from = self.next_k - 1
+            self.get_logger().warn(
+                f"no combined estimate for step {self.next_k} within "
+                f"{self.estimate_timeout:g} s: holding the one of step "
+                f"{self.held_from} (degraded mode)")
+        self.degraded_steps += 1
+        self._compute(self.next_k, s["x"], self.last_theta)
+        self._arm()
 
-            def _declare_reference(self, scenario: MultiReference) -> MultiReference:
-                """Declare ``reference.<output>.*`` (scenario defaults); the checked result."""
-                specs = [reference_spec(r) for r in scenario.refs]
-                kinds = declare(self, [Param(
-                    f"reference.{o}.type", sp["type"], f"reference type of {o}: one of "
-                    f"{sorted(REFERENCE_TYPES)} (fields: reference.{o}.<field>)",
-                    read_only=True) for o, sp in zip(self.scn.outputs, specs)])
-                table, self.ref_fields = [], {}
-                for o, sp in zip(self.scn.outputs, specs):
-                    kind = kinds[f"reference.{o}.type"]
-                    fields = checked(f"reference.{o}.type", lambda k=kind: reference_fields(k))
-                    self.ref_fields[o] = (kind, list(fields))
-                    for name, default in fields.items():
-                        v = sp[name] if kind == sp["type"] else default
-                        table.append(Param(f"reference.{o}.{name}",
-                                           float("nan") if v is None else float(v),
-                                           f"{kind} reference of {o}: {name} (SI units, rad, "
-                                           "s, rad/s; tunable)"))
-                vals = declare(self, table)
-                self.ref_values = {o: {name: vals[f"reference.{o}.{name}"] for name in names}
-                                   for o, (_, names) in self.ref_fields.items()}
-                for (o, (kind, names)), sp in zip(self.ref_fields.items(), specs):
-                    for name in names:  # a type other than the scenario's: fields given?
-                        v = self.ref_values[o][name]
-                        if kind != sp["type"] and isinstance(v, float) and math.isnan(v):
-                            raise ValueError(
-                                f"parameter reference.{o}.{name}: needed by reference.{o}.type"
-                                f" = {kind} (it has no default)")
-                return MultiReference(tuple(self._reference_of(o, {}, "parameter ")
-                                            for o in self.scn.outputs))
-
-            def _reference_of(self, out: str, changes: dict[str, Any], lead: str = "") -> Any:
-                """The reference of ``out`` with ``changes`` applied; ValueError naming the
-                parameter (``reference.<out>.<field>``) and the reason if it is invalid."""
-                kind, _ = self.ref_fields[out]
-                try:
-                    return make_reference({"type": kind, **self.ref_values[out], **changes})
-                except ReferenceError as exc:
-                    where = f"reference.{out}" + (f".{exc.field}" if exc.field else "")
-                    raise ValueError(f"{lead}{where}: {exc}") from None
-
-            def on_set(self, params: list[Any]) -> Any:
-                new = list(self.ctl.c)
-                ref_changes: dict[str, dict[str, Any]] = {}
-                for prm in params:
-                    if prm.name.startswith("reference."):
-                        out, _, field = prm.name[len("reference."):].rpartition(".")
-                        if out not in self.ref_fields or field == "type":
-                            continue  # read-only type: refused by rclpy itself
-                        ref_changes.setdefault(out, {})[field] = prm.value
-                    if not prm.name.startswith("gains_"):
-                        continue
-                    out = prm.name[len("gains_"):]
-                    if out not in self.scn.outputs:
-                        return SetParametersResult(successful=False, reason=f"no output {out}")
-                    i = self.scn.outputs.index(out)
-                    try:
-                        new[i] = self._gains(prm.name, prm.value, new[i].size)
-                    except ValueError as exc:
-                        return SetParametersResult(successful=False, reason=str(exc))
-                refs = list(self.reference.refs)
-                for out, changes in ref_changes.items():
-                    try:
-                        refs[self.scn.outputs.index(out)] = self._reference_of(out, changes)
-                    except ValueError as exc:
-                        return SetParametersResult(successful=False, reason=str(exc))
-                # all checked: everything takes effect at the next control step
-                for out, changes in ref_changes.items():
-                    self.ref_values[out].update(changes)
-                self.reference = MultiReference(tuple(refs))
-                self.ctl.c = new
-                return SetParametersResult(successful=True)
-
-            @staticmethod
-            def _positive(name: str, obj: Any, attr: str) -> Any:
-                """The check of a tunable number > 0 (a limit, the estimate timeout):
-                ``obj.attr`` takes it at the next step."""
-                def check(v: Any) -> Any:
-                    x = positive_float(v, name)
-                    return lambda: setattr(obj, attr, x)
-
-                return check
-
-            @staticmethod
-            def _gains(name: str, value: Any, size: int) -> Any:
-                """Gains of one output, checked: the size, finite, Hurwitz."""
-                c = np.asarray(value, dtype=float).reshape(-1)
-                if c.size != size:
-                    raise ValueError(f"parameter {name} needs {size} gains, got {c.size}")
-                try:
-                    hurwitz_poly_check(c)
-                except ValueError as exc:
-                    raise ValueError(f"parameter {name}: {exc}") from None
-                return c
-
-            def _slot(self, k: int) -> dict[str, Any]:
-                return self.pending.setdefault(k, {})
-
-            def on_estimate(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack_raw(msg, self.estimate_layout)
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected state estimate: {exc}")
-                    return
-                k = int(f["step"][0])
-                if k < self.next_k:
-                    return  # already computed (held estimate); nothing to do
-                slot = self._slot(k)
-                slot["x"] = f["xhat"].copy()
-                slot["t"] = time.monotonic()
-                self._try(k)
-                self._arm()
-
-            def on_theta(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack_raw(msg, self.theta_layout)
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected theta_s: {exc}")
-                    return
-                k = int(f["step"][0])
-                if k < self.next_k:  # late: that step was computed with the held estimate
-                    if self.degraded and k >= self.next_k - 2:
-                        # the stream is back, one step behind: hold the freshest estimate
-                        # and wait for the next step's as in normal operation
-                        self.last_theta = f["theta_s"].copy()
-                        self.stream_back = True
-                    return
-                self._slot(k)["theta"] = f["theta_s"].copy()
-                self._try(k)
-                self._arm()
-
-            def _try(self, k: int) -> None:
-                s = self.pending.get(k, {})
-                if k != self.next_k or "x" not in s or "theta" not in s:
-                    return
-                if self.degraded:
-                    self.get_logger().info(f"fresh combined estimates again at step {k}: "
-                                           f"left degraded mode after {self.degraded_steps} "
-                                           "steps")
-                    self.degraded = False
-                    self.stream_back = False
-                self._compute(k, s["x"], s["theta"])
-
-            def _waiting(self) -> float | None:
-                """Seconds left before the next step holds the last combined estimate
-                (<= 0: now), or None when it is not waiting for one."""
-                s = self.pending.get(self.next_k)
-                if s is None or "x" not in s or "theta" in s or self.last_theta is None:
-                    return None
-                wait = 0.005 if self.degraded and not self.stream_back else self.estimate_timeout
-                return wait - (time.monotonic() - s["t"])
-
-            def _arm(self) -> None:
-                """Arm the one-shot watch for the step that waits, or cancel it."""
-                left = self._waiting()
-                if left is None:
-                    if self.watch_armed:
-                        self.watch_timer.cancel()
-                        self.watch_armed = False
-                    return
-                if not self.watch_armed:
-                    self.watch_timer.timer_period_ns = max(int(left * 1e9), 100_000)
-                    self.watch_timer.reset()
-                    self.watch_armed = True
-
-            def _watch(self) -> None:
-                """Degraded mode: hold the last combined estimate when none comes in time."""
-                self.watch_timer.cancel()
-                self.watch_armed = False
-                left = self._waiting()
-                if left is None:
-                    return
-                if left > 0:  # fired early (the wait was armed for another estimate)
-                    self._arm()
-                    return
-                s = self.pending[self.next_k]
-                if not self.degraded:
-                    self.degraded = True
-                    self.held_from = self.next_k - 1
-                    self.get_logger().warn(
-                        f"no combined estimate for step {self.next_k} within "
-                        f"{self.estimate_timeout:g} s: holding the one of step "
-                        f"{self.held_from} (degraded mode)")
-                self.degraded_steps += 1
-                self._compute(self.next_k, s["x"], self.last_theta)
-                self._arm()
-
-            def _compute(self, k: int, x: Any, theta: Any) -> None:
-                for j in [j for j in self.pending if j <= k]:
-                    del self.pending[j]
-                self.next_k = k + 1
-                if not self.prepared and hasattr(self.ctl, "prepare"):
-                    self.ctl.prepare(theta, x)
-                self.prepared = True
-                self.last_theta = theta
-                yd = self.reference.derivatives(k * self.dt, self.order)
-                u = self.ctl(x, theta, yd)
-                sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
-                self.pub_cmd.publish(msgs.pack_raw([("step", [k]), ("u", u), ("saturated", [sat])]))
-                self.pub_ref.publish(msgs.pack_raw([("step", [k]), ("yd", yd)]))
-                if self.next_k in self.pending:  # its estimate may already be here
-                    self._try(self.next_k)
-
-        return _Controller()
+    def _compute(self, k: int, x: Any, theta: Any) -> None:
+        for j in [j for j in self.pending if j <= k]:
+            del self.pending[j]
+        self.next_k = k + 1
+        if not self.prepared and hasattr(self.ctl, "prepare"):
+            self.ctl.prepare(theta, x)
+        self.prepared = True
+        self.last_theta = theta
+        yd = self.reference.derivatives(k * self.dt, self.order)
+        u = self.ctl(x, theta, yd)
+        sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
+        self.pub_cmd.publish(msgs.pack_raw([("step", [k]), ("u", u), ("saturated", [sat])]))
+        self.pub_ref.publish(msgs.pack_raw([("step", [k]), ("yd", yd)]))
+        if self.next_k in self.pending:  # its estimate may already be here
+            self._try(self.next_k)
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run(ControllerNode, argv)
+def main(args: list[str] | None = None) -> int:
+    return run(ControllerNode, args)

@@ -12,116 +12,104 @@ from __future__ import annotations
 from typing import Any
 
 import numpy as np
+from rclpy.node import Node
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from .common import (
-    MAX_LAG,
-    TOPICS,
-    Param,
-    StepSequencer,
-    WithoutEventHandlers,
-    add_diagnostics,
-    add_tunables,
-    checked,
-    declare,
-    level_of,
-    load_parts,
-    lockstep_qos,
-    run,
-    unpack_cmd,
-)
+from .diagnostics import add_diagnostics, level_of
+from .event_handlers import WithoutEventHandlers
+from .params import MAX_LAG, Param, add_tunables, checked, declare
+from .parts import JOINTS, load_parts
+from .sequencing import StepSequencer
+from .spin import run
+from .topics import TOPICS, lockstep_qos, unpack_cmd
 
-JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
+__all__ = ["EkfNode", "main"]
 
 
-class EKFNode:
-    def __new__(cls, argv: list[str]) -> Any:
-        from rclpy.node import Node
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
+class EkfNode(WithoutEventHandlers, Node):
+    """The EKF of the loop (Appendix A.4): corrects on encoders(k), predicts on cmd(k)."""
 
-        class _EKF(WithoutEventHandlers, Node):
-            def __init__(self) -> None:
-                super().__init__("ekf")
-                self.scn, parts = load_parts(self)
-                self.ekf = parts.observer
-                self.nominal = parts.nominal
-                self.n = parts.model.n
-                self.m = parts.model.m
-                self.joints = JOINTS[self.scn.plant]
-                self.dt = self.scn.control_period
-                self.rejected = 0
-                vals = declare(self, [
-                    MAX_LAG,
-                    Param("Q", [float(v) for v in np.diag(self.ekf.Qc)],
-                          "process noise (diagonal, continuous-time density), > 0"),
-                    Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
-                          "measurement noise (diagonal), > 0")])
-                self.seq = StepSequencer(self._correct, self._predict,
-                                         max_lag=int(vals["max_lag_steps"]))
-                self.last_u = np.zeros(self.m)
-                for name in ("Q", "R"):
-                    checked(name, lambda: self._cov(name, vals[name]))()
-                add_tunables(self, {"Q": lambda v: self._cov("Q", v),
-                                    "R": lambda v: self._cov("R", v)})
-                q = lockstep_qos()
-                self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
-                self.enc = msgs.JointStateCodec(self.joints)
-                self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
-                                         raw=True)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
-                                         raw=True)
-                add_diagnostics(self, lambda: (
-                    level_of(self.rejected + self.seq.stale > 0)[0],
-                    f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
-                    {"rejected": self.rejected, "stale": self.seq.stale,
-                     "skipped": self.seq.skipped, "step": self.seq.k}))
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("ekf", **kwargs)
+        self.scn, parts = load_parts(self)
+        self.ekf = parts.observer
+        self.nominal = parts.nominal
+        self.n = parts.model.n
+        self.m = parts.model.m
+        self.joints = JOINTS[self.scn.plant]
+        self.dt = self.scn.control_period
+        self.rejected = 0
+        vals = declare(self, [
+            MAX_LAG,
+            Param("Q", [float(v) for v in np.diag(self.ekf.Qc)],
+                  "process noise (diagonal, continuous-time density), > 0"),
+            Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
+                  "measurement noise (diagonal), > 0")])
+        self.seq = StepSequencer(self._correct, self._predict,
+                                 max_lag=int(vals["max_lag_steps"]))
+        self.last_u = np.zeros(self.m)
+        for name in ("Q", "R"):
+            checked(name, lambda: self._cov(name, vals[name]))()
+        add_tunables(self, {"Q": lambda v: self._cov("Q", v),
+                            "R": lambda v: self._cov("R", v)})
+        q = lockstep_qos()
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
+        self.enc = msgs.JointStateCodec(self.joints)
+        self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
+                                 raw=True)
+        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                 raw=True)
+        add_diagnostics(self, lambda: (
+            level_of(self.rejected + self.seq.stale > 0)[0],
+            f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
+            {"rejected": self.rejected, "stale": self.seq.stale,
+             "skipped": self.seq.skipped, "step": self.seq.k}))
 
-            def _cov(self, name: str, v: Any) -> Any:
-                a = np.asarray(v, dtype=float).reshape(-1)
-                size = self.ekf.n if name == "Q" else self.ekf.m
-                if a.size != size or not np.all(np.isfinite(a)) or np.any(a <= 0):
-                    raise ValueError(f"needs {size} finite entries > 0 (a positive definite "
-                                     f"diagonal), got {list(v)}")
+    def _cov(self, name: str, v: Any) -> Any:
+        a = np.asarray(v, dtype=float).reshape(-1)
+        size = self.ekf.n if name == "Q" else self.ekf.m
+        if a.size != size or not np.all(np.isfinite(a)) or np.any(a <= 0):
+            raise ValueError(f"needs {size} finite entries > 0 (a positive definite "
+                             f"diagonal), got {list(v)}")
 
-                def apply() -> None:
-                    self.ekf.set_noise(**{name: a})
+        def apply() -> None:
+            self.ekf.set_noise(**{name: a})
 
-                return apply
+        return apply
 
-            def on_encoders(self, msg: Any) -> None:
-                try:
-                    t, y = self.enc.decode(msg)
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected encoder message: {exc}")
-                    return
-                k = int(round(t / self.dt))
-                if abs(t - k * self.dt) > 0.01 * self.dt or k < 0:
-                    self.rejected += 1  # not a sample of this loop's control grid
-                    self.get_logger().warn(f"rejected encoder message: stamp {t:.9f} s is not "
-                                           f"on the {self.dt:g} s control grid")
-                    return
-                self.seq.push_a(k, y)
+    def on_encoders(self, msg: Any) -> None:
+        try:
+            t, y = self.enc.decode(msg)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected encoder message: {exc}")
+            return
+        k = int(round(t / self.dt))
+        if abs(t - k * self.dt) > 0.01 * self.dt or k < 0:
+            self.rejected += 1  # not a sample of this loop's control grid
+            self.get_logger().warn(f"rejected encoder message: stamp {t:.9f} s is not "
+                                   f"on the {self.dt:g} s control grid")
+            return
+        self.seq.push_a(k, y)
 
-            def on_cmd(self, msg: Any) -> None:
-                f = unpack_cmd(self, msg, self.m)
-                if f is None:
-                    return
-                self.seq.push_b(int(f["step"][0]), f["u"])
+    def on_cmd(self, msg: Any) -> None:
+        f = unpack_cmd(self, msg, self.m)
+        if f is None:
+            return
+        self.seq.push_b(int(f["step"][0]), f["u"])
 
-            def _correct(self, k: int, y: Any) -> None:
-                self.ekf.update(y)
-                self.pub.publish(msgs.pack_raw([("step", [k]), ("xhat", self.ekf.x)]))
+    def _correct(self, k: int, y: Any) -> None:
+        self.ekf.update(y)
+        self.pub.publish(msgs.pack_raw([("step", [k]), ("xhat", self.ekf.x)]))
 
-            def _predict(self, k: int, u: Any) -> None:
-                if u is None:  # real time, command late: the plant holds the last one too
-                    u = self.last_u
-                self.last_u = u
-                self.ekf.predict(u, np.asarray(self.nominal), self.dt)
-
-        return _EKF()
+    def _predict(self, k: int, u: Any) -> None:
+        if u is None:  # real time, command late: the plant holds the last one too
+            u = self.last_u
+        self.last_u = u
+        self.ekf.predict(u, np.asarray(self.nominal), self.dt)
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run(EKFNode, argv)
+def main(args: list[str] | None = None) -> int:
+    return run(EkfNode, args)

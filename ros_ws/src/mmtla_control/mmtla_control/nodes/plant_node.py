@@ -20,32 +20,33 @@ changes no result and saves each sim-time node a delivery per step); subscribes
 from __future__ import annotations
 
 import time
+from collections import deque
 from collections.abc import Callable
 from typing import Any
 
+import numpy as np
+from rclpy.node import Node
+from rosgraph_msgs.msg import Clock
+from sensor_msgs.msg import JointState
+from std_msgs.msg import Float64MultiArray
+from std_srvs.srv import Trigger
+
 from .. import messages as msgs
-from .common import (
-    TOPICS,
-    Param,
-    WithoutEventHandlers,
-    add_diagnostics,
-    declare,
-    level_of,
-    lockstep_qos,
-    steady_clock,
-    unpack_cmd,
-)
+from ..compile import compile_all
+from .clock import steady_clock
+from .diagnostics import add_diagnostics, level_of
+from .event_handlers import WithoutEventHandlers
+from .params import Param, declare
+from .parts import JOINTS, load_scenario
+from .topics import TOPICS, lockstep_qos, unpack_cmd
 
-JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
-
+__all__ = ["PlantNode", "RealtimeStats"]
 
 
 class RealtimeStats:
     """Latency from a sample's publication to its command's arrival, and missed periods."""
 
     def __init__(self, keep: int = 200_000) -> None:
-        from collections import deque
-
         self.samples: deque[float] = deque(maxlen=keep)
         self.periods = 0
         self.missed = 0
@@ -54,8 +55,6 @@ class RealtimeStats:
         self.samples.append(seconds)
 
     def summary(self) -> dict[str, float | int]:
-        import numpy as np
-
         lat = np.asarray(self.samples, dtype=float) * 1e3
         p50, p99, mx = (np.percentile(lat, [50, 99]).tolist() + [float(lat.max())]
                         if lat.size else [float("nan")] * 3)
@@ -63,184 +62,171 @@ class RealtimeStats:
                 "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
                 "periods": self.periods, "missed_periods": self.missed}
 
-class PlantNode:
-    """Build with ``PlantNode(argv, make_plant)``; ``make_plant(scenario, fidelity)``
-    returns the simulator (``trms_sim.make_plant``, ``heli_sim.make_plant``)."""
 
-    def __new__(cls, argv: list[str], make_plant: Callable[..., Any]) -> Any:
-        from rclpy.node import Node
-        from rosgraph_msgs.msg import Clock
-        from sensor_msgs.msg import JointState
-        from std_msgs.msg import Float64MultiArray
-        from std_srvs.srv import Trigger
+class PlantNode(WithoutEventHandlers, Node):
+    """The simulated rig of the loop, lockstep or real time.
 
-        from ..scenario import resolve_scenario
-        from ..scenario_mimo import load_mimo_scenario
+    ``make_plant(scenario, fidelity)`` returns the simulator (``trms_sim.make_plant``,
+    ``heli_sim.make_plant``); each simulator package's ``plant_node.main`` builds it.
+    """
 
-        class _Plant(WithoutEventHandlers, Node):
-            def __init__(self) -> None:
-                super().__init__("plant")
-                vals = declare(self, [
-                    Param("scenario", "trms_step", "MIMO scenario file or shipped name",
-                          read_only=True),
-                    Param("fidelity", "thesis", "thesis | lab", read_only=True),
-                    Param("horizon_steps", -1, "steps to run (-1: the scenario's horizon)",
-                          read_only=True, low=-1, high=10**9),
-                    Param("mode", "lockstep", "lockstep | realtime", read_only=True),
-                    Param("watchdog_timeout", 0.05, "realtime: zero volts after this long "
-                          "without a command (s)", low=1e-4, high=10.0),
-                    Param("clock_period", 0.01, "seconds of simulated time between two "
-                          "/clock messages, rounded to whole control periods (at least one;"
-                          " 0: every step)", read_only=True, low=0.0, high=3600.0),
-                    Param("stats_warmup", 1.0, "realtime: seconds at the start left out of "
-                          "the latency and missed-period statistics", read_only=True,
-                          low=0.0, high=3600.0),
-                ])
-                if vals["mode"] not in ("lockstep", "realtime"):
-                    raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
-                                     f"got {vals['mode']!r}")
-                self.realtime = vals["mode"] == "realtime"
-                self.watchdog = float(vals["watchdog_timeout"])
-                self.trips = 0
-                self.tripped = False
-                self.last_u = None
-                self.last_cmd_time = None
+    def __init__(self, make_plant: Callable[..., Any], **kwargs: Any) -> None:
+        super().__init__("plant", **kwargs)
+        vals = declare(self, [
+            Param("scenario", "trms_step", "MIMO scenario file or shipped name",
+                  read_only=True),
+            Param("fidelity", "thesis", "thesis | lab", read_only=True),
+            Param("horizon_steps", -1, "steps to run (-1: the scenario's horizon)",
+                  read_only=True, low=-1, high=10**9),
+            Param("mode", "lockstep", "lockstep | realtime", read_only=True),
+            Param("watchdog_timeout", 0.05, "realtime: zero volts after this long "
+                  "without a command (s)", low=1e-4, high=10.0),
+            Param("clock_period", 0.01, "seconds of simulated time between two "
+                  "/clock messages, rounded to whole control periods (at least one;"
+                  " 0: every step)", read_only=True, low=0.0, high=3600.0),
+            Param("stats_warmup", 1.0, "realtime: seconds at the start left out of "
+                  "the latency and missed-period statistics", read_only=True,
+                  low=0.0, high=3600.0),
+        ])
+        if vals["mode"] not in ("lockstep", "realtime"):
+            raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
+                             f"got {vals['mode']!r}")
+        self.realtime = vals["mode"] == "realtime"
+        self.watchdog = float(vals["watchdog_timeout"])
+        self.trips = 0
+        self.tripped = False
+        self.last_u = None
+        self.last_cmd_time = None
+        self.timer = None
+        # realtime accounting: sample stamp -> command arrival, missed periods
+        self.sent_at: dict[int, float] = {}
+        self.latency = RealtimeStats()
+        self.last_cmd_step = -1
+        # lockstep accounting: wall time from the start service to the horizon
+        self.started_at: float | None = None
+        self.lockstep_rate = float("nan")
+        self.scn = load_scenario(vals["scenario"])
+        self.plant = make_plant(self.scn, vals["fidelity"])
+        compile_all((self.scn.plant,))  # compiled kernels loaded before the start
+        self.joints = JOINTS[self.scn.plant]
+        self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
+        self.dt = self.scn.control_period
+        self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
+        self.clock_every = max(1, int(round(float(vals["clock_period"]) / self.dt)))
+        K = int(vals["horizon_steps"])
+        self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
+        self.k = -1
+        self.m = len(self.scn.outputs)
+        self.rejected = 0
+        q = lockstep_qos()
+        self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
+        self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
+        self.pub_applied = self.create_publisher(Float64MultiArray, "debug/applied", q)
+        # reliable, keep-last 1000 like the step topics, so a recorder that lags
+        # loses no tick (rclpy's time sources read it best effort, depth 1)
+        self.pub_clock = self.create_publisher(Clock, "/clock", q)
+        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
+                                 raw=True)
+        self.create_service(Trigger, "start", self.on_start)
+        add_diagnostics(self, lambda: (
+            level_of(self.rejected > 0 or self.trips > 0)[0],
+            f"step {self.k} of {self.K}, rejected commands {self.rejected}, "
+            f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
+            {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
+             "watchdog_trips": self.trips, "watchdog_active": self.tripped,
+             **(self.latency.summary() if self.realtime
+                else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
+
+    def publish_step(self) -> None:
+        """The sample of step k first (it starts the loop's step), then the
+        debug topics and the clock, which no loop node waits for."""
+        t = self.k * self.dt
+        self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
+        if self.realtime:
+            self.sent_at[self.k] = time.monotonic()
+            self.sent_at.pop(self.k - 1000, None)  # commands that never came
+        self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
+                                         ("theta", self.plant.theta)]))
+        if self.k % self.clock_every == 0:
+            clock = Clock()
+            clock.clock = msgs.stamp_of(t)
+            self.pub_clock.publish(clock)
+
+    def on_start(self, request: Any, response: Any) -> Any:
+        if self.k >= 0:
+            response.success = False
+            response.message = "already running"
+            return response
+        self.plant.reset()
+        self.k = 0
+        self.started_at = time.monotonic()
+        self.publish_step()
+        if self.realtime:
+            self.last_cmd_time = time.monotonic()
+            self.timer = self.create_timer(self.dt, self.on_tick, clock=steady_clock())
+        response.success = True
+        response.message = f"running {self.K} steps"
+        return response
+
+    def on_tick(self) -> None:
+        """Realtime: advance one period with the held command or zero volts."""
+        if self.k >= self.K:
+            if self.timer is not None:
+                self.timer.cancel()
                 self.timer = None
-                # realtime accounting: sample stamp -> command arrival, missed periods
-                self.sent_at: dict[int, float] = {}
-                self.latency = RealtimeStats()
-                self.last_cmd_step = -1
-                # lockstep accounting: wall time from the start service to the horizon
-                self.started_at: float | None = None
-                self.lockstep_rate = float("nan")
-                self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
-                self.plant = make_plant(self.scn, vals["fidelity"])
-                from ..compile import compile_all
+                self.get_logger().info("realtime summary: " + " ".join(
+                    f"{k}={v}" for k, v in self.latency.summary().items()))
+            return
+        # the command for this period had to arrive within it
+        if self.k >= self.warmup_steps:
+            self.latency.periods += 1
+            if self.last_cmd_step < self.k:
+                self.latency.missed += 1
+        # the watchdog: no command for longer than its timeout (counted from the
+        # start before the first one); before the first command there is nothing
+        # to hold, so zero volts, not yet a trip
+        stale = (self.last_cmd_time is None
+                 or time.monotonic() - self.last_cmd_time > self.watchdog)
+        if stale and not self.tripped:
+            self.trips += 1
+            self.get_logger().warn("watchdog: no command for "
+                                   f"{self.watchdog:g} s, applying zero volts")
+        self.tripped = stale
+        u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
+        self.plant.step(u, self.dt)
+        self.k += 1
+        self.publish_step()  # the next sample goes out first
+        self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
+                                            ("watchdog", [1.0 if stale else 0.0])]))
 
-                compile_all((self.scn.plant,))  # compiled kernels loaded before the start
-                self.joints = JOINTS[self.scn.plant]
-                self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
-                self.dt = self.scn.control_period
-                self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
-                self.clock_every = max(1, int(round(float(vals["clock_period"]) / self.dt)))
-                K = int(vals["horizon_steps"])
-                self.K = K if K >= 0 else int(round(self.scn.horizon / self.dt))
-                self.k = -1
-                self.m = len(self.scn.outputs)
-                self.rejected = 0
-                q = lockstep_qos()
-                self.pub_enc = self.create_publisher(JointState, TOPICS["encoders"], q)
-                self.pub_true = self.create_publisher(Float64MultiArray, TOPICS["true_state"], q)
-                self.pub_applied = self.create_publisher(Float64MultiArray, "debug/applied", q)
-                # reliable, keep-last 1000 like the step topics, so a recorder that lags
-                # loses no tick (rclpy's time sources read it best effort, depth 1)
-                self.pub_clock = self.create_publisher(Clock, "/clock", q)
-                self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
-                                         raw=True)
-                self.create_service(Trigger, "start", self.on_start)
-                add_diagnostics(self, lambda: (
-                    level_of(self.rejected > 0 or self.trips > 0)[0],
-                    f"step {self.k} of {self.K}, rejected commands {self.rejected}, "
-                    f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
-                    {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
-                     "watchdog_trips": self.trips, "watchdog_active": self.tripped,
-                     **(self.latency.summary() if self.realtime
-                        else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
-
-            def publish_step(self) -> None:
-                """The sample of step k first (it starts the loop's step), then the
-                debug topics and the clock, which no loop node waits for."""
-                t = self.k * self.dt
-                self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
-                if self.realtime:
-                    self.sent_at[self.k] = time.monotonic()
-                    self.sent_at.pop(self.k - 1000, None)  # commands that never came
-                self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
-                                                 ("theta", self.plant.theta)]))
-                if self.k % self.clock_every == 0:
-                    clock = Clock()
-                    clock.clock = msgs.stamp_of(t)
-                    self.pub_clock.publish(clock)
-
-            def on_start(self, request: Any, response: Any) -> Any:
-                if self.k >= 0:
-                    response.success = False
-                    response.message = "already running"
-                    return response
-                self.plant.reset()
-                self.k = 0
-                self.started_at = time.monotonic()
-                self.publish_step()
-                if self.realtime:
-                    self.last_cmd_time = time.monotonic()
-                    self.timer = self.create_timer(self.dt, self.on_tick, clock=steady_clock())
-                response.success = True
-                response.message = f"running {self.K} steps"
-                return response
-
-            def on_tick(self) -> None:
-                """Realtime: advance one period with the held command or zero volts."""
-                import numpy as np
-
-                if self.k >= self.K:
-                    if self.timer is not None:
-                        self.timer.cancel()
-                        self.timer = None
-                        self.get_logger().info("realtime summary: " + " ".join(
-                            f"{k}={v}" for k, v in self.latency.summary().items()))
-                    return
-                # the command for this period had to arrive within it
-                if self.k >= self.warmup_steps:
-                    self.latency.periods += 1
-                    if self.last_cmd_step < self.k:
-                        self.latency.missed += 1
-                # the watchdog: no command for longer than its timeout (counted from the
-                # start before the first one); before the first command there is nothing
-                # to hold, so zero volts, not yet a trip
-                stale = (self.last_cmd_time is None
-                         or time.monotonic() - self.last_cmd_time > self.watchdog)
-                if stale and not self.tripped:
-                    self.trips += 1
-                    self.get_logger().warn("watchdog: no command for "
-                                           f"{self.watchdog:g} s, applying zero volts")
-                self.tripped = stale
-                u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
-                self.plant.step(u, self.dt)
-                self.k += 1
-                self.publish_step()  # the next sample goes out first
-                self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
-                                                    ("watchdog", [1.0 if stale else 0.0])]))
-
-            def on_cmd(self, msg: Any) -> None:
-                f = unpack_cmd(self, msg, self.m)
-                if f is None:
-                    return
-                if self.realtime:
-                    now = time.monotonic()
-                    step = int(f["step"][0])
-                    sent = self.sent_at.pop(step, None)
-                    if sent is not None and step >= self.warmup_steps:
-                        self.latency.add(now - sent)
-                    if step < self.last_cmd_step:  # out of order: keep the newer command
-                        self.rejected += 1
-                        return
-                    self.last_cmd_step = step
-                    self.last_u = f["u"].copy()
-                    self.last_cmd_time = now
-                    return
-                if int(f["step"][0]) != self.k or self.k >= self.K:
-                    self.rejected += 1
-                    return
-                self.plant.step(f["u"], self.dt)
-                self.k += 1
-                if self.k < self.K:
-                    self.publish_step()  # the next sample goes out first
-                self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", f["u"]),
-                                                    ("watchdog", [0.0])]))
-                if self.k >= self.K and self.started_at is not None:
-                    wall = time.monotonic() - self.started_at
-                    self.lockstep_rate = self.K / wall if wall > 0 else float("nan")
-                    self.get_logger().info(f"lockstep: {self.K} steps in {wall:.3f} s wall "
-                                           f"({self.lockstep_rate:.1f} steps/s)")
-
-        return _Plant()
+    def on_cmd(self, msg: Any) -> None:
+        f = unpack_cmd(self, msg, self.m)
+        if f is None:
+            return
+        if self.realtime:
+            now = time.monotonic()
+            step = int(f["step"][0])
+            sent = self.sent_at.pop(step, None)
+            if sent is not None and step >= self.warmup_steps:
+                self.latency.add(now - sent)
+            if step < self.last_cmd_step:  # out of order: keep the newer command
+                self.rejected += 1
+                return
+            self.last_cmd_step = step
+            self.last_u = f["u"].copy()
+            self.last_cmd_time = now
+            return
+        if int(f["step"][0]) != self.k or self.k >= self.K:
+            self.rejected += 1
+            return
+        self.plant.step(f["u"], self.dt)
+        self.k += 1
+        if self.k < self.K:
+            self.publish_step()  # the next sample goes out first
+        self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", f["u"]),
+                                            ("watchdog", [0.0])]))
+        if self.k >= self.K and self.started_at is not None:
+            wall = time.monotonic() - self.started_at
+            self.lockstep_rate = self.K / wall if wall > 0 else float("nan")
+            self.get_logger().info(f"lockstep: {self.K} steps in {wall:.3f} s wall "
+                                   f"({self.lockstep_rate:.1f} steps/s)")

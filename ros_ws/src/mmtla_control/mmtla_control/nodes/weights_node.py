@@ -17,99 +17,93 @@ from __future__ import annotations
 
 from typing import Any
 
+from rcl_interfaces.msg import SetParametersResult
+from rclpy.node import Node
+from std_msgs.msg import Float64MultiArray
+
 from .. import messages as msgs
-from .common import (
-    TOPICS,
-    Param,
-    WithoutEventHandlers,
-    add_diagnostics,
-    declare,
-    level_of,
-    load_parts,
-    lockstep_qos,
-    require_structure,
-    run,
-)
+from ..core.weights import SecondLevelWeights
+from .diagnostics import add_diagnostics, level_of
+from .event_handlers import WithoutEventHandlers
+from .params import Param, declare, require_structure
+from .parts import load_parts
+from .spin import run
+from .topics import TOPICS, lockstep_qos
+
+__all__ = ["SecondLevelWeightsNode", "main"]
 
 
-class WeightsNode:
-    def __new__(cls, argv: list[str]) -> Any:
-        from rcl_interfaces.msg import SetParametersResult
-        from rclpy.node import Node
-        from std_msgs.msg import Float64MultiArray
 
-        from ..core.weights import SecondLevelWeights
+class SecondLevelWeightsNode(WithoutEventHandlers, Node):
+    """The second level (eq. 3.57-3.61): weights and the combined estimate theta_s."""
 
-        class _Weights(WithoutEventHandlers, Node):
-            def __init__(self) -> None:
-                super().__init__("second_level_weights")
-                self.scn, parts = load_parts(self)
-                bank = parts.scheme.bank
-                self.N, self.p, self.n = bank.N, bank.p, bank.n
-                self.lower, self.upper = bank.lower, bank.upper
-                self.weights = parts.scheme.weights or SecondLevelWeights(1)
-                vals = declare(self, [
-                    Param("N", int(self.N), "number of models", read_only=True),
-                    Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
-                          low=0.0, high=1e6),
-                ])
-                require_structure(vals, N=self.N)
-                self.weights.gamma = float(vals["gamma"])
-                self.add_on_set_parameters_callback(self.on_set)
-                self.dt = self.scn.control_period
-                self.rejected = 0
-                self.stale = 0
-                self.skipped = 0
-                self.k: int | None = None  # the last step combined
-                self.layout = msgs.layout("bank_models", theta=self.N * self.p,
-                                          prev_errors=self.N * self.n)
-                q = lockstep_qos()
-                self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
-                self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
-                                         self.on_models, q, raw=True)
-                add_diagnostics(self, lambda: (
-                    level_of(self.rejected + self.stale > 0)[0],
-                    f"rejected {self.rejected}, stale {self.stale}",
-                    {"rejected": self.rejected, "stale": self.stale,
-                     "skipped": self.skipped, "step": self.k,
-                     "w": [round(float(v), 6) for v in self.weights.w]}))
+    def __init__(self, **kwargs: Any) -> None:
+        super().__init__("second_level_weights", **kwargs)
+        self.scn, parts = load_parts(self)
+        bank = parts.scheme.bank
+        self.N, self.p, self.n = bank.N, bank.p, bank.n
+        self.lower, self.upper = bank.lower, bank.upper
+        self.weights = parts.scheme.weights or SecondLevelWeights(1)
+        vals = declare(self, [
+            Param("N", int(self.N), "number of models", read_only=True),
+            Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
+                  low=0.0, high=1e6),
+        ])
+        require_structure(vals, N=self.N)
+        self.weights.gamma = float(vals["gamma"])
+        self.add_on_set_parameters_callback(self.on_set)
+        self.dt = self.scn.control_period
+        self.rejected = 0
+        self.stale = 0
+        self.skipped = 0
+        self.k: int | None = None  # the last step combined
+        self.layout = msgs.layout("bank_models", theta=self.N * self.p,
+                                  prev_errors=self.N * self.n)
+        q = lockstep_qos()
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
+        self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
+                                 self.on_models, q, raw=True)
+        add_diagnostics(self, lambda: (
+            level_of(self.rejected + self.stale > 0)[0],
+            f"rejected {self.rejected}, stale {self.stale}",
+            {"rejected": self.rejected, "stale": self.stale,
+             "skipped": self.skipped, "step": self.k,
+             "w": [round(float(v), 6) for v in self.weights.w]}))
 
-            def on_set(self, params: list[Any]) -> Any:
-                for prm in params:
-                    if prm.name == "gamma":
-                        v = prm.value
-                        if not isinstance(v, float) or v < 0.0:
-                            return SetParametersResult(successful=False,
-                                                       reason="gamma must be a float >= 0")
-                        self.weights.gamma = v  # takes effect at the next step
-                return SetParametersResult(successful=True)
+    def on_set(self, params: list[Any]) -> Any:
+        for prm in params:
+            if prm.name == "gamma":
+                v = prm.value
+                if not isinstance(v, float) or v < 0.0:
+                    return SetParametersResult(successful=False,
+                                               reason="gamma must be a float >= 0")
+                self.weights.gamma = v  # takes effect at the next step
+        return SetParametersResult(successful=True)
 
-            def on_models(self, msg: Any) -> None:
-                try:
-                    f = msgs.unpack_raw(msg, self.layout)
-                except msgs.MessageError as exc:
-                    self.rejected += 1
-                    self.get_logger().warn(f"rejected bank models: {exc}")
-                    return
-                k = int(f["step"][0])
-                if self.k is not None and k <= self.k:
-                    self.stale += 1
-                    return
-                if self.k is not None and k > self.k + 1:
-                    self.skipped += k - self.k - 1  # the weights hold over the gap
-                elif self.k is not None and f["prev_valid"][0] > 0.5:
-                    self.weights.step(f["prev_errors"].reshape(self.N, self.n), self.dt)
-                self.k = k
-                theta = f["theta"].reshape(self.N, self.p)
-                if self.N == 1:
-                    th_s = theta[0].copy()
-                else:
-                    th_s = self.weights.combine(theta, self.lower, self.upper)
-                self.pub.publish(msgs.pack_raw([("step", [k]), ("theta_s", th_s),
-                                            ("w", self.weights.w)]))
-
-        return _Weights()
+    def on_models(self, msg: Any) -> None:
+        try:
+            f = msgs.unpack_raw(msg, self.layout)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected bank models: {exc}")
+            return
+        k = int(f["step"][0])
+        if self.k is not None and k <= self.k:
+            self.stale += 1
+            return
+        if self.k is not None and k > self.k + 1:
+            self.skipped += k - self.k - 1  # the weights hold over the gap
+        elif self.k is not None and f["prev_valid"][0] > 0.5:
+            self.weights.step(f["prev_errors"].reshape(self.N, self.n), self.dt)
+        self.k = k
+        theta = f["theta"].reshape(self.N, self.p)
+        if self.N == 1:
+            th_s = theta[0].copy()
+        else:
+            th_s = self.weights.combine(theta, self.lower, self.upper)
+        self.pub.publish(msgs.pack_raw([("step", [k]), ("theta_s", th_s),
+                                    ("w", self.weights.w)]))
 
 
-def main(argv: list[str] | None = None) -> int:
-    return run(WeightsNode, argv)
+def main(args: list[str] | None = None) -> int:
+    return run(SecondLevelWeightsNode, args)

@@ -155,12 +155,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from rclpy.context import Context
     from std_srvs.srv import Trigger
 
-    from ..nodes.common import (
-        LOOP_SUBSCRIBERS,
-        call_start,
-        loop_watch,
-        make_executor,
-    )
+    from ..nodes.executors import make_executor
+    from ..nodes.matching import loop_watch
+    from ..nodes.start_service import call_start
+    from ..nodes.topics import LOOP_SUBSCRIBERS
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder

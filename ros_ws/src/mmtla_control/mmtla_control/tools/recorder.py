@@ -57,7 +57,7 @@ class Recorder:
         from rosbags.rosbag2 import StoragePlugin, Writer
         from rosbags.typesys import Stores, get_typestore
 
-        from ..nodes.common import record_qos
+        from ..nodes.topics import record_qos
 
         if storage not in ("mcap", "sqlite3"):
             raise ValueError("storage must be 'mcap' or 'sqlite3'")

@@ -29,7 +29,7 @@ def main(argv: list[str] | None = None) -> int:
     from rosbags.highlevel import AnyReader
     from rosbags.typesys import Stores, get_typestore
 
-    from ..nodes.common import lockstep_qos
+    from ..nodes.topics import lockstep_qos
     from .recorder import msgtype_of
 
     args_all = sys.argv if argv is None else ["mmtla-replay", *argv]

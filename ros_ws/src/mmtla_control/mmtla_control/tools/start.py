@@ -33,7 +33,8 @@ def main(argv: list[str] | None = None) -> int:
     from rclpy.utilities import remove_ros_args
     from std_srvs.srv import Trigger
 
-    from ..nodes.common import call_start, loop_watch
+    from ..nodes.matching import loop_watch
+    from ..nodes.start_service import call_start
 
     args_all = sys.argv if argv is None else ["mmtla-start", *argv]
     ap = argparse.ArgumentParser(prog="mmtla-start", description=__doc__,

@@ -1,0 +1,46 @@
+"""Scenario parts of a node: the scenario it runs and the core objects of its scheme.
+
+The one place where the nodes meet the scenario loader and the runner's part builder
+(``scenario`` / ``scenario_mimo`` / ``mimo_runner``) and the plant facts they need
+(encoder joints): a change of the scenario schema or the runner is a change here.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from ..compile import compile_all
+from ..mimo_runner import build_parts
+from ..scenario import resolve_scenario
+from ..scenario_mimo import load_mimo_scenario
+from .params import Param, declare
+
+__all__ = ["JOINTS", "SCENARIO_PARAMS", "load_parts", "load_scenario"]
+
+
+#: Encoder joints of each plant, in the order of its outputs.
+JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
+
+#: Parameters every loop node shares: which scenario and scheme it runs.
+SCENARIO_PARAMS = (
+    Param("scenario", "trms_step", "MIMO scenario file or shipped name", read_only=True),
+    Param("scheme", "mmtla", "scheme of the scenario (mmtla | single)", read_only=True),
+)
+
+
+def load_scenario(name: str) -> Any:
+    """The MIMO scenario of a file path or a shipped scenario's name."""
+    return load_mimo_scenario(resolve_scenario(name))
+
+
+def load_parts(node: Any) -> tuple[Any, Any]:
+    """Declare :data:`SCENARIO_PARAMS` on ``node``; the scenario and the core objects of
+    its scheme (``mimo_runner.build_parts``), compiled kernels loaded."""
+    vals = declare(node, SCENARIO_PARAMS)
+    scn = load_scenario(vals["scenario"])
+    specs = {s.name: s for s in scn.schemes}
+    if vals["scheme"] not in specs:
+        raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")
+    parts = build_parts(scn, specs[vals["scheme"]])
+    compile_all((scn.plant,))  # load the compiled kernels now, not at the first step
+    return scn, parts

@@ -1,0 +1,176 @@
+"""The node main loop: process settings, ``rclpy.init`` with the node's own SIGINT /
+SIGTERM handling, the spin loop with its liveness watchdog, and a bounded, ordered
+shutdown with the exit code the orchestrator reads (0 stopped, 2 not started, 1 hung).
+"""
+
+from __future__ import annotations
+
+import faulthandler
+import gc
+import os
+import signal
+import sys
+import threading
+import time
+from collections.abc import Callable
+from typing import Any
+
+import rclpy
+from rclpy.exceptions import ParameterException
+from rclpy.executors import Executor, ExternalShutdownException
+from rclpy.node import Node
+from rclpy.signals import SignalHandlerOptions
+from rclpy.task import Future
+
+from . import trace
+from .executors import make_executor
+from .process import apply_settings
+
+__all__ = ["LIVENESS", "SHUTDOWN_GRACE", "run"]
+
+
+#: Seconds a node may take to stop after SIGINT / SIGTERM before it exits regardless.
+SHUTDOWN_GRACE = 5.0
+#: Seconds the spin loop may go without coming back before the node is ended as hung
+#: (``MMTLA_LIVENESS`` overrides it).
+LIVENESS = 30.0
+
+
+def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
+    """From now on, end the process after ``grace`` seconds whatever rclpy is doing.
+
+    Called when the node stops (signal, shutdown, error): if tearing down the node and
+    the rclpy context has not finished ``grace`` seconds later, a watcher thread says
+    so and exits (code 0: the stop was asked for). Guards against a rare hang of the
+    experimental EventsExecutor's teardown seen under heavy load.
+    """
+    def watch() -> None:
+        time.sleep(grace)
+        # os.write, not print: no lock of sys.stderr that a stuck main thread may hold
+        os.write(2, f"{prog}: did not shut down within {grace:g} s; exiting\n".encode())
+        os._exit(0)
+
+    threading.Thread(target=watch, name="shutdown-guard", daemon=True).start()
+
+
+def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+    """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
+
+    ``make_node()`` builds the node (a node class, as in ``main(args=None)`` of
+    ``demo_nodes_py/topics/talker.py``); ``args`` go to ``rclpy.init`` (None:
+    ``sys.argv``), so ``--ros-args`` (remaps, params files) always works. Returns the
+    exit code. A node whose parameters (command line or params file) or scenario are
+    invalid is not started: one line on stderr names the parameter and the reason,
+    exit code 2. Any other exception propagates, so the process exits non-zero and the
+    orchestrator sees the failure.
+    """
+    args = sys.argv if args is None else args
+    apply_settings()  # before rclpy.init: the DDS threads inherit them
+    # SIGINT / SIGTERM are this function's alone (rclpy installs no handler): before the
+    # spin loop a KeyboardInterrupt (start-up stops at once); while spinning only a
+    # request that the loop sees within its 0.1 s slice, after which the node is torn
+    # down and the context shut down in order. Neither a KeyboardInterrupt raised inside
+    # a message callback nor rclpy's own handler, which shuts the context down at the
+    # signal while the executor may still be running callbacks that publish, can then
+    # make the executor log a FATAL callback exception (both seen at a Ctrl-C of a
+    # real-time loop). Installed even if this process was started with SIGINT ignored (a
+    # shell does that to a command started with & without job control, and Python then
+    # keeps it ignored).
+    stop = {"spinning": False, "asked": False}
+
+    def on_stop(signum: int, frame: Any) -> None:
+        if not stop["spinning"]:
+            raise KeyboardInterrupt
+        stop["asked"] = True
+
+    signal.signal(signal.SIGINT, on_stop)
+    signal.signal(signal.SIGTERM, on_stop)
+    rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
+    prog = os.path.basename(args[0]) if args else "node"
+    prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
+    profiler = None
+    tracer = trace.tracer_from_env()  # developer aid: MMTLA_TRACE_DIR, per-hop timing
+    node = None
+    try:
+        executor = make_executor()
+        try:
+            node = make_node()
+        except (ParameterException, ValueError, OSError) as exc:
+            print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
+            return 2
+        if tracer is not None:
+            tracer.install(node)
+        executor.add_node(node)
+        # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand
+        # objects that the cyclic GC's full collections would scan again mid-run: one
+        # of them took 70-380 ms in a 60 s real-time run (gc.callbacks, every node).
+        # Collected once now and frozen out of later collections, a mid-run full
+        # collection takes 0.2-2 ms.
+        gc.collect()
+        gc.freeze()
+        if prof_dir:
+            import cProfile
+
+            profiler = cProfile.Profile()
+            profiler.enable()
+        # Spin in slices of 0.1 s rather than spin(): the EventsExecutor's spin() blocks
+        # inside C++ and never lets Python's SIGINT / SIGTERM handlers run. A slice
+        # handles every event that comes within it (a future that never completes),
+        # so the Python loop runs ten times a second, not once per message.
+        # (Measured: about 10 % more lockstep steps per second than spin_once per event.)
+        # The SingleThreadedExecutor, a Python loop either way, keeps spin_once.
+        # Liveness: every pass of the loop re-arms faulthandler's watchdog (a C thread
+        # that needs no GIL); a main thread stuck for LIVENESS seconds, a deadlock
+        # included, gets its Python tracebacks dumped to stderr and the process ends
+        # with code 1 instead of hanging unseen.
+        live = float(os.environ.get("MMTLA_LIVENESS", "") or LIVENESS)
+        never = Future()
+        spin = ((lambda: executor.spin_once(timeout_sec=0.1)) if isinstance(executor, Executor)
+                else (lambda: executor.spin_until_future_complete(never, timeout_sec=0.1)))
+        stop["spinning"] = True
+        while rclpy.ok() and not stop["asked"]:
+            faulthandler.dump_traceback_later(live, exit=True)
+            try:
+                spin()
+            except RuntimeError:
+                # SIGINT shuts the context down from rclpy's signal handler; one that
+                # lands while the SingleThreadedExecutor builds its wait set surfaces
+                # here as RCLError "context is not valid" (seen in CI): that is the
+                # shutdown asked for, anything else is an error
+                if rclpy.ok():
+                    raise
+                break
+    except (KeyboardInterrupt, ExternalShutdownException):
+        pass
+    finally:
+        # stopping: no further SIGINT / SIGTERM (one SIGINT both shuts the rclpy context
+        # down and leaves Python a KeyboardInterrupt to raise at some later bytecode:
+        # seen raised in here, a traceback and exit code 1 after a clean run)
+        while True:
+            try:
+                signal.signal(signal.SIGINT, signal.SIG_IGN)
+                signal.signal(signal.SIGTERM, signal.SIG_IGN)
+                break
+            except KeyboardInterrupt:  # the one pending, raised inside signal.signal (CI)
+                pass
+        # the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog ends the
+        # process (code 1, tracebacks) if even that cannot run
+        faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
+        _bounded_shutdown(prog)
+        if profiler is not None and node is not None:
+            profiler.disable()
+            profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
+        if node is not None:
+            trace.dump_from_env(tracer, node.get_name())
+            # the executor lets go of the node's entities first, so that no DDS listener
+            # thread of the EventsExecutor calls into one while it is destroyed (a demo
+            # run's controller hung 8 s in that teardown, the GIL held, and was ended
+            # with code 1 by the watchdog)
+            try:
+                executor.remove_node(node)
+            except Exception as exc:  # teardown goes on regardless
+                print(f"{prog}: removing the node from the executor: {exc}",
+                      file=sys.stderr, flush=True)
+            node.destroy_node()
+        rclpy.try_shutdown()
+    return 0

@@ -1,0 +1,62 @@
+"""The loop's topics: relative names, the nodes that make the loop, its QoS profiles,
+and the decoder of the ``cmd`` message every consumer of commands shares.
+"""
+
+from __future__ import annotations
+
+from typing import Any
+
+from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
+
+from .. import messages as msgs
+
+__all__ = ["LOOP_NODES", "LOOP_SUBSCRIBERS", "TOPICS", "lockstep_qos", "record_qos", "unpack_cmd"]
+
+
+#: Relative topic names (under the plant's namespace) of the lockstep loop.
+TOPICS = {
+    "encoders": "encoders",
+    "true_state": "debug/true_state",
+    "state_estimate": "state_estimate",
+    "bank_models": "bank/models",
+    "theta_s": "theta_s",
+    "cmd": "cmd",
+    "reference": "reference",
+}
+
+
+#: The loop's own subscriptions of each loop topic (the graph shows at least these
+#: before a run starts; recorders and observers come on top).
+LOOP_SUBSCRIBERS = {"encoders": 1, "state_estimate": 2, "bank/models": 1, "theta_s": 1,
+                    "cmd": 3}
+
+
+#: The loop's node names (under the plant's namespace).
+LOOP_NODES = ("plant", "ekf", "estimator_bank", "second_level_weights", "controller")
+
+
+def lockstep_qos() -> Any:
+    """Reliable, keep-last 1000, transient-local: a lockstep message is never dropped,
+    and a subscriber that matches late (a recorder, a test) still gets the first ones."""
+    return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def record_qos() -> Any:
+    """For recorders and observers: reliable, keep-all, transient-local, so nothing is
+    dropped while the recorder is busy (the writers keep the last 1000 for late joiners)."""
+    return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_ALL,
+                      reliability=ReliabilityPolicy.RELIABLE,
+                      durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def unpack_cmd(node: Any, msg: bytes, m: int) -> dict[str, Any] | None:
+    """The fields of a serialized ``cmd`` message (a ``raw=True`` subscription), or None
+    (counted in ``node.rejected``, logged)."""
+    try:
+        return msgs.unpack_raw(msg, msgs.layout("cmd", u=m))
+    except msgs.MessageError as exc:
+        node.rejected += 1
+        node.get_logger().warn(f"rejected command: {exc}")
+        return None
