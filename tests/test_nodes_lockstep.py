@@ -435,9 +435,21 @@ def test_mmtla_nice_lowers_the_whole_process_or_refuses_a_bad_value(value, ok):
             out, _ = p.communicate(timeout=30)
             assert p.returncode != 0 and "MMTLA_NICE must be an integer 1-19" in out
             return
+        def dds_threads(tasks: list[str]) -> int:
+            """Threads of the node's rclpy.init (DDS names them ``dds.*``)."""
+            n = 0
+            for tid in tasks:
+                try:
+                    n += Path(f"/proc/{p.pid}/task/{tid}/comm").read_text().startswith("dds.")
+                except OSError:  # a thread that ended meanwhile
+                    pass
+            return n
+
+        # wait for rclpy.init's DDS threads (the module imports, rclpy's included, come
+        # before the node's main applies MMTLA_NICE, with threads of their own)
         deadline = time.monotonic() + 30
         tasks: list[str] = []
-        while time.monotonic() < deadline and len(tasks) < 3:
+        while time.monotonic() < deadline and (len(tasks) < 3 or not dds_threads(tasks)):
             assert p.poll() is None, p.stdout.read() if p.stdout else ""
             tasks = os.listdir(f"/proc/{p.pid}/task")
             time.sleep(0.2)

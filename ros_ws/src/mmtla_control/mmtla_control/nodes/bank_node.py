@@ -24,7 +24,6 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from ..core.bank import check_gain
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import MAX_LAG, Param, add_tunables, checked, declare, require_structure
@@ -102,6 +101,9 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
                 ("observer_A", b.A, "observer matrix A, n*n row-major (Hurwitz)")]
 
     def _gain(self, v: Any) -> Any:
+        # imported here, as the runner's parts are (``parts``): core.bank brings SciPy
+        from ..core.bank import check_gain
+
         if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
             raise ValueError(f"must be a number >= 0, got {v!r}")
         G = check_gain(float(v), self.bank.p)

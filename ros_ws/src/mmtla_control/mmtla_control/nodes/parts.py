@@ -3,6 +3,11 @@
 The one place where the nodes meet the scenario loader and the runner's part builder
 (``scenario`` / ``scenario_mimo`` / ``mimo_runner``) and the plant facts they need
 (encoder joints): a change of the scenario schema or the runner is a change here.
+
+The loader and the runner (with the core and SciPy behind them: seconds under load)
+are imported when a node is built, inside the node's ``main`` (:func:`.spin.run`),
+not when its module is: the node's own SIGINT / SIGTERM handling is then in place, so
+a stop during those imports ends the node cleanly rather than with a traceback.
 """
 
 from __future__ import annotations
@@ -10,9 +15,6 @@ from __future__ import annotations
 from typing import Any
 
 from ..compile import compile_all
-from ..mimo_runner import build_parts
-from ..scenario import resolve_scenario
-from ..scenario_mimo import load_mimo_scenario
 from .params import Param, declare
 
 __all__ = ["JOINTS", "SCENARIO_PARAMS", "load_parts", "load_scenario"]
@@ -30,12 +32,17 @@ SCENARIO_PARAMS = (
 
 def load_scenario(name: str) -> Any:
     """The MIMO scenario of a file path or a shipped scenario's name."""
+    from ..scenario import resolve_scenario
+    from ..scenario_mimo import load_mimo_scenario
+
     return load_mimo_scenario(resolve_scenario(name))
 
 
 def load_parts(node: Any) -> tuple[Any, Any]:
     """Declare :data:`SCENARIO_PARAMS` on ``node``; the scenario and the core objects of
     its scheme (``mimo_runner.build_parts``), compiled kernels loaded."""
+    from ..mimo_runner import build_parts
+
     vals = declare(node, SCENARIO_PARAMS)
     scn = load_scenario(vals["scenario"])
     specs = {s.name: s for s in scn.schemes}

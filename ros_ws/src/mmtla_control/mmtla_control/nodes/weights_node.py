@@ -22,7 +22,6 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from ..core.weights import SecondLevelWeights
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import Param, declare, require_structure
@@ -43,6 +42,9 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         bank = parts.scheme.bank
         self.N, self.p, self.n = bank.N, bank.p, bank.n
         self.lower, self.upper = bank.lower, bank.upper
+        # imported here, as the runner's parts are (``parts``): the core brings SciPy
+        from ..core.weights import SecondLevelWeights
+
         self.weights = parts.scheme.weights or SecondLevelWeights(1)
         vals = declare(self, [
             Param("N", int(self.N), "number of models", read_only=True),
