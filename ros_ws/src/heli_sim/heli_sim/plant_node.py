@@ -13,4 +13,5 @@ __all__ = ["main"]
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the plant node until SIGINT / SIGTERM (:func:`mmtla_control.nodes.spin.run`)."""
     return run(lambda: PlantNode(make_plant), args)

@@ -35,7 +35,6 @@ from .topics import TOPICS, lockstep_qos, unpack_cmd
 __all__ = ["EstimatorBankNode", "main"]
 
 
-
 class EstimatorBankNode(WithoutEventHandlers, Node):
     """The first level (eq. 5.20-5.22): the bank of N identification models."""
 
@@ -157,4 +156,5 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(EstimatorBankNode, args)

@@ -57,7 +57,6 @@ from .topics import TOPICS, lockstep_qos
 __all__ = ["ControllerNode", "main"]
 
 
-
 class ControllerNode(WithoutEventHandlers, Node):
     """Reference and feedback-linearizing control of the loop, with degraded mode."""
 
@@ -350,4 +349,5 @@ class ControllerNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(ControllerNode, args)

@@ -112,4 +112,5 @@ class EkfNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(EkfNode, args)

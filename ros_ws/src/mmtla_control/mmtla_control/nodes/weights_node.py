@@ -32,7 +32,6 @@ from .topics import TOPICS, lockstep_qos
 __all__ = ["SecondLevelWeightsNode", "main"]
 
 
-
 class SecondLevelWeightsNode(WithoutEventHandlers, Node):
     """The second level (eq. 3.57-3.61): weights and the combined estimate theta_s."""
 
@@ -108,4 +107,5 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(SecondLevelWeightsNode, args)
