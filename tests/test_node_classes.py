@@ -8,9 +8,11 @@ structural rows read-only), and is destroyed and its context shut down without e
 
 from __future__ import annotations
 
+import ast
 import importlib
 import inspect
 import os
+from pathlib import Path
 
 import pytest
 
@@ -115,3 +117,27 @@ def test_a_node_with_a_bad_parameter_is_not_built(context):
     with pytest.raises(ValueError, match="parameter scheme: 'nope'"):
         SecondLevelWeightsNode(context=context, parameter_overrides=[
             Parameter("scheme", value="nope")])
+
+
+def test_each_nodes_module_declares_what_it_defines():
+    """``__all__`` of every module of ``mmtla_control.nodes``: each name exists, and every
+    public class, function and constant defined there (not imported) is listed."""
+    import pkgutil
+
+    import mmtla_control.nodes as pkg
+
+    for info in pkgutil.iter_modules(pkg.__path__):
+        mod = importlib.import_module(f"{pkg.__name__}.{info.name}")
+        assert mod.__doc__, f"{info.name}: no module docstring"
+        names = set(mod.__all__)
+        assert not names - set(vars(mod)), f"{info.name}: __all__ names what is not there"
+        tree = ast.parse(Path(mod.__file__).read_text())
+        defined = set()
+        for st in tree.body:
+            if isinstance(st, ast.FunctionDef | ast.ClassDef):
+                defined.add(st.name)
+            elif isinstance(st, ast.Assign | ast.AnnAssign):
+                targets = st.targets if isinstance(st, ast.Assign) else [st.target]
+                defined |= {x.id for x in targets if isinstance(x, ast.Name)}
+        defined = {n for n in defined if not n.startswith("_")}
+        assert defined <= names, f"{info.name}: not in __all__: {sorted(defined - names)}"

@@ -28,6 +28,9 @@ from typing import Any
 
 import numpy as np
 
+__all__ = ["ENV", "HOPS", "Tracer", "attribute_misses", "critical_path", "dump_from_env",
+           "hop_table", "load_traces", "tracer_from_env"]
+
 ENV = "MMTLA_TRACE_DIR"
 
 #: The hops of the sample-to-command path, in order (names as printed).
