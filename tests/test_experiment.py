@@ -19,11 +19,10 @@ HORIZON = 0.5
 def _in_process_metrics(scheme, scenario="trms_step"):
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.core.metrics import tracking_metrics
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario(scenario))
+    scn = load_scenario(resolve_scenario(scenario))
     if scn.plant == "heli":
         from heli_sim import make_plant
     else:

@@ -340,19 +340,18 @@ def test_a_stuck_encoder_holds_its_reading_for_the_stated_window_only():
 def test_fault_scenario_keys_are_checked(tmp_path):
     import yaml
 
-    from mmtla_control.scenario import ScenarioError, resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.scenario import ScenarioError, load_scenario, resolve_scenario
 
     d = yaml.safe_load(Path(resolve_scenario("trms_faults")).read_text())
     d["plant"]["faults"] = [{"t": 1.0, "stuck": "roll"}]
     f = tmp_path / "bad.yaml"
     f.write_text(yaml.safe_dump(d))
     with pytest.raises(ScenarioError, match=r"bad.yaml.*plant.faults\[0\].stuck.*'roll'"):
-        load_mimo_scenario(f)
+        load_scenario(f)
     d["plant"]["faults"] = [{"t": 1.0, "stuck": "pitch", "for": 2.0}]
     f.write_text(yaml.safe_dump(d))
     with pytest.raises(ScenarioError, match="for"):
-        load_mimo_scenario(f)
+        load_scenario(f)
 
 
 def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_path):
@@ -360,8 +359,8 @@ def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_pat
     them exactly as the in-process loop does, and the recovery is reported."""
     from test_nodes_lockstep import Loop, _in_process
 
-    from mmtla_control.mimo_runner import mimo_rows, run_mimo
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import rows_for, run_scheme
+    from mmtla_control.scenario import load_scenario
     from trms_sim import make_plant
 
     scn_file = scenario_variant(
@@ -378,8 +377,8 @@ def test_plant_faults_over_nodes_equal_the_in_process_run_and_are_scored(tmp_pat
     assert all(c == 0 for c in codes.values()), codes
     ref = _in_process("mmtla", steps, str(scn_file))
     np.testing.assert_allclose(loop.u(), ref, rtol=0, atol=1e-9)
-    scn = load_mimo_scenario(scn_file)
-    rows = mimo_rows(scn, [run_mimo(scn, scn.schemes[0], make_plant)])
+    scn = load_scenario(scn_file)
+    rows = rows_for(scn, [run_scheme(scn, scn.schemes[0], make_plant=make_plant)])
     rec = rows[0]["extra"]["recovery"]
     assert [r["event"] for r in rec] == ["scale kt x0.7", "pitch encoder stuck",
                                          "pitch encoder free again"]

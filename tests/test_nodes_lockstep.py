@@ -16,11 +16,10 @@ STEPS = 300
 
 def _in_process(scheme_name: str, steps: int, scenario: str = "trms_step") -> np.ndarray:
     from mmtla_control.core.loop import simulate_mimo
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario(scenario))
+    scn = load_scenario(resolve_scenario(scenario))
     if scn.plant == "heli":
         from heli_sim import make_plant
     else:

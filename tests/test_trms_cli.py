@@ -7,8 +7,8 @@ import numpy as np
 import pytest
 import yaml
 
-from mmtla_control.scenario import ScenarioError, builtin_scenarios
-from mmtla_control.scenario_mimo import load_mimo_scenario
+from mmtla_control.runner import run_scheme
+from mmtla_control.scenario import ScenarioError, builtin_scenarios, load_scenario
 from mmtla_control.tools.sim_cli import TRMS_TABLES, main
 from trms_sim import make_plant
 from trms_sim.model import TRMSPlant
@@ -18,7 +18,7 @@ SHIPPED = builtin_scenarios()
 
 def test_trms_scenarios_ship_and_validate():
     for name in TRMS_TABLES:
-        scn = load_mimo_scenario(SHIPPED[name])
+        scn = load_scenario(SHIPPED[name])
         assert scn.outputs == ("pitch", "yaw")
         assert {s.name for s in scn.schemes} == {"mmtla", "single"}
         assert set(scn.thesis) == {"mmtla", "single"}
@@ -38,11 +38,9 @@ def test_trms_schema_errors(tmp_path, mutate, match):
     p = tmp_path / "t.yaml"
     p.write_text(yaml.safe_dump(raw))
     with pytest.raises(ScenarioError, match=match):
-        scn = load_mimo_scenario(p)
-        from mmtla_control.mimo_runner import run_mimo
-
+        scn = load_scenario(p)
         scn.horizon = 0.01
-        run_mimo(scn, scn.schemes[0], make_plant)
+        run_scheme(scn, scn.schemes[0], make_plant=make_plant)
 
 
 def test_parameter_change_applies_at_its_time():

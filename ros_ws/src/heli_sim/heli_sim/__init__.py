@@ -24,4 +24,4 @@ def make_plant(scn, fidelity: str) -> Any:
             kw[k] = tuple(opts.pop(k))
     params = HeliParams().scaled({k: float(v) for k, v in opts.items()})
     plant = HeliPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
-    return with_encoder_faults(plant, getattr(scn, "encoder_faults", []))
+    return with_encoder_faults(plant, scn.encoder_faults)

@@ -21,16 +21,16 @@ def compile_all(plants: tuple[str, ...] = ("trms", "heli")) -> list[str]:
     for longer than the whole start-up (measured: misses after a 1 s warm-up).
     """
     from .core.kernels import compile_all as core_kernels
-    from .plants import heli, trms
+    from .registry import PLANTS
 
     done = []
     core_kernels()
     done.append("core")
     x, u = np.full(6, 0.1), np.array([1.0, 0.5])
-    for name, model, th in (("trms", trms.TRMSModel(), trms.NOMINAL_THETA),
-                            ("heli", heli.HeliModel(), heli.NOMINAL_THETA)):
+    for name in ("trms", "heli"):
         if name not in plants:
             continue
+        model, th = PLANTS[name].model({}), PLANTS[name].nominal_theta
         model.regressor(x, u)
         model.f(x, u, th)
         model.rk4(x, u, th, 1e-3)

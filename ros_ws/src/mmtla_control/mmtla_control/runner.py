@@ -1,11 +1,16 @@
-"""Build the core objects of a scenario, run every scheme, and score the runs.
+"""Build the core objects of a scenario, run every scheme, and score the runs: any plant.
 
 Every scheme of a scenario gets the same plant, reference, controller gains,
-observer and adaptation gain: the comparison is about the estimator only.
+observer and adaptation gain: the comparison is about the estimator only. The
+plant's facts and factories come from its registry entry (``registry.PLANTS``);
+the simulator is imported only when a run needs it (``PlantSpec.make_plant``, or
+one passed in as ``make_plant``), so that the nodes of a real rig, which build
+their parts with :func:`build_parts`, import no simulator package.
 """
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
 from dataclasses import dataclass
 from typing import Any
 
@@ -13,28 +18,30 @@ import numpy as np
 
 from .core import placement
 from .core.bank import EstimatorBank, NonlinearEstimatorBank
-from .core.linearizing import LinearizingController, NonlinearLinearizingController
-from .core.loop import Scheme, SimResult, ThetaSchedule, simulate
-from .core.metrics import METRIC_KEYS, tracking_metrics
-from .core.reference import make_reference
+from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate, simulate_mimo
+from .core.metrics import METRIC_KEYS, recovery, tracking_metrics
 from .core.switching import SwitchingSelector
 from .core.weights import SecondLevelWeights
-from .plants.siso import MODELS
 from .scenario import Scenario, ScenarioError, SchemeSpec
-from .simulators.siso import SIMULATORS
 
-__all__ = ["SchemeRun", "build_models", "build_scheme", "rows_for", "run_scenario"]
+__all__ = ["Parts", "SchemeRun", "build_controller", "build_models", "build_parts",
+           "build_scheme", "build_weights", "rows_for", "run_scenario", "run_scheme"]
 
 
 @dataclass
 class SchemeRun:
-    """One scheme's run and its score."""
+    """One scheme's run and its score.
+
+    ``metrics`` holds the tracking metrics per output; ``fidelity`` is the simulator's
+    fidelity level (``None`` for a plant of one level).
+    """
 
     spec: SchemeSpec
-    result: SimResult
-    metrics: dict[str, Any]
+    result: SimResult | MIMOResult
+    metrics: dict[str, dict[str, Any]]
     models0: np.ndarray
     hull: list[dict[str, Any]]
+    fidelity: str | None = None
 
 
 def build_models(scn: Scenario, spec: SchemeSpec) -> np.ndarray:
@@ -108,34 +115,61 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
 
 
 def build_controller(scn: Scenario, model: Any) -> Any:
-    c = scn.common["controller"]
+    """The plant's controller from ``common.controller`` (``PlantSpec.controller``)."""
     try:
-        if model.kind == "linear":
-            return LinearizingController(model, c["c"], c.get("u_limit"),
-                                         float(c.get("den_min", 1e-6)))
-        return NonlinearLinearizingController(model, c["c"], c.get("u_limit"),
-                                              float(scn.common.get("d_min", 0.05)),
-                                              float(c.get("g_min", 1e-3)))
+        return scn.spec.controller(scn, model)
     except ValueError as exc:
         raise ScenarioError(f"{scn.source}: common.controller: {exc}") from None
 
 
-def _run_one(scn: Scenario, spec: SchemeSpec) -> SchemeRun:
-    model = MODELS[scn.plant](**scn.plant_options)
-    plant = SIMULATORS[scn.plant]
+@dataclass
+class Parts:
+    """The core objects of one scheme of a scenario (shared by the runs and the nodes).
+
+    ``observer`` is the plant's EKF (``None`` without one), ``nominal`` its nominal
+    parameters, ``measured`` the measured state indices, ``order`` the reference order and
+    ``outputs`` the index in ``measure()`` of each controlled output.
+    """
+
+    model: Any
+    scheme: Scheme
+    controller: Any
+    observer: Any
+    reference: Any
+    nominal: np.ndarray | None
+    measured: tuple[int, ...]
+    order: int
+    outputs: tuple[int, ...]
+
+
+def build_parts(scn: Scenario, spec: SchemeSpec) -> Parts:
+    """Model, scheme, controller, observer and reference of one scheme."""
+    plant = scn.spec
+    model = plant.model(scn.plant_options)
     scheme = build_scheme(scn, spec, model)
     controller = build_controller(scn, model)
-    reference = make_reference(scn.reference)
-    order = model.gamma if model.kind == "linear" else model.n
+    observer = None
+    if plant.ekf is not None:
+        try:
+            observer = plant.ekf(scn, model)
+        except ValueError as exc:
+            raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
+    return Parts(model, scheme, controller, observer, scn.make_reference(),
+                 plant.nominal_theta, plant.measured_states, plant.order,
+                 plant.output_joints if plant.joints else ())
+
+
+def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> SchemeRun:
+    """A single-input plant: the true parameters are given, the state is measured."""
     every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = simulate(plant, scn.x0, scheme, controller, reference, order, scn.horizon,
-                   scn.control_period, ThetaSchedule(scn.theta0, scn.theta_changes),
+    res = simulate(plant, scn.x0, parts.scheme, parts.controller, parts.reference, parts.order,
+                   scn.horizon, scn.control_period, ThetaSchedule(scn.theta0, scn.theta_changes),
                    scn.substeps, scn.noise_std, scn.seed, every,
                    continuous_control=scn.control_mode == "continuous")
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
                            scn.upper - scn.lower, scn.band, step)
-    models0 = scheme.bank.theta0
+    models0 = parts.scheme.bank.theta0
     hull = []
     for label, th in [("initial", scn.theta0)] + [(f"after t={t:g}", v)
                                                  for t, v in scn.theta_changes]:
@@ -149,12 +183,52 @@ def _run_one(scn: Scenario, spec: SchemeSpec) -> SchemeRun:
         hd = placement.hull_distance(v, res.theta_bank[i])
         hull.append({"theta": f"new value vs models at t={t:g}", "inside": hd.inside,
                      "distance": hd.distance})
-    return SchemeRun(spec, res, met, models0, hull)
+    return SchemeRun(spec, res, {scn.outputs[0]: met}, models0, hull)
 
 
-def run_scenario(scn: Scenario) -> list[SchemeRun]:
-    """Run every scheme of a scenario (same plant, reference, gains and seed)."""
-    return [_run_one(scn, spec) for spec in scn.schemes]
+def _run_rig(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any,
+             fidelity: str) -> SchemeRun:
+    """A laboratory rig: encoders, the EKF's estimate, constants scaled at a time."""
+    every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
+    res = simulate_mimo(plant, parts.scheme, parts.controller, scn.make_reference(),
+                        parts.order, scn.horizon, scn.control_period, parts.observer,
+                        scn.ekf.get("theta", "nominal"), parts.nominal, every,
+                        scn.freeze_when_saturated, parts.outputs)
+    metrics = {}
+    for i, out in enumerate(scn.outputs):
+        step = scn.references[out].get("type") == "step"
+        metrics[out] = tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
+                                        band=scn.band, step=step)
+    hd = placement.hull_distance(parts.nominal, parts.scheme.bank.theta0)
+    return SchemeRun(spec, res, metrics, parts.scheme.bank.theta0,
+                     [{"theta": "nominal", "inside": hd.inside, "distance": hd.distance}],
+                     fidelity)
+
+
+def run_scheme(scn: Scenario, spec: SchemeSpec, fidelity: str | None = None,
+               make_plant: Callable[[Scenario, str | None], Any] | None = None) -> SchemeRun:
+    """Run one scheme of a scenario against its simulator.
+
+    Parameters
+    ----------
+    fidelity : str, optional
+        The simulator's fidelity level (default: the scenario's; ignored by a plant of
+        one level).
+    make_plant : callable, optional
+        ``make_plant(scenario, fidelity)``; default: the plant's registered simulator.
+    """
+    parts = build_parts(scn, spec)
+    make = make_plant or scn.spec.make_plant
+    if scn.spec.loop == "siso":
+        return _run_siso(scn, spec, parts, make(scn, None))
+    fid = fidelity or scn.fidelity or ""
+    return _run_rig(scn, spec, parts, make(scn, fid), fid)
+
+
+def run_scenario(scn: Scenario, fidelities: Sequence[str | None] = (None,)) -> list[SchemeRun]:
+    """Run every scheme of a scenario (same plant, reference, gains and seed), at each of
+    ``fidelities`` (``None``: the scenario's), fidelity by fidelity."""
+    return [run_scheme(scn, spec, f) for f in fidelities for spec in scn.schemes]
 
 
 def _clean(v: Any) -> Any:
@@ -167,21 +241,52 @@ def _clean(v: Any) -> Any:
     return v
 
 
+def _recovery(scn: Scenario, r: SchemeRun, out: str) -> dict[str, Any]:
+    """Recovery of the true output from each plant fault (``{}`` without faults)."""
+    events = scn.events()
+    if not events:
+        return {}
+    i = scn.outputs.index(out)
+    res = r.result
+    y = res.x[:, scn.spec.output_states[i]]
+    yd = res.yd[:, i, 0]
+    tol = scn.band * float(np.max(np.abs(yd)))
+    return {"recovery": _clean(recovery(res.t, y - yd, events, tol))}
+
+
+def _extra(scn: Scenario, r: SchemeRun, out: str) -> dict[str, Any]:
+    """The row's ``extra``: counters, hull, timing and the plant's own figures."""
+    met, res = r.metrics[out], r.result
+    hull = [{**h, "distance": _clean(h["distance"])} for h in r.hull]
+    times = {k: _clean(met[k]) for k in ("ise_time", "iae_time", "ce_time")}
+    if isinstance(res, SimResult):
+        return {**times, "N": int(r.models0.shape[0]), "kind": r.spec.kind,
+                "counters": _clean(res.counters), "hull": hull,
+                "wall_time_s": round(res.wall_time, 3), "rate_hz": scn.rate_hz,
+                "band": scn.band, "final_theta": _clean(res.theta_c[-1].tolist())}
+    return {"kind": r.spec.kind, "N": int(res.theta_bank.shape[1]),
+            "counters": _clean(res.counters), "hull": hull,
+            "observer_rms_error": _clean(float(np.sqrt(np.mean((res.xhat - res.x) ** 2)))),
+            "wall_time_s": round(res.wall_time, 3),
+            "timing_s": {k: round(v, 3) for k, v in res.timing.items()},
+            "rate_hz": scn.rate_hz, "band": scn.band, **times, **_recovery(scn, r, out)}
+
+
 def rows_for(scn: Scenario, runs: list[SchemeRun]) -> list[dict[str, Any]]:
-    """JSON rows ``{table, case, scheme, label, output, metrics, thesis, extra}``."""
+    """JSON rows ``{table, case, scenario, scheme, label, output, [fidelity,] metrics,
+    thesis, extra}``, one per run and output (``fidelity`` for a plant of several levels;
+    the thesis's figures only at the ``thesis`` level)."""
     rows = []
     for r in runs:
-        metrics = {k: _clean(r.metrics[k]) for k in METRIC_KEYS}
-        extra = {k: _clean(r.metrics[k]) for k in ("ise_time", "iae_time", "ce_time")}
-        extra.update(
-            N=int(r.models0.shape[0]), kind=r.spec.kind, counters=_clean(r.result.counters),
-            hull=[{**h, "distance": _clean(h["distance"])} for h in r.hull],
-            wall_time_s=round(r.result.wall_time, 3), rate_hz=scn.rate_hz, band=scn.band,
-            final_theta=_clean(r.result.theta_c[-1].tolist()),
-        )
-        rows.append({
-            "table": scn.table, "case": scn.case, "scenario": scn.name,
-            "scheme": r.spec.name, "label": r.spec.label, "output": "y",
-            "metrics": metrics, "thesis": scn.thesis.get(r.spec.name), "extra": extra,
-        })
+        for out in scn.outputs:
+            row: dict[str, Any] = {
+                "table": scn.table, "case": scn.case, "scenario": scn.name,
+                "scheme": r.spec.name, "label": r.spec.label, "output": out}
+            if r.fidelity is not None:
+                row["fidelity"] = r.fidelity
+            row["metrics"] = {k: _clean(r.metrics[out][k]) for k in METRIC_KEYS}
+            row["thesis"] = (scn.thesis_for(r.spec.name, out)
+                             if r.fidelity in (None, "thesis") else None)
+            row["extra"] = _extra(scn, r, out)
+            rows.append(row)
     return rows

@@ -17,7 +17,7 @@ __all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "make_plant", "trms_rhs"]
 
 
 def make_plant(scn, fidelity: str) -> Any:
-    """The simulated rig of a MIMO scenario (``mmtla_control.scenario_mimo``)."""
+    """The simulated rig of a MIMO scenario (``mmtla_control.scenario``)."""
     opts = dict(scn.plant_options)
     cross = opts.pop("cross_sign", "thesis")
     kw = {k: opts.pop(k) for k in ("u_max", "counts_per_rev", "noise_std", "substeps")
@@ -26,4 +26,4 @@ def make_plant(scn, fidelity: str) -> Any:
         kw["pitch_limits"] = tuple(opts.pop("pitch_limits"))
     params = TRMSParams(cross_sign=cross).scaled({k: float(v) for k, v in opts.items()})
     plant = TRMSPlant(params=params, fidelity=fidelity, changes=scn.changes, seed=scn.seed, **kw)
-    return with_encoder_faults(plant, getattr(scn, "encoder_faults", []))
+    return with_encoder_faults(plant, scn.encoder_faults)

@@ -421,14 +421,13 @@ SCENARIO_PARAMS = (
 
 
 def load_parts(node: Any) -> tuple[Any, Any]:
-    """The scenario and the core objects of the node's scheme (see ``mimo_runner``)."""
+    """The scenario and the core objects of the node's scheme (see ``runner.build_parts``)."""
     from ..compile import compile_all
-    from ..mimo_runner import build_parts
-    from ..scenario import resolve_scenario
-    from ..scenario_mimo import load_mimo_scenario
+    from ..runner import build_parts
+    from ..scenario import load_scenario, resolve_scenario
 
     vals = declare(node, SCENARIO_PARAMS)
-    scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
+    scn = load_scenario(resolve_scenario(vals["scenario"]))
     specs = {s.name: s for s in scn.schemes}
     if vals["scheme"] not in specs:
         raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")

@@ -31,8 +31,6 @@ from .common import (
     unpack_cmd,
 )
 
-JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
-
 
 class EKFNode:
     def __new__(cls, argv: list[str]) -> Any:
@@ -48,7 +46,7 @@ class EKFNode:
                 self.nominal = parts.nominal
                 self.n = parts.model.n
                 self.m = parts.model.m
-                self.joints = JOINTS[self.scn.plant]
+                self.joints = self.scn.spec.joints
                 self.dt = self.scn.control_period
                 self.rejected = 0
                 vals = declare(self, [

@@ -36,9 +36,6 @@ from .common import (
     unpack_cmd,
 )
 
-JOINTS = {"trms": ("pitch", "yaw"), "heli": ("elevation", "pitch", "travel")}
-
-
 
 class RealtimeStats:
     """Latency from a sample's publication to its command's arrival, and missed periods."""
@@ -74,8 +71,7 @@ class PlantNode:
         from std_msgs.msg import Float64MultiArray
         from std_srvs.srv import Trigger
 
-        from ..scenario import resolve_scenario
-        from ..scenario_mimo import load_mimo_scenario
+        from ..scenario import load_scenario, resolve_scenario
 
         class _Plant(WithoutEventHandlers, Node):
             def __init__(self) -> None:
@@ -113,12 +109,12 @@ class PlantNode:
                 # lockstep accounting: wall time from the start service to the horizon
                 self.started_at: float | None = None
                 self.lockstep_rate = float("nan")
-                self.scn = load_mimo_scenario(resolve_scenario(vals["scenario"]))
+                self.scn = load_scenario(resolve_scenario(vals["scenario"]))
                 self.plant = make_plant(self.scn, vals["fidelity"])
                 from ..compile import compile_all
 
                 compile_all((self.scn.plant,))  # compiled kernels loaded before the start
-                self.joints = JOINTS[self.scn.plant]
+                self.joints = self.scn.spec.joints
                 self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
                 self.dt = self.scn.control_period
                 self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))

@@ -8,11 +8,13 @@ deliberately not written from the regressor forms of ``plants.siso``.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SIMULATORS", "cart_pendulum", "numerical_3_84", "numerical_4_48", "robot_arm"]
+__all__ = ["SIMULATORS", "cart_pendulum", "make_plant", "numerical_3_84", "numerical_4_48",
+           "robot_arm"]
 
 FloatArray = NDArray[np.float64]
 
@@ -65,3 +67,8 @@ SIMULATORS = {
     "numerical_4_48": numerical_4_48,
     "cart_pendulum": cart_pendulum,
 }
+
+
+def make_plant(scn: Any, fidelity: str | None = None) -> Any:
+    """The simulator of a scenario's plant (the registry's factory; one fidelity only)."""
+    return SIMULATORS[scn.plant]

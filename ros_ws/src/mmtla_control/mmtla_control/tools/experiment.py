@@ -161,13 +161,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         loop_watch,
         make_executor,
     )
-    from ..scenario import resolve_scenario
-    from ..scenario_mimo import load_mimo_scenario
+    from ..scenario import load_scenario, resolve_scenario
     from .recorder import Recorder
     from .score import bag_recovery, score_bag
 
     path = resolve_scenario(scenario)
-    scn = load_mimo_scenario(path)
+    scn = load_scenario(path)
     if scheme not in {s.name for s in scn.schemes}:
         raise ExperimentError(f"scheme {scheme!r} is not in {scenario}")
     dt = scn.control_period
@@ -347,7 +346,7 @@ def _check_space(out: Path, scn: Any, scheme: str, K: int) -> None:
     """Refuse to start a run whose bag would not fit on the output's file system."""
     import shutil
 
-    from ..mimo_runner import build_parts
+    from ..runner import build_parts
     from .recorder import bag_bytes_estimate
 
     spec = next(s for s in scn.schemes if s.name == scheme)
@@ -391,8 +390,7 @@ def main(argv: list[str] | None = None) -> int:
     # a shell does for a command started with & without job control, and so Python):
     # the caller's SIGINT must still end it cleanly
     signal.signal(signal.SIGINT, signal.default_int_handler)
-    from ..scenario import ScenarioError, resolve_scenario
-    from ..scenario_mimo import load_mimo_scenario
+    from ..scenario import ScenarioError, load_scenario, resolve_scenario
     from .sim_cli import format_table
 
     out = Path(args.out)
@@ -405,7 +403,7 @@ def main(argv: list[str] | None = None) -> int:
         print(f"mmtla-experiment: cannot write to {out}: {exc.strerror}", file=sys.stderr)
         return 2
     try:
-        scn = load_mimo_scenario(resolve_scenario(args.scenario))
+        scn = load_scenario(resolve_scenario(args.scenario))
         if scn.plant != args.plant:
             raise ScenarioError(f"{args.scenario} is a {scn.plant} scenario, not {args.plant}")
         schemes = [s.name for s in scn.schemes] if args.scheme == "compare" else [args.scheme]

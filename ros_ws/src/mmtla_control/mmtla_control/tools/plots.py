@@ -11,10 +11,18 @@ matplotlib.use("Agg")
 import matplotlib.pyplot as plt
 import numpy as np
 
-__all__ = ["plot_runs"]
+__all__ = ["plot_mimo_runs", "plot_runs", "plot_siso_runs"]
 
 
 def plot_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
+    """The plots of a scenario's runs: :func:`plot_siso_runs` for a single-input plant,
+    :func:`plot_mimo_runs` (per fidelity) for a rig."""
+    if scn.spec.loop == "siso":
+        return plot_siso_runs(scn, runs, out_dir)
+    return plot_mimo_runs(scn, runs, out_dir)
+
+
+def plot_siso_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]:
     """Tracking, control input, first- and second-level parameters and weights."""
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -104,7 +112,7 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         files.append(_save(fig, out / f"{stem}_tracking.png"))
 
         fig, ax = plt.subplots(m, 1, figsize=(9, 2.8 * m), squeeze=False)
-        idx = {"trms": (0, 2), "heli": (0, 4)}.get(scn.plant, (0, 2))
+        idx = scn.spec.output_states
         for i, o in enumerate(scn.outputs):
             for r in rs:
                 ax[i, 0].plot(r.result.t, r.result.x[:, idx[i]], lw=1.0,
@@ -117,8 +125,7 @@ def plot_mimo_runs(scn: Any, runs: list[Any], out_dir: str | Path) -> list[Path]
         files.append(_save(fig, out / f"{stem}_observed.png"))
 
         fig, ax = plt.subplots(m, 1, figsize=(9, 2.6 * m), squeeze=False)
-        names = {"heli": ("u1 = Vf + Vb [V]", "u2 = Vf - Vb [V]")}.get(
-            scn.plant, ("u_v (main) [V]", "u_h (tail) [V]"))
+        names = scn.spec.input_labels
         for i, name in enumerate(names[:m]):
             for r in rs:
                 ax[i, 0].plot(r.result.t, r.result.u[:, i], lw=0.8, label=r.spec.label)

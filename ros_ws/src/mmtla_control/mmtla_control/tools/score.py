@@ -19,9 +19,6 @@ from ..core.metrics import METRIC_KEYS, tracking_metrics
 
 __all__ = ["main", "read_bag", "score_bag"]
 
-OUTPUT_JOINTS = {2: ("pitch", "yaw")}
-
-
 def _numeric_rows(rows: list[Any]) -> bool:
     """Rows of numbers (stacked into an array) rather than lists of status tuples."""
     return not rows or isinstance(rows[0], np.ndarray)
@@ -60,9 +57,11 @@ def read_bag(path: str | Path) -> dict[str, Any]:
     return out
 
 
-#: Plant joints (encoder names, in order) -> controlled outputs.
-_OUTPUTS_OF_JOINTS = {("pitch", "yaw"): ("pitch", "yaw"),
-                      ("elevation", "pitch", "travel"): ("elevation", "travel")}
+def _outputs_of_joints() -> dict[tuple[str, ...], tuple[str, ...]]:
+    """Plant joints (encoder names, in order) -> controlled outputs, from the registry."""
+    from ..registry import PLANTS
+
+    return {p.joints: p.outputs for p in PLANTS.values() if p.joints}
 
 
 def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None = None,
@@ -79,10 +78,11 @@ def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None 
     ref, enc, cmd = b["reference"], b["encoders"], b["cmd"]
     if outputs is None:
         joints = tuple(enc["names"] or ())
-        if joints not in _OUTPUTS_OF_JOINTS:
+        known = _outputs_of_joints()
+        if joints not in known:
             raise ValueError(f"{path}: encoder joints {list(joints)} are not of a known plant;"
                              " name the outputs (--outputs)")
-        outputs = _OUTPUTS_OF_JOINTS[joints]
+        outputs = known[joints]
     n = min(len(ref["t"]), len(enc["t"]), len(cmd["t"]))
     if n < 2:
         raise ValueError(f"{path}: fewer than two complete steps recorded")
@@ -108,7 +108,6 @@ def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
     """Recovery of the true ``output`` (``debug/true_state``) from each plant fault of the
     scenario ``scn``, as in ``mmtla-sim`` rows (``{}`` when it has no faults)."""
     from ..core.metrics import recovery
-    from ..scenario_mimo import OUTPUT_STATES
 
     events = scn.events()
     if not events:
@@ -118,7 +117,7 @@ def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
     n = min(len(true["t"]), len(ref["t"]))
     i = scn.outputs.index(output)
     m = len(scn.outputs)
-    y = true["data"][:n, 1 + OUTPUT_STATES[scn.plant][i]]
+    y = true["data"][:n, 1 + scn.spec.output_states[i]]
     yd = ref["data"][:n, 1:].reshape(n, m, -1)[:, i, 0]
     tol = scn.band * float(np.max(np.abs(yd)))
     rec = recovery(ref["t"][:n], y - yd, events, tol)

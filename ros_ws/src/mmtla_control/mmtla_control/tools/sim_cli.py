@@ -21,14 +21,15 @@ from typing import Any
 from ..core.metrics import METRIC_KEYS
 from ..scenario import ScenarioError, builtin_scenarios, load_scenario, resolve_scenario
 
-__all__ = ["SISO_TABLES", "format_table", "main"]
+__all__ = ["HELI_TABLES", "SISO_TABLES", "TABLES", "TRMS_TABLES", "format_table", "main"]
 
 #: The thesis's single-input tables, in order.
 SISO_TABLES = ("case_3_1", "case_3_2", "case_4_1", "case_4_2")
 #: The TRMS tables (5.2-5.7), each run at both fidelity levels.
 TRMS_TABLES = ("trms_step", "trms_sine", "trms_square")
 HELI_TABLES = ("heli_square",)
-FIDELITY_LEVELS = ("thesis", "lab")
+#: ``tables --plant`` -> its scenarios
+TABLES = {"siso": SISO_TABLES, "trms": TRMS_TABLES, "heli": HELI_TABLES}
 
 _LABELS = {"mp": "M_p [%]", "mu": "M_u [%]", "ts": "t_s [s]", "ess": "e_ss", "tc": "t_c [s]",
            "tv": "TV", "ce": "CE", "rmse": "RMSE", "ise": "ISE", "iae": "IAE"}
@@ -78,18 +79,14 @@ def format_table(rows: list[dict[str, Any]], title: str) -> str:
     return "\n".join(lines)
 
 
-def _run(path: str) -> tuple[Any, list[Any]]:
-    from ..runner import run_scenario
-
-    scn = load_scenario(path)
-    return scn, run_scenario(scn)
-
-
-def _run_one(args: tuple[str, int]) -> Any:
-    from ..runner import _run_one as run_one
+def _run_task(args: tuple[str, int, str | None, float | None]) -> Any:
+    """One scheme of one scenario file: ``(path, scheme index, fidelity, horizon)``."""
+    from ..runner import run_scheme
 
     scn = load_scenario(args[0])
-    return run_one(scn, scn.schemes[args[1]])
+    if args[3] is not None:
+        scn.horizon = args[3]
+    return run_scheme(scn, scn.schemes[args[1]], args[2])
 
 
 def _map(fn: Any, tasks: list[Any], jobs: int) -> list[Any]:
@@ -106,74 +103,22 @@ def _write_json(path: str | None, rows: list[dict[str, Any]]) -> None:
         Path(path).write_text(json.dumps(rows, indent=1))
 
 
-def _run_many(paths: list[str], jobs: int) -> list[tuple[Any, list[Any]]]:
+def _run_many(paths: list[str], jobs: int, horizon: float | None = None,
+              every_fidelity: bool = False) -> list[tuple[Any, list[Any]]]:
+    """Every scheme of every scenario, one task each; with ``every_fidelity`` a plant's
+    schemes run at each of its fidelity levels (a plant of one level runs once)."""
     scns = [load_scenario(p) for p in paths]
-    tasks = [(p, i) for p, s in zip(paths, scns) for i in range(len(s.schemes))]
-    results = _map(_run_one, tasks, jobs)
-    out, k = [], 0
-    for s in scns:
-        out.append((s, results[k:k + len(s.schemes)]))
-        k += len(s.schemes)
-    return out
-
-
-def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[dict[str, Any]]:
-    from ..runner import rows_for
-
-    all_rows: list[dict[str, Any]] = []
-    for scn, runs in done:
-        rows = rows_for(scn, runs)
-        all_rows.extend(rows)
-        title = (f"Table {scn.table} (case {scn.case}): {scn.title}" if scn.table
-                 else scn.title)
-        print(format_table(rows, title))
-        print()
-        if args.plots:
-            from .plots import plot_runs
-
-            plot_runs(scn, runs, args.plots)
-    _write_json(args.json, all_rows)
-    return all_rows
-
-
-def _is_mimo(name: str) -> bool:
-    import yaml
-
-    raw = yaml.safe_load(resolve_scenario(name).read_text())
-    return isinstance(raw, dict) and isinstance(raw.get("plant"), dict) and \
-        raw["plant"].get("model") in ("trms", "heli")
-
-
-def _mimo_task(args: tuple[str, int, str | None, float | None]) -> Any:
-    from ..mimo_runner import run_mimo
-    from ..scenario_mimo import load_mimo_scenario
-
-    scn = load_mimo_scenario(args[0])
-    if scn.plant == "heli":
-        from heli_sim import make_plant
-    else:
-        from trms_sim import make_plant
-    if args[3] is not None:
-        scn.horizon = args[3]
-    return run_mimo(scn, scn.schemes[args[1]], make_plant, args[2])
-
-
-def _run_mimo_many(paths: list[str], jobs: int, horizon: float | None,
-                   fidelities: tuple[str, ...] | None = FIDELITY_LEVELS
-                   ) -> list[tuple[Any, list[Any]]]:
-    from ..scenario_mimo import load_mimo_scenario
-
-    scns = [load_mimo_scenario(p) for p in paths]
     for s in scns:
         if horizon is not None:
             s.horizon = horizon
-    fids: tuple[str | None, ...] = fidelities or (None,)
-    tasks = [(p, i, f, horizon) for p, s in zip(paths, scns) for f in fids
+    fids = [tuple(s.spec.fidelities) if every_fidelity and s.spec.fidelities else (None,)
+            for s in scns]
+    tasks = [(p, i, f, horizon) for p, s, fs in zip(paths, scns, fids) for f in fs
              for i in range(len(s.schemes))]
-    results = _map(_mimo_task, tasks, jobs)
+    results = _map(_run_task, tasks, jobs)
     out, k = [], 0
-    for s in scns:
-        n = len(s.schemes) * len(fids)
+    for s, fs in zip(scns, fids):
+        n = len(s.schemes) * len(fs)
         out.append((s, results[k:k + n]))
         k += n
     return out
@@ -184,24 +129,32 @@ def format_mimo_table(rows: list[dict[str, Any]], title: str) -> str:
     return format_table([{**r, "label": f"{r['label']} [{r['fidelity']}]"} for r in rows], title)
 
 
-def _emit_mimo(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> None:
-    from ..mimo_runner import mimo_rows
+def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[dict[str, Any]]:
+    """Print each scenario's tables (one per output), plot, and write the JSON rows."""
+    from ..runner import rows_for
 
     all_rows: list[dict[str, Any]] = []
     for scn, runs in done:
-        rows = mimo_rows(scn, runs)
+        rows = rows_for(scn, runs)
         all_rows.extend(rows)
-        tables = (scn.table or "").split("/")
-        for i, out in enumerate(scn.outputs):
-            sel = [r for r in rows if r["output"] == out]
-            tab = tables[i] if i < len(tables) else scn.table
-            print(format_mimo_table(sel, f"Table {tab} ({out}): {scn.title}"))
+        if len(scn.outputs) == 1:
+            title = (f"Table {scn.table} (case {scn.case}): {scn.title}" if scn.table
+                     else scn.title)
+            print(format_table(rows, title))
             print()
+        else:
+            tables = (scn.table or "").split("/")
+            for i, out in enumerate(scn.outputs):
+                sel = [r for r in rows if r["output"] == out]
+                tab = tables[i] if i < len(tables) else scn.table
+                print(format_mimo_table(sel, f"Table {tab} ({out}): {scn.title}"))
+                print()
         if args.plots:
-            from .plots import plot_mimo_runs
+            from .plots import plot_runs
 
-            plot_mimo_runs(scn, runs, args.plots)
+            plot_runs(scn, runs, args.plots)
     _write_json(args.json, all_rows)
+    return all_rows
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -211,7 +164,7 @@ def main(argv: list[str] | None = None) -> int:
     r = sub.add_parser("run", help="run one scenario (file or shipped name)")
     r.add_argument("scenario")
     t = sub.add_parser("tables", help="run the thesis cases and print the tables")
-    t.add_argument("--plant", choices=["siso", "trms", "heli"], default="siso",
+    t.add_argument("--plant", choices=sorted(TABLES), default="siso",
                    help="which thesis tables (siso: Tables 3.1, 3.3, 4.1, 4.3; "
                         "trms: Tables 5.2-5.7; heli: Table 6.2; MIMO ones at thesis and "
                         "lab fidelity)")
@@ -230,27 +183,20 @@ def main(argv: list[str] | None = None) -> int:
                 print(f"{name:12s} {load_scenario(path).title}")
             return 0
         start = time.perf_counter()
-        if args.cmd == "tables" and args.plant in ("trms", "heli"):
-            names = TRMS_TABLES if args.plant == "trms" else HELI_TABLES
-            paths = [str(resolve_scenario(n)) for n in names]
-            _emit_mimo(_run_mimo_many(paths, args.jobs, args.horizon), args)
-            print(f"[mmtla-sim] {len(paths)} {args.plant} scenario(s) x {len(FIDELITY_LEVELS)} "
-                  f"fidelity levels in {time.perf_counter() - start:.1f} s "
-                  f"({args.jobs} worker(s))")
-            return 0
-        if args.cmd == "run" and _is_mimo(args.scenario):
-            path = str(resolve_scenario(args.scenario))
-            _emit_mimo(_run_mimo_many([path], args.jobs, None, fidelities=None), args)
-            print(f"[mmtla-sim] 1 scenario in {time.perf_counter() - start:.1f} s")
-            return 0
         if args.cmd == "run":
             paths = [str(resolve_scenario(args.scenario))]
-        else:
-            paths = [str(resolve_scenario(n)) for n in SISO_TABLES]
-        done = _run_many(paths, args.jobs)
+            _emit(_run_many(paths, args.jobs), args)
+            print(f"[mmtla-sim] {len(paths)} scenario(s) in {time.perf_counter() - start:.1f} s"
+                  f" ({args.jobs} worker(s))")
+            return 0
+        names = TABLES[args.plant]
+        paths = [str(resolve_scenario(n)) for n in names]
+        done = _run_many(paths, args.jobs, args.horizon, every_fidelity=True)
         _emit(done, args)
-        print(f"[mmtla-sim] {len(paths)} scenario(s) in {time.perf_counter() - start:.1f} s "
-              f"({args.jobs} worker(s))")
+        levels = max(len(s.spec.fidelities) for s, _ in done)
+        print(f"[mmtla-sim] {len(paths)} {args.plant} scenario(s)"
+              + (f" x {levels} fidelity levels" if levels > 1 else "")
+              + f" in {time.perf_counter() - start:.1f} s ({args.jobs} worker(s))")
         return 0
     except ScenarioError as exc:
         print(f"mmtla-sim: scenario error: {exc}", file=sys.stderr)
