@@ -12,9 +12,11 @@ from mmtla_control.core.linearizing import DynamicExtensionController
 from mmtla_control.core.loop import simulate_mimo
 from mmtla_control.core.reference import FilteredSquare, MultiReference
 from mmtla_control.plants.heli import BOX_LOWER, BOX_UPPER, NOMINAL_THETA, HeliModel
+from mmtla_control.registry import PLANTS
 
 RNG = np.random.default_rng(9)
 MODEL = HeliModel()
+HELI = PLANTS["heli"]
 A_OBS = np.diag([-1.0, -2.0, -1.0, -2.0, -1.0, -2.0])
 GAINS = [[16.0, 32.0, 24.0, 8.0], [16.0, 32.0, 24.0, 8.0]]
 
@@ -86,7 +88,7 @@ def test_true_parameters_follow_the_reference_model():
     ctl = DynamicExtensionController(MODEL, GAINS, 1e-3)
     ref = MultiReference((FilteredSquare(0.2, 40.0, 1.0), FilteredSquare(0.5, 40.0, 1.0)))
     res = simulate_mimo(plant, _true_scheme(), ctl, ref, 4, 20.0, 1e-3, observer=None,
-                        record_every=10, outputs=(0, 2))
+                        record_every=10, outputs=HELI.output_joints)
     e = res.yd[:, :, 0] - res.y
     assert ctl.z[0] > 0  # thrust stayed positive
     assert np.abs(e).max() < 1e-4  # zero initial error; only the hold of u remains
@@ -97,7 +99,7 @@ def test_controller_bounded_when_thrust_passes_near_zero():
     for fidelity in ("thesis", "lab"):
         plant = HeliPlant(fidelity=fidelity, seed=2)
         ctl = DynamicExtensionController(MODEL, GAINS, 1e-3, v_max=24.0, z1_min=0.2)
-        ekf = ContinuousDiscreteEKF(MODEL, [0, 2, 4])
+        ekf = ContinuousDiscreteEKF(MODEL, HELI.measured_states)
         ref = MultiReference((FilteredSquare(0.3, 20.0, 1.0), FilteredSquare(0.8, 20.0, 1.0)))
         bank = EstimatorBank(MODEL, A_OBS, 1.0, BOX_LOWER, BOX_UPPER, [BOX_LOWER])
         scheme = Scheme("single", bank)
@@ -109,7 +111,7 @@ def test_controller_bounded_when_thrust_passes_near_zero():
 
         ctl.__class__ = ZeroStart
         res = simulate_mimo(plant, scheme, ctl, ref, 4, 10.0, 1e-3, ekf, "nominal",
-                            NOMINAL_THETA, record_every=1, outputs=(0, 2))
+                            NOMINAL_THETA, record_every=1, outputs=HELI.output_joints)
         vf = 0.5 * (res.u[:, 0] + res.u[:, 1])
         vb = 0.5 * (res.u[:, 0] - res.u[:, 1])
         assert np.all(np.isfinite(res.u))

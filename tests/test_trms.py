@@ -18,10 +18,12 @@ from mmtla_control.plants.trms import (
     TRMSModel,
     decoupling_matrix,
 )
+from mmtla_control.registry import PLANTS
 from trms_sim.model import TRMSParams, TRMSPlant, trms_rhs
 
 RNG = np.random.default_rng(5)
 MODEL = TRMSModel()
+TRMS = PLANTS["trms"]
 A_OBS = np.diag([-3.0, -8.0, -3.0, -3.0, -8.0, -3.0])
 GAINS = [[60.0, 45.0, 30.0], [15.0, 30.0, 15.0]]
 
@@ -120,7 +122,7 @@ def test_thesis_placement_does_not_contain_the_nominal_parameters():
 
 def test_ekf_recovers_the_unmeasured_rotor_momenta_on_a_noiseless_run():
     plant = TRMSPlant(fidelity="thesis", x0=[0.0, 0.0, 0.0, 0.0, 0.0, 0.0])
-    ekf = ContinuousDiscreteEKF(MODEL, [0, 2], x0=[0.0, 0.0, 0.0, 0.0, 0.8, -0.5])
+    ekf = ContinuousDiscreteEKF(MODEL, TRMS.measured_states, x0=[0.0, 0.0, 0.0, 0.0, 0.8, -0.5])
     dt = 1e-3
     err0 = None
     for k in range(15000):
@@ -160,7 +162,7 @@ def test_controller_stays_finite_and_within_limits_through_the_singular_set():
     for fidelity, scheme in (("lab", _true_model_scheme()), ("lab", None)):
         plant = TRMSPlant(fidelity=fidelity, seed=3)
         ctl = MIMOLinearizingController(MODEL, GAINS, u_limit=2.5)
-        ekf = ContinuousDiscreteEKF(MODEL, [0, 2])
+        ekf = ContinuousDiscreteEKF(MODEL, TRMS.measured_states)
         ref = MultiReference((Step(-1.2), Step(0.5)))  # below the reachable pitch range
         if scheme is None:
             from mmtla_control.core.weights import SecondLevelWeights

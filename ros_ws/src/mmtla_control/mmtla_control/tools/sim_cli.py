@@ -147,7 +147,8 @@ def _emit(done: list[tuple[Any, list[Any]]], args: argparse.Namespace) -> list[d
             for i, out in enumerate(scn.outputs):
                 sel = [r for r in rows if r["output"] == out]
                 tab = tables[i] if i < len(tables) else scn.table
-                print(format_mimo_table(sel, f"Table {tab} ({out}): {scn.title}"))
+                title = f"Table {tab} ({out}): {scn.title}" if tab else f"{scn.title} ({out})"
+                print(format_mimo_table(sel, title))
                 print()
         if args.plots:
             from .plots import plot_runs
