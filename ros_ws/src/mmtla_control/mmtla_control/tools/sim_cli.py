@@ -1,9 +1,13 @@
 """``mmtla-sim``: run scenarios in process and print the thesis tables side by side.
 
+Any plant of the registry (``mmtla_control.registry.PLANTS``): one loader and one
+runner; a rig's tables run at each of its fidelity levels.
+
 Examples::
 
     mmtla-sim run case_3_1 --json out/case_3_1.json --plots out/plots
     mmtla-sim tables --json out/tables.json --plots out/plots
+    mmtla-sim tables --plant trms --horizon 5 --json out/trms.json
     mmtla-sim list
 """
 
