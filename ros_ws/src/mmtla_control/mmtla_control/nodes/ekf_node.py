@@ -20,7 +20,7 @@ from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import MAX_LAG, Param, add_tunables, checked, declare
-from .parts import JOINTS, load_parts
+from .parts import load_parts
 from .sequencing import StepSequencer
 from .spin import run
 from .topics import TOPICS, lockstep_qos, unpack_cmd
@@ -38,7 +38,7 @@ class EkfNode(WithoutEventHandlers, Node):
         self.nominal = parts.nominal
         self.n = parts.model.n
         self.m = parts.model.m
-        self.joints = JOINTS[self.scn.plant]
+        self.joints = self.scn.spec.joints
         self.dt = self.scn.control_period
         self.rejected = 0
         vals = declare(self, [

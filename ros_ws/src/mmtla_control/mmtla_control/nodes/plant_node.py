@@ -37,7 +37,7 @@ from .clock import steady_clock
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import Param, declare
-from .parts import JOINTS, load_scenario
+from .parts import load_scenario
 from .topics import TOPICS, lockstep_qos, unpack_cmd
 
 __all__ = ["PlantNode", "RealtimeStats"]
@@ -108,7 +108,7 @@ class PlantNode(WithoutEventHandlers, Node):
         self.scn = load_scenario(vals["scenario"])
         self.plant = make_plant(self.scn, vals["fidelity"])
         compile_all((self.scn.plant,))  # compiled kernels loaded before the start
-        self.joints = JOINTS[self.scn.plant]
+        self.joints = self.scn.spec.joints
         self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
         self.dt = self.scn.control_period
         self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
