@@ -30,15 +30,21 @@ RECORDED = {
     "debug/applied": "std_msgs/msg/Float64MultiArray",
 }
 
-#: topics that are not one message a step, stamped by their own time
+#: topics that are not one message a step, stamped by their own time: the clock, the
+#: nodes' diagnostics, and their parameters (``parameter_changes``: each loop node's
+#: tunable values when it starts and every live change at the step it took effect;
+#: ``/parameter_events``: rclpy's own events, as ``ros2 param`` tools know them)
 ALSO_RECORDED = {
     "clock": "rosgraph_msgs/msg/Clock",
     "/diagnostics": "diagnostic_msgs/msg/DiagnosticArray",
+    "parameter_changes": "rcl_interfaces/msg/ParameterEvent",
+    "/parameter_events": "rcl_interfaces/msg/ParameterEvent",
 }
 
 
 def msgtype_of(name: str) -> Any:
     from diagnostic_msgs.msg import DiagnosticArray
+    from rcl_interfaces.msg import ParameterEvent
     from rosgraph_msgs.msg import Clock
     from sensor_msgs.msg import JointState
     from std_msgs.msg import Float64MultiArray
@@ -46,7 +52,8 @@ def msgtype_of(name: str) -> Any:
     return {"sensor_msgs/msg/JointState": JointState,
             "std_msgs/msg/Float64MultiArray": Float64MultiArray,
             "rosgraph_msgs/msg/Clock": Clock,
-            "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray}[name]
+            "diagnostic_msgs/msg/DiagnosticArray": DiagnosticArray,
+            "rcl_interfaces/msg/ParameterEvent": ParameterEvent}[name]
 
 
 class Recorder:
@@ -86,7 +93,8 @@ class Recorder:
             node.create_subscription(msgtype_of(tname), rel,
                                      lambda raw, rel=rel, tname=tname: self._on_also(rel, tname,
                                                                                      raw),
-                                     record_qos() if rel == "clock" else 100, raw=True)
+                                     record_qos() if rel in ("clock", "parameter_changes")
+                                     else 100, raw=True)
 
     def _on_also(self, rel: str, tname: str, raw: bytes) -> None:
         """The clock and the diagnostics of this experiment's nodes, at their own stamps."""
@@ -95,6 +103,12 @@ class Recorder:
             if not any(st.name.startswith(f"{self.namespace}/") for st in msg.status):
                 return  # another experiment's node in the same ROS domain
             stamp = msg.header.stamp
+        elif tname.endswith("ParameterEvent"):
+            if not msg.node.startswith(f"{self.namespace}/"):
+                return  # another experiment's node
+            if rel == "/parameter_events" and not msg.changed_parameters:
+                return  # declarations at start-up (the nodes' clocks not yet on sim time)
+            stamp = msg.stamp
         else:
             stamp = msg.clock
         self._write(rel, int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), raw)

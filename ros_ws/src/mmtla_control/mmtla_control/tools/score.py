@@ -8,6 +8,7 @@ them (``--json`` writes the rows in the ``mmtla-sim`` format).
 from __future__ import annotations
 
 import argparse
+import itertools
 import json
 import sys
 from pathlib import Path
@@ -17,7 +18,8 @@ import numpy as np
 
 from ..core.metrics import METRIC_KEYS, tracking_metrics
 
-__all__ = ["main", "read_bag", "score_bag"]
+__all__ = ["bag_series", "live_changes", "main", "parameter_event", "read_bag", "score_bag",
+           "score_segments"]
 
 OUTPUT_JOINTS = {2: ("pitch", "yaw")}
 
@@ -47,6 +49,8 @@ def read_bag(path: str | Path) -> dict[str, Any]:
                 d["data"].append(np.array([msg.clock.sec + 1e-9 * msg.clock.nanosec]))
             elif conn.msgtype.endswith("DiagnosticArray"):  # (name, level, message) rows
                 d["data"].append([(st.name, int(st.level), st.message) for st in msg.status])
+            elif conn.msgtype.endswith("ParameterEvent"):
+                d["data"].append(parameter_event(msg))
             else:
                 d["data"].append(np.asarray(msg.data, dtype=float))
                 d["labels"] = [(dim.label, int(dim.size)) for dim in msg.layout.dim]
@@ -72,7 +76,16 @@ def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None 
     ``outputs`` defaults to the plant's controlled outputs, told by the encoder joint
     names in the bag (TRMS: pitch, yaw; helicopter: elevation, travel).
     """
-    b = read_bag(path)
+    t, series = bag_series(read_bag(path), path, step_reference, outputs)
+    return {o: tracking_metrics(t, y, yd, u, band=band, step=step)
+            for o, (y, yd, u, step) in series.items()}
+
+
+def bag_series(b: dict[str, Any], path: str | Path, step_reference: bool | None = None,
+               outputs: tuple[str, ...] | None = None
+               ) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray, bool]]]:
+    """Times and, per output, ``(y, y_d, u, step_reference)`` of a bag read by
+    :func:`read_bag` (the complete steps only)."""
     for need in ("reference", "encoders", "cmd"):
         if need not in b:
             raise ValueError(f"{path}: the bag has no {need!r} topic")
@@ -95,13 +108,12 @@ def score_bag(path: str | Path, band: float = 0.02, step_reference: bool | None 
     idx = [names.index(o) for o in outputs]
     y = enc["data"][:n][:, idx]
     u = cmd["data"][:n, 1:1 + m]
-    t = cmd["t"][:n]
-    res = {}
+    series = {}
     for i, o in enumerate(outputs):
         is_step = step_reference if step_reference is not None else \
             bool(np.allclose(yd[:, i, 1:], 0.0))
-        res[o] = tracking_metrics(t, y[:, i], yd[:, i, 0], u[:, i], band=band, step=is_step)
-    return res
+        series[o] = (y[:, i], yd[:, i, 0], u[:, i], is_step)
+    return cmd["t"][:n], series
 
 
 def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
@@ -126,6 +138,105 @@ def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
                          for r in rec]}
 
 
+_VALUE_FIELDS = {1: "bool_value", 2: "integer_value", 3: "double_value", 4: "string_value",
+                 5: "byte_array_value", 6: "bool_array_value", 7: "integer_array_value",
+                 8: "double_array_value", 9: "string_array_value"}
+
+
+def parameter_event(msg: Any) -> dict[str, Any]:
+    """A ``rcl_interfaces/msg/ParameterEvent`` as ``{node, new, changed}``, values in
+    Python types (lists for arrays)."""
+    def value(p: Any) -> Any:
+        field = _VALUE_FIELDS.get(int(p.value.type))
+        v = getattr(p.value, field) if field else None
+        return v.tolist() if hasattr(v, "tolist") else (list(v) if isinstance(v, tuple) else v)
+
+    return {"node": msg.node, "new": {p.name: value(p) for p in msg.new_parameters},
+            "changed": {p.name: value(p) for p in msg.changed_parameters}}
+
+
+def live_changes(b: dict[str, Any], dt: float) -> tuple[dict[str, dict[str, Any]],
+                                                         list[dict[str, Any]]]:
+    """The run's parameters from a bag read by :func:`read_bag`.
+
+    Returns the nodes' tunable values at the start (``{node: {name: value}}``, from the
+    ``parameter_changes`` each loop node publishes before its first step) and every live
+    change, in order, as ``{node, parameter, old, new, t, step}``: ``step`` is the first
+    control step computed with the new value (the node publishes the change with that
+    step's time), ``old`` the value before it.
+    """
+    rec = b.get("parameter_changes")
+    initial: dict[str, dict[str, Any]] = {}
+    changes: list[dict[str, Any]] = []
+    if rec is None:
+        return initial, changes
+    current: dict[str, dict[str, Any]] = {}
+    for t, ev in zip(rec["t"], rec["data"]):
+        node = ev["node"]
+        if ev["new"]:
+            initial.setdefault(node, {}).update(ev["new"])
+            current.setdefault(node, {}).update(ev["new"])
+        for name, new in ev["changed"].items():
+            changes.append({"node": node, "parameter": name,
+                            "old": current.get(node, {}).get(name), "new": new,
+                            "t": round(float(t), 9), "step": int(round(float(t) / dt))})
+            current.setdefault(node, {})[name] = new
+    return initial, changes
+
+
+def score_segments(path: str | Path, band: float = 0.02,
+                   outputs: tuple[str, ...] | None = None) -> list[dict[str, Any]]:
+    """Metrics per output of each stretch of the run between two live changes.
+
+    One segment ``[step_i, step_{i+1})`` per distinct step at which a change took effect
+    (the first from step 0), each ``{"from_step", "to_step", "t0", "t1", "changes",
+    "metrics": {output: metrics}}``; with no live change, one segment, equal to
+    :func:`score_bag`. A segment's step-response metrics (overshoot, settling) are those
+    of the response within the segment, against the reference within it.
+    """
+    b = read_bag(path)
+    t, series = bag_series(b, path, None, outputs)
+    dt = float(np.median(np.diff(t)))
+    _, changes = live_changes(b, dt)
+    k0 = int(round(t[0] / dt))
+    cuts = sorted({c["step"] - k0 for c in changes if 0 < c["step"] - k0 < t.size})
+    bounds = [0, *cuts, t.size]
+    segs = []
+    for a, z in itertools.pairwise(bounds):
+        if z - a < 2:
+            continue
+        mets = {o: tracking_metrics(t[a:z], y[a:z], yd[a:z], u[a:z], band=band, step=step)
+                for o, (y, yd, u, step) in series.items()}
+        segs.append({"from_step": a + k0, "to_step": z + k0, "t0": float(t[a]),
+                     "t1": float(t[z - 1]),
+                     "changes": [c for c in changes if c["step"] == a + k0],
+                     "metrics": mets})
+    return segs
+
+
+def _print_segments(segs: list[dict[str, Any]], json_path: str | None) -> int:
+    """One table per output: a column per segment, a line per metric (as mmtla-sim)."""
+    from .sim_cli import format_table
+
+    outputs = list(segs[0]["metrics"]) if segs else []
+    for o in outputs:
+        rows = []
+        for s in segs:
+            what = "; ".join(f"{c['node'].rsplit('/', 1)[-1]}.{c['parameter']} = {c['new']}"
+                             for c in s["changes"]) or "as started"
+            rows.append({"label": f"steps {s['from_step']}-{s['to_step'] - 1}: {what}",
+                         "metrics": {k: s["metrics"][o][k] for k in METRIC_KEYS},
+                         "thesis": None})
+        print(format_table(rows, f"{o}, by segment between live changes"))
+        print()
+    if json_path:
+        Path(json_path).write_text(json.dumps(
+            [{**{k: v for k, v in s.items() if k != "metrics"},
+              "metrics": {o: {k: s["metrics"][o][k] for k in METRIC_KEYS} for o in outputs}}
+             for s in segs], indent=1))
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(prog="mmtla-score", description=__doc__)
     ap.add_argument("bag", help="bag directory (MCAP or sqlite3)")
@@ -134,10 +245,16 @@ def main(argv: list[str] | None = None) -> int:
                     help="settling band, a fraction of the reference amplitude (0.02)")
     ap.add_argument("--outputs", help="comma-separated encoder names to score (default: "
                     "the plant's outputs, from the bag's joint names)")
+    ap.add_argument("--segments", action="store_true",
+                    help="score each stretch between two live parameter changes (recorded "
+                         "in the bag's parameter_changes) separately: one table per segment")
     args = ap.parse_args(argv)
+    outputs = tuple(args.outputs.split(",")) if args.outputs else None
     try:
-        res = score_bag(args.bag, band=args.band,
-                        outputs=tuple(args.outputs.split(",")) if args.outputs else None)
+        if args.segments:
+            return _print_segments(score_segments(args.bag, band=args.band, outputs=outputs),
+                                   args.json)
+        res = score_bag(args.bag, band=args.band, outputs=outputs)
     except (ValueError, FileNotFoundError) as exc:
         print(f"mmtla-score: {exc}", file=sys.stderr)
         return 2

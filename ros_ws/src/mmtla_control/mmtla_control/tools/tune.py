@@ -1,25 +1,71 @@
-"""``mmtla-tune``: get, list and set parameters of a running node (live tuning).
+"""``mmtla-tune``: list, get, set and dump the parameters of running nodes (live tuning).
 
-Examples::
+A small ``ros2 param`` for this suite, over the same standard parameter services::
 
-    mmtla-tune /trms/controller gains_yaw "[15.0, 30.0, 15.0]"
-    mmtla-tune /trms/controller gains_yaw --get
-    mmtla-tune /trms/second_level_weights --list
+    mmtla-tune list /trms_mmtla/controller              # names, types, ranges, descriptions
+    mmtla-tune get  /trms_mmtla/controller gains_yaw
+    mmtla-tune set  /trms_mmtla/controller gains_yaw "[15.0, 30.0, 15.0]"
+    mmtla-tune dump /trms_mmtla/controller /trms_mmtla/second_level_weights > tuned.yaml
 
-The value is parsed as YAML (numbers, lists, booleans, strings); an integer given for a
-floating-point parameter (``reference.pitch.value 1``) is sent as a float. A value the node
-rejects is reported with the node's reason and exit code 1; on a full Jazzy
-install ``ros2 param set`` does the same through the same parameter services.
+``set`` parses the value as YAML (numbers, lists, booleans, strings); an integer given for
+a floating-point parameter (``reference.pitch.value 1``) is sent as a float. A value the
+node rejects is reported with the node's reason (exit 1). ``dump`` writes a ROS 2 params
+file (``<node>: {ros__parameters: {...}}``) of the nodes' tunable parameters (``--all``:
+every parameter, read-only ones too) that ``mmtla-experiment --params FILE`` and a node's
+``--ros-args --params-file FILE`` accept. An unknown parameter name is an error naming the
+node and the closest names it has. The older forms ``mmtla-tune NODE NAME VALUE``,
+``mmtla-tune NODE NAME --get`` and ``mmtla-tune NODE --list`` still work.
+
+Exit codes: 0 done, 1 refused by the node, 2 bad input (no such node or parameter),
+3 no answer.
 """
 
 from __future__ import annotations
 
 import argparse
+import difflib
 import sys
 import time
 from typing import Any
 
-__all__ = ["main"]
+__all__ = ["TuneError", "closest_names", "dump_document", "main"]
+
+COMMANDS = ("list", "get", "set", "dump")
+#: parameters every node has that a dump leaves out (they belong to the run, not the tuning)
+NOT_DUMPED = ("use_sim_time",)
+
+
+class TuneError(ValueError):
+    """Bad input: a node or parameter that does not exist (exit code 2)."""
+
+
+def closest_names(name: str, names: list[str], n: int = 3) -> list[str]:
+    """The names most like ``name`` (difflib), for 'did you mean' errors."""
+    close = difflib.get_close_matches(name, names, n=n, cutoff=0.4)
+    return close or [m for m in names if name.split(".")[0] in m][:n]
+
+
+def unknown_parameter(node: str, name: str, names: list[str]) -> TuneError:
+    close = closest_names(name, sorted(names))
+    hint = f"; closest: {', '.join(close)}" if close else ""
+    return TuneError(f"{node} has no parameter {name!r}{hint} (mmtla-tune list {node})")
+
+
+def dump_document(values: dict[str, dict[str, Any]]) -> str:
+    """A ROS 2 params file (YAML) of ``{node: {name: value}}``, dotted names nested."""
+    import yaml
+
+    doc: dict[str, Any] = {}
+    for node, params in values.items():
+        tree: dict[str, Any] = {}
+        for name in sorted(params):
+            *parents, leaf = name.split(".")
+            d = tree
+            for p in parents:
+                d = d.setdefault(p, {})
+            d[leaf] = params[name]
+        doc[node] = {"ros__parameters": tree}
+    return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
 
 def _to_parameter(name: str, value: Any) -> Any:
@@ -30,67 +76,172 @@ def _to_parameter(name: str, value: Any) -> Any:
     return Parameter(name, value=value)
 
 
+_TYPE_NAMES = {1: "bool", 2: "integer", 3: "double", 4: "string", 5: "byte array",
+               6: "bool array", 7: "integer array", 8: "double array", 9: "string array"}
+
+
+def _describe(d: Any) -> str:
+    kind = _TYPE_NAMES.get(int(d.type), "not set")
+    rng = ""
+    if d.floating_point_range:
+        r = d.floating_point_range[0]
+        rng = f" in [{r.from_value:g}, {r.to_value:g}]"
+    elif d.integer_range:
+        r = d.integer_range[0]
+        rng = f" in [{r.from_value}, {r.to_value}]"
+    access = "read-only" if d.read_only else "tunable"
+    text = f" {d.description}" if d.description else ""
+    return f"{d.name}  ({kind}{rng}, {access}){text}"
+
+
+class _Client:
+    """Parameter service calls to one node, each waited for with a deadline."""
+
+    def __init__(self, node: Any, target: str, timeout: float) -> None:
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.node, self.target, self.timeout = node, target, timeout
+        self.client = AsyncParameterClient(node, target)
+        if not self.client.wait_for_services(timeout_sec=timeout):
+            raise TuneError(f"node {target} not found (no parameter services within "
+                            f"{timeout:g} s)")
+
+    def wait(self, fut: Any) -> Any:
+        import rclpy
+
+        deadline = time.monotonic() + self.timeout
+        while not fut.done():
+            rclpy.spin_once(self.node, timeout_sec=0.05)
+            if time.monotonic() > deadline:
+                raise TimeoutError(f"no answer from {self.target}")
+        return fut.result()
+
+    def names(self) -> list[str]:
+        return sorted(self.wait(self.client.list_parameters()).result.names)
+
+    def check(self, name: str) -> None:
+        names = self.names()
+        if name not in names:
+            raise unknown_parameter(self.target, name, names)
+
+    def describe(self, names: list[str]) -> list[Any]:
+        return list(self.wait(self.client.describe_parameters(names)).descriptors)
+
+    def get(self, names: list[str]) -> list[Any]:
+        from rclpy.parameter import parameter_value_to_python
+
+        return [parameter_value_to_python(v)
+                for v in self.wait(self.client.get_parameters(names)).values]
+
+    def set(self, name: str, value: Any) -> Any:
+        return self.wait(self.client.set_parameters([_to_parameter(name, value)])).results[0]
+
+
+def _legacy(argv: list[str]) -> list[str]:
+    """``NODE NAME VALUE`` / ``NODE NAME --get`` / ``NODE --list`` -> the command forms."""
+    front: list[str] = []
+    argv = list(argv)
+    while argv and argv[0].startswith("--timeout"):  # the shared option, before a command
+        front += argv[:1 if "=" in argv[0] else 2]
+        argv = argv[len(front):]
+    if "--timeout" in argv[1:]:
+        i = argv.index("--timeout")
+        front += argv[i:i + 2]
+        argv = argv[:i] + argv[i + 2:]
+    if not argv or argv[0] in COMMANDS or argv[0].startswith("-"):
+        return front + argv
+    rest = [a for a in argv if a not in ("--get", "--list")]
+    if "--list" in argv:
+        return [*front, "list", *rest]
+    if "--get" in argv or len(rest) == 2:
+        return [*front, "get", *rest]
+    return [*front, "set", *rest]
+
+
+def _parser() -> argparse.ArgumentParser:
+    ap = argparse.ArgumentParser(prog="mmtla-tune", description=__doc__,
+                                 formatter_class=argparse.RawDescriptionHelpFormatter)
+    ap.add_argument("--timeout", type=float, default=10.0,
+                    help="seconds to wait for a node and for each answer (10)")
+    sub = ap.add_subparsers(dest="cmd", required=True)
+    p = sub.add_parser("list", help="the node's parameters: type, range, tunable or not")
+    p.add_argument("node", help="fully qualified node name, e.g. /trms_mmtla/controller")
+    p = sub.add_parser("get", help="print a parameter's value")
+    p.add_argument("node")
+    p.add_argument("name")
+    p = sub.add_parser("set", help="set a parameter (YAML value)")
+    p.add_argument("node")
+    p.add_argument("name")
+    p.add_argument("value")
+    p = sub.add_parser("dump", help="write a params file of the nodes' parameters")
+    p.add_argument("nodes", nargs="+")
+    p.add_argument("--all", action="store_true",
+                   help="every parameter, read-only ones too (default: tunable ones)")
+    p.add_argument("--output", "-o", help="write to this file (default: standard output)")
+    return ap
+
+
+def _run(args: argparse.Namespace, node: Any) -> int:
+    import yaml
+
+    if args.cmd == "dump":
+        values: dict[str, dict[str, Any]] = {}
+        for target in args.nodes:
+            c = _Client(node, target, args.timeout)
+            names = [n for n in c.names() if n not in NOT_DUMPED]
+            if not args.all:
+                names = [d.name for d in c.describe(names) if not d.read_only]
+            values[target] = dict(zip(names, c.get(names))) if names else {}
+        text = dump_document(values)
+        if args.output:
+            with open(args.output, "w") as f:
+                f.write(text)
+        else:
+            sys.stdout.write(text)
+        return 0
+    c = _Client(node, args.node, args.timeout)
+    if args.cmd == "list":
+        for d in c.describe(c.names()):
+            print(_describe(d))
+        return 0
+    c.check(args.name)
+    if args.cmd == "get":
+        print(c.get([args.name])[0])
+        return 0
+    try:
+        value = yaml.safe_load(args.value)
+    except yaml.YAMLError as exc:
+        raise TuneError(f"{args.name}: value {args.value!r} is not YAML: {exc}") from None
+    if isinstance(value, int) and not isinstance(value, bool):
+        from rcl_interfaces.msg import ParameterType
+
+        if c.describe([args.name])[0].type == ParameterType.PARAMETER_DOUBLE:
+            value = float(value)
+    r = c.set(args.name, value)
+    if not r.successful:
+        print(f"mmtla-tune: {args.node} rejected {args.name} = {args.value}: {r.reason}",
+              file=sys.stderr)
+        return 1
+    print(f"{args.node}: {args.name} = {value}")
+    return 0
+
+
 def main(argv: list[str] | None = None) -> int:
     import rclpy
-    import yaml
-    from rclpy.parameter_client import AsyncParameterClient
     from rclpy.utilities import remove_ros_args
 
     args_all = sys.argv if argv is None else ["mmtla-tune", *argv]
-    ap = argparse.ArgumentParser(prog="mmtla-tune", description=__doc__,
-                                 formatter_class=argparse.RawDescriptionHelpFormatter)
-    ap.add_argument("node", help="fully qualified node name, e.g. /trms/controller")
-    ap.add_argument("name", nargs="?", help="parameter name")
-    ap.add_argument("value", nargs="?", help="new value (YAML)")
-    ap.add_argument("--get", action="store_true", help="print the parameter's value")
-    ap.add_argument("--list", action="store_true", help="list the node's parameters")
-    ap.add_argument("--timeout", type=float, default=10.0, help="seconds to wait for the node")
-    args = ap.parse_args(remove_ros_args(args_all)[1:])
+    args = _parser().parse_args(_legacy(remove_ros_args(args_all)[1:]))
     rclpy.init(args=args_all)
     node = rclpy.create_node("mmtla_tune")
     try:
-        client = AsyncParameterClient(node, args.node)
-        if not client.wait_for_services(timeout_sec=args.timeout):
-            print(f"mmtla-tune: node {args.node} not found (no parameter services)",
-                  file=sys.stderr)
-            return 2
-
-        def wait(fut: Any) -> Any:
-            deadline = time.monotonic() + args.timeout
-            while not fut.done():
-                rclpy.spin_once(node, timeout_sec=0.05)
-                if time.monotonic() > deadline:
-                    raise TimeoutError("no answer from the node")
-            return fut.result()
-
-        if args.list:
-            res = wait(client.list_parameters())
-            for n in sorted(res.result.names):
-                print(n)
-            return 0
-        if not args.name:
-            ap.error("a parameter name is needed unless --list is given")
-        if args.get or args.value is None:
-            res = wait(client.get_parameters([args.name]))
-            from rclpy.parameter import parameter_value_to_python
-
-            print(parameter_value_to_python(res.values[0]))
-            return 0
-        value = yaml.safe_load(args.value)
-        if isinstance(value, int) and not isinstance(value, bool):
-            from rcl_interfaces.msg import ParameterType
-
-            current = wait(client.get_parameters([args.name])).values
-            if current and current[0].type == ParameterType.PARAMETER_DOUBLE:
-                value = float(value)
-        res = wait(client.set_parameters([_to_parameter(args.name, value)]))
-        r = res.results[0]
-        if not r.successful:
-            print(f"mmtla-tune: {args.node} rejected {args.name} = {args.value}: {r.reason}",
-                  file=sys.stderr)
-            return 1
-        print(f"{args.node}: {args.name} = {value}")
-        return 0
+        return _run(args, node)
+    except TuneError as exc:
+        print(f"mmtla-tune: {exc}", file=sys.stderr)
+        return 2
+    except TimeoutError as exc:
+        print(f"mmtla-tune: {exc}", file=sys.stderr)
+        return 3
     finally:
         node.destroy_node()
         rclpy.try_shutdown()
