@@ -25,6 +25,7 @@ import signal
 import subprocess
 import sys
 import time
+from dataclasses import dataclass
 from pathlib import Path
 from typing import Any
 
@@ -32,7 +33,8 @@ import yaml
 
 from ..core.metrics import METRIC_KEYS
 
-__all__ = ["main", "run_experiment"]
+__all__ = ["LiveChange", "live_changes_section", "main", "parse_live_change",
+           "run_experiment"]
 
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
@@ -62,7 +64,8 @@ def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
 
     The file maps node names (``plant``, ``ekf``, ``estimator_bank``,
     ``second_level_weights``, ``controller``) to parameters, nested mappings standing
-    for dotted names, or ``{ros__parameters: {...}}`` as in a ROS params file::
+    for dotted names, or ``{ros__parameters: {...}}`` as in a ROS params file (node names
+    may be fully qualified, as ``mmtla-tune dump`` writes them)::
 
         controller:
           gains_yaw: [30.0, 60.0, 30.0]
@@ -88,9 +91,13 @@ def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
         else:
             into[prefix] = value
 
-    for node, params in data.items():
+    for key, params in data.items():
+        node = str(key).rsplit("/", 1)[-1]  # '/trms_mmtla/controller' (a dump) too
         if node not in names:
-            raise ValueError(f"--params {path}: unknown node {node!r}; expected one of {names}")
+            raise ValueError(f"--params {path}: unknown node {key!r}; expected one of {names}"
+                             " (or fully qualified, /<namespace>/<node>)")
+        if node in out:
+            raise ValueError(f"--params {path}: node {node!r} given twice")
         if isinstance(params, dict) and set(params) == {"ros__parameters"}:
             params = params["ros__parameters"]
         if not isinstance(params, dict):
@@ -133,6 +140,112 @@ def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str,
                               f"this scenario (mmtla-tune {ns}/{node} --list)")
 
 
+@dataclass(frozen=True)
+class LiveChange:
+    """A scripted live change: set ``node``'s ``name`` to ``value`` once the run has
+    reached step ``step`` (as ``mmtla-tune set`` would by hand; the node applies it from
+    the next step it computes, and the bag records that step)."""
+
+    step: int
+    node: str
+    name: str
+    value: Any
+
+
+def parse_live_change(step: str, node: str, name: str, value: str) -> LiveChange:
+    """``--set STEP NODE NAME VALUE`` (VALUE as YAML); ValueError naming what is wrong."""
+    names = ["plant", *(n for n, _ in NODES)]
+    try:
+        k = int(step)
+    except ValueError:
+        raise ValueError(f"--set: step {step!r} is not an integer") from None
+    if k < 1:
+        raise ValueError(f"--set: step must be >= 1 (step 0 is the start: use --params), "
+                         f"got {k}")
+    if node not in names:
+        raise ValueError(f"--set: unknown node {node!r}; expected one of {names}")
+    try:
+        v = yaml.safe_load(value)
+    except yaml.YAMLError as exc:
+        raise ValueError(f"--set: value {value!r} of {node}.{name} is not YAML: {exc}") from None
+    return LiveChange(k, node, name, v)
+
+
+def _wait(spin: Any, fut: Any, what: str, timeout: float = 10.0) -> Any:
+    deadline = time.monotonic() + timeout
+    while not fut.done():
+        spin()
+        if time.monotonic() > deadline:
+            raise ExperimentError(f"{what}: no answer within {timeout:g} s")
+    return fut.result()
+
+
+class _LiveSetter:
+    """Sends the scripted live changes, each once the run has reached its step, and
+    checks that each node accepted its change (a refused one fails the run, named)."""
+
+    def __init__(self, node: Any, ns: str, live: list[LiveChange]) -> None:
+        from rclpy.parameter_client import AsyncParameterClient
+
+        self.ns, self.todo = ns, list(live)
+        self.sent: list[tuple[LiveChange, Any]] = []
+        self.clients = {c.node: AsyncParameterClient(node, f"{ns}/{c.node}") for c in live}
+
+    def prepare(self, spin: Any) -> None:
+        """Before the start: an integer given for a floating-point parameter becomes a
+        float (as ``mmtla-tune set`` sends it)."""
+        from rcl_interfaces.msg import ParameterType
+
+        for i, c in enumerate(self.todo):
+            if isinstance(c.value, int) and not isinstance(c.value, bool):
+                d = _wait(spin, self.clients[c.node].describe_parameters([c.name]),
+                          f"{self.ns}/{c.node}").descriptors[0]
+                if d.type == ParameterType.PARAMETER_DOUBLE:
+                    self.todo[i] = LiveChange(c.step, c.node, c.name, float(c.value))
+
+    def poll(self, step: int) -> None:
+        from .tune import parameter_of
+
+        while self.todo and step >= self.todo[0].step:
+            c = self.todo.pop(0)
+            self.sent.append((c, self.clients[c.node].set_parameters(
+                [parameter_of(c.name, c.value)])))
+        for c, fut in self.sent:
+            if fut.done():
+                r = fut.result().results[0]
+                if not r.successful:
+                    raise ParamsError(f"{self.ns}/{c.node} refused the live change "
+                                      f"{c.name} = {c.value!r}: {r.reason}")
+
+    def finish(self, spin: Any) -> None:
+        if self.todo:
+            raise ExperimentError(f"the run ended before the live change(s) at steps "
+                                  f"{[c.step for c in self.todo]}")
+        for c, fut in self.sent:
+            _wait(spin, fut, f"live change {c.node}.{c.name}")
+        self.poll(0)
+
+
+def _dump_tunables(node: Any, spin: Any, ns: str) -> str:
+    """The loop nodes' tunable parameters now, as ``mmtla-tune dump`` writes them."""
+    from rclpy.parameter import parameter_value_to_python
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from .tune import NOT_DUMPED, dump_document
+
+    values: dict[str, dict[str, Any]] = {}
+    for name in ("plant", *(n for n, _ in NODES)):
+        target = f"{ns}/{name}"
+        client = AsyncParameterClient(node, target)
+        names = [n for n in _wait(spin, client.list_parameters(), target).result.names
+                 if n not in NOT_DUMPED]
+        desc = _wait(spin, client.describe_parameters(names), target).descriptors
+        names = [d.name for d in desc if not d.read_only]
+        got = _wait(spin, client.get_parameters(names), target).values if names else []
+        values[target] = {n: parameter_value_to_python(v) for n, v in zip(names, got)}
+    return dump_document(values)
+
+
 def _last_line(log: Path) -> str:
     """The last non-empty line of a node's log (why it did not start)."""
     try:
@@ -145,11 +258,16 @@ def _last_line(log: Path) -> str:
 def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesis",
                    horizon: float | None = None, storage: str = "mcap",
                    progress: bool = True, timeout: float = 600.0,
-                   overrides: dict[str, dict[str, Any]] | None = None) -> dict[str, Any]:
+                   overrides: dict[str, dict[str, Any]] | None = None,
+                   live: list[LiveChange] | None = None) -> dict[str, Any]:
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
 
-    ``overrides`` (:func:`load_overrides`) go into the nodes' params files; with any,
-    the rows carry no thesis figures (the settings are no longer the thesis's).
+    ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
+    changes are set while the run goes on, each once the run has reached its step. With
+    either, the rows carry no thesis figures (the settings are no longer the thesis's).
+    The rows list every live change the bag recorded (``extra.live_changes``), and the
+    nodes' tunable parameters at the end of the run are written to
+    ``DIR/<scheme>/params/tuned.yaml`` (a params file for ``--params``).
     """
     import rclpy
     from rclpy.context import Context
@@ -164,7 +282,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     from ..scenario import resolve_scenario
     from ..scenario_mimo import load_mimo_scenario
     from .recorder import Recorder
-    from .score import bag_recovery, score_bag
+    from .score import bag_recovery, live_changes, read_bag, score_bag
 
     path = resolve_scenario(scenario)
     scn = load_mimo_scenario(path)
@@ -237,7 +355,14 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 raise ExperimentError("the node graph did not become ready within 60 s: "
                                       + ("; ".join(watch.missing())
                                          or "the plant's start service not seen"))
+        live = sorted(live or [], key=lambda c: c.step)
+        scripted: dict[str, dict[str, Any]] = {}
+        for c in live:
+            scripted.setdefault(c.node, {})[c.name] = c.value
         _check_declared(rnode, ex, ns, overrides or {})
+        _check_declared(rnode, ex, ns, scripted)
+        setter = _LiveSetter(rnode, ns, live)
+        setter.prepare(lambda: ex.spin_once(timeout_sec=0.05))
         try:
             call_start(client, lambda: ex.spin_once(timeout_sec=0.05),
                        lambda: rec.counts["encoders"] > 0)
@@ -255,6 +380,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         last = 0
         while rec.counts["cmd"] < K:
             ex.spin_once(timeout_sec=0.05)
+            setter.poll(rec.counts["cmd"])
             if bar is not None and rec.counts["cmd"] > last:
                 bar.update(rec.counts["cmd"] - last)
                 last = rec.counts["cmd"]
@@ -276,6 +402,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         short = {t: c for t, c in rec.counts.items() if c < K}
         if short:
             raise ExperimentError(f"messages missing from the recording: {short} of {K}")
+        setter.finish(lambda: ex.spin_once(timeout_sec=0.05))
+        (run_dir / "params" / "tuned.yaml").write_text(
+            _dump_tunables(rnode, lambda: ex.spin_once(timeout_sec=0.05), ns))
     except (ExperimentError, KeyboardInterrupt) as exc:
         failure = exc
     finally:
@@ -304,19 +433,40 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     if bad:
         raise ExperimentError(f"node(s) exited with non-zero codes {bad} (see {run_dir}/*.log)")
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
+    _, changes = live_changes(read_bag(bag), dt)
     rows = []
     for o in scn.outputs:
         th = ((scn.thesis.get(scheme) or {}).get(o)
-              if fidelity == "thesis" and not overrides else None)
+              if fidelity == "thesis" and not overrides and not changes else None)
         rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
                      "scheme": scheme, "label": next(s.label for s in scn.schemes
                                                      if s.name == scheme),
                      "output": o, "fidelity": fidelity,
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
-                               **bag_recovery(bag, scn, o)}})
+                               "live_changes": changes, **bag_recovery(bag, scn, o)}})
     (run_dir / "metrics.json").write_text(json.dumps(rows, indent=1))
     return {"rows": rows, "bag": bag, "codes": codes}
+
+
+def live_changes_section(rows: list[dict[str, Any]]) -> list[str]:
+    """The report's lines on the live changes of each scheme's run (from its bag), with
+    the command that scores the run segment by segment."""
+    lines: list[str] = []
+    seen = set()
+    for r in rows:
+        changes = (r.get("extra") or {}).get("live_changes") or []
+        if r["scheme"] in seen or not changes:
+            continue
+        seen.add(r["scheme"])
+        lines += [f"## Live changes, {r['scheme']}", "",
+                  "| step | t [s] | node | parameter | old | new |", "|---|---|---|---|---|---|"]
+        lines += [f"| {c['step']} | {c['t']:g} | {c['node']} | {c['parameter']} | "
+                  f"{c['old']!r} | {c['new']!r} |" for c in changes]
+        lines += ["", f"Segment by segment: `mmtla-score {r['extra']['bag']} --segments`; "
+                  f"the settings at the end: `{Path(r['extra']['bag']).parent}/params/"
+                  "tuned.yaml` (for `--params`).", ""]
+    return lines
 
 
 def _plot(bag: Path, out: Path, outputs: tuple[str, ...]) -> None:
@@ -379,6 +529,11 @@ def main(argv: list[str] | None = None) -> int:
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
                          "load_overrides); the table then shows no thesis figures")
+    ap.add_argument("--set", nargs=4, action="append", default=[],
+                    metavar=("STEP", "NODE", "NAME", "VALUE"),
+                    help="a scripted live change: set NODE's parameter NAME to VALUE (YAML) "
+                         "once the run has reached STEP, as mmtla-tune set would by hand "
+                         "(repeatable; e.g. --set 5000 controller gains_yaw '[30, 60, 30]')")
     args = ap.parse_args(argv)
     got: list[int] = []
 
@@ -411,12 +566,14 @@ def main(argv: list[str] | None = None) -> int:
         schemes = [s.name for s in scn.schemes] if args.scheme == "compare" else [args.scheme]
         try:
             overrides = load_overrides(args.params) if args.params else {}
+            live = [parse_live_change(*a) for a in args.set]
         except ValueError as exc:
             raise ParamsError(str(exc)) from None
         rows: list[dict[str, Any]] = []
         for sch in schemes:
             res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
-                                 args.storage, not args.no_progress, overrides=overrides)
+                                 args.storage, not args.no_progress, overrides=overrides,
+                                 live=live)
             rows.extend(res["rows"])
             _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
     except (ScenarioError, SpaceError, ParamsError) as exc:  # bad input: nothing ran
@@ -441,6 +598,7 @@ def main(argv: list[str] | None = None) -> int:
         print(text)
         print()
         lines += ["```", text, "```", ""]
+    lines += live_changes_section(rows)
     (out / "report.md").write_text("\n".join(lines))
     return 0
 

@@ -28,7 +28,7 @@ import sys
 import time
 from typing import Any
 
-__all__ = ["TuneError", "closest_names", "dump_document", "main"]
+__all__ = ["TuneError", "closest_names", "dump_document", "main", "parameter_of"]
 
 COMMANDS = ("list", "get", "set", "dump")
 #: parameters every node has that a dump leaves out (they belong to the run, not the tuning)
@@ -68,7 +68,8 @@ def dump_document(values: dict[str, dict[str, Any]]) -> str:
     return yaml.safe_dump(doc, sort_keys=False, default_flow_style=None)
 
 
-def _to_parameter(name: str, value: Any) -> Any:
+def parameter_of(name: str, value: Any) -> Any:
+    """An rclpy Parameter of ``value``; integers in a list sent as floats."""
     from rclpy.parameter import Parameter
 
     if isinstance(value, list):
@@ -134,7 +135,7 @@ class _Client:
                 for v in self.wait(self.client.get_parameters(names)).values]
 
     def set(self, name: str, value: Any) -> Any:
-        return self.wait(self.client.set_parameters([_to_parameter(name, value)])).results[0]
+        return self.wait(self.client.set_parameters([parameter_of(name, value)])).results[0]
 
 
 def _legacy(argv: list[str]) -> list[str]:
