@@ -5,7 +5,8 @@ The loop's nodes, each a module-level ``rclpy.node.Node`` subclass with a ``main
 ``weights_node.SecondLevelWeightsNode``, ``controller_node.ControllerNode`` and
 ``plant_node.PlantNode`` (its ``main`` in ``trms_sim`` / ``heli_sim``). What they share,
 one concept per module: ``topics`` (names, QoS, the ``cmd`` decoder), ``params``
-(parameter tables), ``parts`` (the scenario and the core objects of a scheme),
+(parameter tables), ``parameter_trace`` (tunable values and live changes, stamped
+with the step they took effect), ``parts`` (the scenario and the core objects of a scheme),
 ``sequencing`` (lockstep order of two streams), ``diagnostics``, ``matching``
 (readiness), ``event_handlers``, ``clock``, ``executors``, ``process`` (real-time
 process settings), ``spin`` (the main loop and shutdown), ``start_service`` (the

@@ -26,6 +26,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
+from .parameter_trace import ParameterTrace
 from .params import MAX_LAG, Param, add_tunables, checked, declare, require_structure
 from .parts import load_parts
 from .sequencing import StepSequencer
@@ -71,6 +72,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
             checked("adaptation_gain", lambda: self._gain(vals["adaptation_gain"]))()
 
         add_tunables(self, {"adaptation_gain": self._gain})
+        self.trace = ParameterTrace(self, self.scn.control_period)
         self.freeze = self.scn.freeze_when_saturated
         self.dt = self.scn.control_period
         self.xh = None
@@ -137,6 +139,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
                                     ("prev_valid", [1.0 if valid else 0.0])]))
 
     def _publish(self, k: int, xh: Any) -> None:
+        self.trace.step(k)
         if not self.started:  # zero initial state error (method notes)
             self.scheme.reset(xh)
             self.started = True

@@ -49,6 +49,7 @@ from ..core.reference import (
 from .clock import steady_clock
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
+from .parameter_trace import ParameterTrace
 from .params import Param, add_tunables, checked, declare, positive_float
 from .parts import load_parts
 from .spin import run
@@ -106,6 +107,7 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
                       for o, c in zip(self.scn.outputs, self.ctl.c)]
         self.add_on_set_parameters_callback(self.on_set)
+        self.trace = ParameterTrace(self, self.dt)
         self.pending: dict[int, dict[str, Any]] = {}
         self.rejected = 0
         self.prepared = False
@@ -332,6 +334,7 @@ class ControllerNode(WithoutEventHandlers, Node):
         self._arm()
 
     def _compute(self, k: int, x: Any, theta: Any) -> None:
+        self.trace.step(k)
         for j in [j for j in self.pending if j <= k]:
             del self.pending[j]
         self.next_k = k + 1

@@ -19,6 +19,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
+from .parameter_trace import ParameterTrace
 from .params import MAX_LAG, Param, add_tunables, checked, declare
 from .parts import load_parts
 from .sequencing import StepSequencer
@@ -54,6 +55,7 @@ class EkfNode(WithoutEventHandlers, Node):
             checked(name, lambda: self._cov(name, vals[name]))()
         add_tunables(self, {"Q": lambda v: self._cov("Q", v),
                             "R": lambda v: self._cov("R", v)})
+        self.trace = ParameterTrace(self, self.dt)
         q = lockstep_qos()
         self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
         self.enc = msgs.JointStateCodec(self.joints)
@@ -101,6 +103,7 @@ class EkfNode(WithoutEventHandlers, Node):
         self.seq.push_b(int(f["step"][0]), f["u"])
 
     def _correct(self, k: int, y: Any) -> None:
+        self.trace.step(k)
         self.ekf.update(y)
         self.pub.publish(msgs.pack_raw([("step", [k]), ("xhat", self.ekf.x)]))
 

@@ -24,6 +24,7 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
+from .parameter_trace import ParameterTrace
 from .params import Param, declare, require_structure
 from .parts import load_parts
 from .spin import run
@@ -54,6 +55,7 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         self.weights.gamma = float(vals["gamma"])
         self.add_on_set_parameters_callback(self.on_set)
         self.dt = self.scn.control_period
+        self.trace = ParameterTrace(self, self.dt)
         self.rejected = 0
         self.stale = 0
         self.skipped = 0
@@ -92,6 +94,7 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         if self.k is not None and k <= self.k:
             self.stale += 1
             return
+        self.trace.step(k)
         if self.k is not None and k > self.k + 1:
             self.skipped += k - self.k - 1  # the weights hold over the gap
         elif self.k is not None and f["prev_valid"][0] > 0.5:
