@@ -229,3 +229,98 @@ class HeliPlant:
             q = 2.0 * math.pi / np.asarray(self.counts_per_rev, dtype=float)
             y = np.round(y / q) * q
         return y
+
+
+@njit(cache=True)
+def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
+    """:meth:`HeliPlant.step` on the packed state ``s = [x (6), pending u (2), motors (2)]``.
+
+    ``opt`` is :func:`compiled_plant`'s options vector. Returns False when the new
+    state is not finite.
+    """
+    lab = opt[0] != 0.0
+    u0, u1 = u[0], u[1]
+    if lab:  # delayed by one sample
+        u0, u1 = s[6], s[7]
+        s[6], s[7] = u[0], u[1]
+    vmax = opt[1]
+    vf = min(max(0.5 * (u0 + u1), -vmax), vmax)
+    vb = min(max(0.5 * (u0 - u1), -vmax), vmax)
+    sub = int(opt[11])
+    h = dt / sub
+    x = s[:6].copy()
+    for _ in range(sub):
+        if lab:  # first-order motor lag, exact for the held command
+            a = math.exp(-h / opt[2])
+            s[8] = a * s[8] + (1 - a) * vf
+            s[9] = a * s[9] + (1 - a) * vb
+            mf, mb = s[8], s[9]
+        else:
+            mf, mb = vf, vb
+        x = _rk4(x, mf, mb, c, h)
+    if lab:
+        for i in (0, 2):
+            lo, hi = opt[3 + i], opt[4 + i]
+            if x[i] < lo or x[i] > hi:
+                x[i] = min(max(x[i], lo), hi)
+                x[i + 1] = 0.0
+    acc = 0.0
+    for v in x:
+        acc += v
+    if not math.isfinite(acc):
+        return False
+    s[:6] = x
+    return True
+
+
+@njit(cache=True)
+def _compiled_measure(s, noise, opt, y):  # pragma: no cover - compiled
+    """:meth:`HeliPlant.measure` into ``y`` with the pre-drawn standard normals ``noise``."""
+    y[0], y[1], y[2] = s[0], s[2], s[4]
+    if opt[0] != 0.0:
+        std = opt[10]
+        for i in range(3):
+            v = y[i]
+            if std > 0:
+                v = v + std * noise[i]
+            q = opt[7 + i]
+            y[i] = np.rint(v / q) * q
+
+
+def compiled_plant(plant: HeliPlant, steps: int) -> Any:
+    """The rig for :func:`mmtla_control.core.compiled_loop.simulate_mimo_compiled`.
+
+    As the TRMS's: the parameter changes applied in advance, the lab noise for
+    ``steps`` measurements drawn now from the plant's generator.
+    """
+    from mmtla_control.core.compiled_loop import CompiledPlant
+
+    segs = [plant.current]
+    for _, factors in plant.changes:
+        segs.append(segs[-1].scaled(factors))
+    lab = plant.lab
+    if lab and plant.noise_std > 0:
+        noise = plant.rng.standard_normal((steps, 3))
+    else:
+        noise = np.zeros((steps, 3))
+    q = 2.0 * math.pi / np.asarray(plant.counts_per_rev, dtype=float)
+    opt = np.array([float(lab), plant.v_max, plant.motor_tau, *plant.elevation_limits,
+                    *plant.pitch_limits, *q, plant.noise_std, plant.substeps], dtype=float)
+    state = np.concatenate([plant.x, plant._pending, plant.motor]).astype(float)
+
+    def finish(s: FloatArray, seg: int, t: float) -> None:
+        plant.x = s[:6].copy()
+        plant._pending = s[6:8].copy()
+        plant.motor = s[8:10].copy()
+        plant.t = t
+        plant.current = segs[seg]
+        plant._next = seg
+        plant._packed_for, plant._c = segs[seg], _packed(segs[seg])
+
+    def error(t: float, dt: float) -> Exception:
+        return FloatingPointError(f"helicopter state became non-finite at t = {t:.4f} s")
+
+    return CompiledPlant(
+        _compiled_step, _compiled_measure, state, 6, 3, opt,
+        np.array([_packed(p) for p in segs]), np.array([p.theta for p in segs]),
+        np.array([t for t, _ in plant.changes], dtype=float), noise, finish, error)

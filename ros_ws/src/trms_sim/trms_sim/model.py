@@ -268,3 +268,90 @@ class TRMSPlant:
             q = 2.0 * math.pi / self.counts_per_rev
             y = np.round(y / q) * q
         return y
+
+
+@njit(cache=True)
+def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
+    """:meth:`TRMSPlant.step` on the packed state ``s = [x (6, or 7 in lab), pending u (2)]``.
+
+    ``opt`` is :func:`compiled_plant`'s options vector. Returns False (``s`` then
+    holds the new pending input only) when the new state is not finite.
+    """
+    lab = opt[0] != 0.0
+    nx = 7 if lab else 6
+    uu = np.empty(2)
+    if lab:  # saturated, then delayed by one sample
+        umax = opt[1]
+        for i in range(2):
+            uu[i] = s[nx + i]
+            s[nx + i] = min(max(u[i], -umax), umax)
+    else:
+        uu[0], uu[1] = u[0], u[1]
+    sub = int(opt[6])
+    x = _integrate(s[:nx].copy(), uu, c, lab, dt / sub, sub)
+    if lab:
+        lo, hi = opt[2], opt[3]
+        if x[0] < lo or x[0] > hi:  # inelastic stop
+            x[0] = min(max(x[0], lo), hi)
+            x[1] = 0.0
+    acc = 0.0
+    for v in x:
+        acc += v
+    if not math.isfinite(acc):
+        return False
+    s[:nx] = x
+    return True
+
+
+@njit(cache=True)
+def _compiled_measure(s, noise, opt, y):  # pragma: no cover - compiled
+    """:meth:`TRMSPlant.measure` into ``y`` with the pre-drawn standard normals ``noise``."""
+    y[0], y[1] = s[0], s[2]
+    if opt[0] != 0.0:
+        std, q = opt[5], opt[4]
+        for i in range(2):
+            v = y[i]
+            if std > 0:
+                v = v + std * noise[i]
+            y[i] = np.rint(v / q) * q
+
+
+def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
+    """The rig for :func:`mmtla_control.core.compiled_loop.simulate_mimo_compiled`.
+
+    Reads ``plant`` as :meth:`TRMSPlant.reset` left it; the parameter changes are
+    applied in advance (each segment's packed constants and true theta) and the lab
+    fidelity's noise for ``steps`` measurements is drawn now from the plant's
+    generator, as ``steps`` calls of :meth:`measure` would draw it.
+    """
+    from mmtla_control.core.compiled_loop import CompiledPlant
+
+    segs = [plant.current]
+    for _, factors in plant.changes:
+        segs.append(segs[-1].scaled(factors))
+    lab = plant.lab
+    if lab and plant.noise_std > 0:
+        noise = plant.rng.standard_normal((steps, 2))
+    else:
+        noise = np.zeros((steps, 2))
+    lo, hi = plant.pitch_limits
+    opt = np.array([float(lab), plant.u_max, lo, hi, 2.0 * math.pi / plant.counts_per_rev,
+                    plant.noise_std, plant.substeps], dtype=float)
+    nx = plant.x.size
+    state = np.concatenate([plant.x, plant._pending]).astype(float)
+
+    def finish(s: FloatArray, seg: int, t: float) -> None:
+        plant.x = s[:nx].copy()
+        plant._pending = s[nx:nx + 2].copy()
+        plant.t = t
+        plant.current = segs[seg]
+        plant._next_change = seg
+        plant._packed_for, plant._c = segs[seg], _packed(segs[seg])
+
+    def error(t: float, dt: float) -> Exception:
+        return FloatingPointError(f"TRMS state became non-finite at t = {t + dt:.4f} s")
+
+    return CompiledPlant(
+        _compiled_step, _compiled_measure, state, 6, 2, opt,
+        np.array([_packed(p) for p in segs]), np.array([p.theta for p in segs]),
+        np.array([t for t, _ in plant.changes], dtype=float), noise, finish, error)
