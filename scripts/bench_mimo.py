@@ -7,7 +7,14 @@ step of each component (plant, EKF, bank, weights, controller), and for the TRMS
 the estimator-bank step for N = 4, 17 and 64 models (17: an enclosing simplex of
 the 16-parameter box; 64: a Sobol design).
 
-Usage: ``python scripts/bench_mimo.py [--plant trms|heli] [--horizon 100]``
+With ``--compiled`` the same run also goes through the compiled loop
+(:func:`~mmtla_control.core.compiled_loop.simulate_mimo_compiled`, one numba call
+for the whole horizon; target at least 100x): both real-time factors are
+printed, and the largest difference between the two runs' trajectories. Its
+compilation is not timed (a first untimed 1 s run loads or compiles it).
+
+Usage: ``python scripts/bench_mimo.py [--plant trms|heli] [--horizon 100] [--compiled]
+[--repeat R]``
 """
 
 from __future__ import annotations
@@ -21,6 +28,7 @@ import numpy as np
 
 from heli_sim.model import HeliPlant
 from mmtla_control.core import EstimatorBank, Scheme, SecondLevelWeights
+from mmtla_control.core.compiled_loop import simulate_mimo_compiled
 from mmtla_control.core.ekf import ContinuousDiscreteEKF
 from mmtla_control.core.linearizing import DynamicExtensionController, MIMOLinearizingController
 from mmtla_control.core.loop import simulate_mimo
@@ -33,33 +41,42 @@ from trms_sim.model import TRMSPlant
 A_OBS = np.diag([-3.0, -8.0, -3.0, -3.0, -8.0, -3.0])
 
 
+def run(plant: str, horizon: float, loop=simulate_mimo):
+    """One 100 s (``horizon``) EKF + N = 4 MMTLA run of ``plant`` through ``loop``."""
+    if plant == "trms":
+        model = TRMSModel()
+        bank = EstimatorBank(model, A_OBS, 100.0, BOX_LOWER, BOX_UPPER, THESIS_MODELS)
+        scheme = Scheme("mmtla", bank, weights=SecondLevelWeights(4, 1000.0))
+        return loop(TRMSPlant(fidelity="thesis"), scheme,
+                    MIMOLinearizingController(model, [[60, 45, 30], [15, 30, 15]], 2.5),
+                    MultiReference((Step(0.5), Step(1.0))), 3, horizon, 1e-3,
+                    ContinuousDiscreteEKF(model, [0, 2]), "nominal", NOMINAL_THETA,
+                    record_every=10)
+    hm = heli.HeliModel()
+    bank = EstimatorBank(hm, np.diag([-1.0, -2.0, -1.0, -2.0, -1.0, -2.0]), 1.0,
+                         heli.BOX_LOWER, heli.BOX_UPPER, heli.THESIS_MODELS)
+    scheme = Scheme("mmtla", bank, weights=SecondLevelWeights(4, 1000.0))
+    return loop(HeliPlant(fidelity="thesis"), scheme,
+                DynamicExtensionController(hm, [[16, 32, 24, 8]] * 2, 1e-3),
+                MultiReference((FilteredSquare(0.3, 50.0, 1.0),
+                                FilteredSquare(0.8, 50.0, 1.0))), 4,
+                horizon, 1e-3, ContinuousDiscreteEKF(hm, [0, 2, 4]), "nominal",
+                heli.NOMINAL_THETA, record_every=10, outputs=(0, 2))
+
+
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--horizon", type=float, default=100.0)
     ap.add_argument("--plant", choices=["trms", "heli"], default="trms")
+    ap.add_argument("--compiled", action="store_true",
+                    help="also run the compiled loop and print both real-time factors")
+    ap.add_argument("--repeat", type=int, default=1,
+                    help="runs of the compiled loop (each factor is printed)")
     args = ap.parse_args()
     print(f"machine: {platform.machine()}, {os.cpu_count()} cores, Python "
-          f"{platform.python_version()}, numpy {np.__version__}")
-    if args.plant == "trms":
-        model = TRMSModel()
-        bank = EstimatorBank(model, A_OBS, 100.0, BOX_LOWER, BOX_UPPER, THESIS_MODELS)
-        scheme = Scheme("mmtla", bank, weights=SecondLevelWeights(4, 1000.0))
-        res = simulate_mimo(TRMSPlant(fidelity="thesis"), scheme,
-                            MIMOLinearizingController(model, [[60, 45, 30], [15, 30, 15]], 2.5),
-                            MultiReference((Step(0.5), Step(1.0))), 3, args.horizon, 1e-3,
-                            ContinuousDiscreteEKF(model, [0, 2]), "nominal", NOMINAL_THETA,
-                            record_every=10)
-    else:
-        hm = heli.HeliModel()
-        bank = EstimatorBank(hm, np.diag([-1.0, -2.0, -1.0, -2.0, -1.0, -2.0]), 1.0,
-                             heli.BOX_LOWER, heli.BOX_UPPER, heli.THESIS_MODELS)
-        scheme = Scheme("mmtla", bank, weights=SecondLevelWeights(4, 1000.0))
-        res = simulate_mimo(HeliPlant(fidelity="thesis"), scheme,
-                            DynamicExtensionController(hm, [[16, 32, 24, 8]] * 2, 1e-3),
-                            MultiReference((FilteredSquare(0.3, 50.0, 1.0),
-                                            FilteredSquare(0.8, 50.0, 1.0))), 4,
-                            args.horizon, 1e-3, ContinuousDiscreteEKF(hm, [0, 2, 4]), "nominal",
-                            heli.NOMINAL_THETA, record_every=10, outputs=(0, 2))
+          f"{platform.python_version()}, numpy {np.__version__}, load average "
+          f"{' '.join(f'{v:.2f}' for v in os.getloadavg())}")
+    res = run(args.plant, args.horizon)
     steps = int(round(args.horizon / 1e-3))
     print(f"{args.plant} run, {args.horizon:g} s at 1 ms, EKF + N = 4 MMTLA: "
           f"{res.wall_time:.2f} s wall = {args.horizon / res.wall_time:.1f}x real time")
@@ -67,6 +84,17 @@ def main() -> None:
         print(f"  {k:10s} {v / steps * 1e6:7.1f} us/step")
     other = res.wall_time - sum(res.timing.values())
     print(f"  {'loop':10s} {other / steps * 1e6:7.1f} us/step (recording, bookkeeping)")
+    if args.compiled:
+        run(args.plant, 1.0, simulate_mimo_compiled)  # load (or compile) the kernels
+        for _ in range(args.repeat):
+            rc = run(args.plant, args.horizon, simulate_mimo_compiled)
+            diff = max(float(np.max(np.abs(getattr(res, f) - getattr(rc, f))))
+                       for f in ("x", "xhat", "u", "theta_c", "theta_bank", "w"))
+            print(f"{args.plant} compiled loop: {rc.wall_time:.3f} s wall = "
+                  f"{args.horizon / rc.wall_time:.1f}x real time "
+                  f"({rc.wall_time / steps * 1e6:.2f} us/step; "
+                  f"{res.wall_time / rc.wall_time:.1f}x the Python loop); "
+                  f"max |difference| {diff:.1e}")
     if args.plant != "trms":
         return
     model = TRMSModel()

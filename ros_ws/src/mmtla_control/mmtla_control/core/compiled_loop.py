@@ -51,6 +51,7 @@ from numpy.typing import ArrayLike, NDArray
 from ..plants import heli as _heli
 from ..plants import trms as _trms
 from .bank import EstimatorBank
+from .compiled_kernels import compressed_rows, sparse_bank_step_into
 from .kernels import affine_bank_step, ekf_update_selected, weights_gradient_step
 from .linearizing import DynamicExtensionController, MIMOLinearizingController
 from .loop import MIMOResult, Scheme, simulate_mimo
@@ -193,6 +194,11 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
     X, T, W = xhat0.copy(), theta0.copy(), w0.copy()
     xe, P = ex0.copy(), eP0.copy()
     zz, lu = z0.copy(), last_u0.copy()
+    sa, ca, va = compressed_rows(Aobs)  # the bank's constant matrices, compressed once
+    sG, cG, vG = compressed_rows(Gamma)
+    p = theta0.shape[1]
+    fw = np.empty(4 * p * n + n + 5 * N * (n + p))  # compiled_kernels.bank_work
+    iw = np.empty(2 * n * p + n + p + 2, dtype=np.int64)
     E = np.empty((N, n))
     v = np.empty(m)
     d = np.empty(g)
@@ -323,8 +329,14 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
         if freeze and adapt:
             n_frozen += 1
         f0, Wr = regressor(xh, u)
-        X, T, moved, ok = affine_bank_step(X, T, xh, f0, Wr, Aobs, Plyap, Gamma,
-                                           adapt and not freeze, dt, 1, lower, upper, project)
+        if N > 8:  # many models: the dense kernel's one-step map
+            X, T, moved, ok = affine_bank_step(X, T, xh, f0, Wr, Aobs, Plyap, Gamma,
+                                               adapt and not freeze, dt, 1, lower, upper,
+                                               project)
+        else:
+            moved, ok = sparse_bank_step_into(X, T, xh, f0, Wr, sa, ca, va, Plyap, sG, cG, vG,
+                                              adapt and not freeze, dt, lower, upper, project,
+                                              fw, iw)
         if not ok:
             status = 2
             break
@@ -436,9 +448,10 @@ def simulate_mimo_compiled(
 ) -> MIMOResult:
     """:func:`~mmtla_control.core.loop.simulate_mimo`, every period in one compiled call.
 
-    Same arguments, same result (to rounding, tested to 1e-9), same final state
-    of the plant, scheme, controller and observer objects. ``timing`` has the one
-    entry ``compiled`` (the call's seconds); ``wall_time`` is the same figure.
+    Same arguments, same result (the same arithmetic: equal to the last bit on
+    every shipped scenario, tested to 1e-9), same final state of the plant, scheme,
+    controller and observer objects. ``timing`` has the one entry ``compiled``
+    (the call's seconds); ``wall_time`` is the same figure.
 
     Raises
     ------
