@@ -10,8 +10,10 @@ the 16-parameter box; 64: a Sobol design).
 With ``--compiled`` the same run also goes through the compiled loop
 (:func:`~mmtla_control.core.compiled_loop.simulate_mimo_compiled`, one numba call
 for the whole horizon; target at least 100x): both real-time factors are
-printed, and the largest difference between the two runs' trajectories. Its
-compilation is not timed (a first untimed 1 s run loads or compiles it).
+printed (wall clock of the loop; and the process CPU time of the whole run,
+set-up included, which a loaded machine distorts less), and the largest
+difference between the two runs' trajectories. Its compilation is not timed (a
+first untimed 1 s run loads or compiles it).
 
 Usage: ``python scripts/bench_mimo.py [--plant trms|heli] [--horizon 100] [--compiled]
 [--repeat R]``
@@ -87,13 +89,16 @@ def main() -> None:
     if args.compiled:
         run(args.plant, 1.0, simulate_mimo_compiled)  # load (or compile) the kernels
         for _ in range(args.repeat):
+            cpu = time.process_time()
             rc = run(args.plant, args.horizon, simulate_mimo_compiled)
+            cpu = time.process_time() - cpu
             diff = max(float(np.max(np.abs(getattr(res, f) - getattr(rc, f))))
                        for f in ("x", "xhat", "u", "theta_c", "theta_bank", "w"))
             print(f"{args.plant} compiled loop: {rc.wall_time:.3f} s wall = "
                   f"{args.horizon / rc.wall_time:.1f}x real time "
                   f"({rc.wall_time / steps * 1e6:.2f} us/step; "
-                  f"{res.wall_time / rc.wall_time:.1f}x the Python loop); "
+                  f"{res.wall_time / rc.wall_time:.1f}x the Python loop); CPU time of the "
+                  f"whole run incl. set-up {cpu:.3f} s = {args.horizon / cpu:.1f}x; "
                   f"max |difference| {diff:.1e}")
     if args.plant != "trms":
         return

@@ -50,7 +50,33 @@ def compile_all(plants: tuple[str, ...] = ("trms", "heli")) -> list[str]:
         for fidelity in ("thesis", "lab"):
             plant_cls(fidelity=fidelity).step(np.array([1.0, 0.5]), 1e-3)
         done.append(mod.split(".")[0])
+        _compiled_loop(mod.split("_")[0], plant_cls)
+        done.append(f"{mod.split('_')[0]} compiled loop")
     return done
+
+
+def _compiled_loop(name: str, plant_cls: type) -> None:
+    """Two periods of the compiled loop with the plant's kernels (compiles or loads them)."""
+    from .core import EstimatorBank, Scheme, SecondLevelWeights
+    from .core.compiled_loop import simulate_mimo_compiled
+    from .core.ekf import ContinuousDiscreteEKF
+    from .core.linearizing import DynamicExtensionController, MIMOLinearizingController
+    from .core.reference import MultiReference, Step
+    from .plants import heli, trms
+
+    mod = trms if name == "trms" else heli
+    model = trms.TRMSModel() if name == "trms" else heli.HeliModel()
+    bank = EstimatorBank(model, -np.eye(6), 1.0, mod.BOX_LOWER, mod.BOX_UPPER,
+                         mod.THESIS_MODELS)
+    if name == "trms":
+        ctrl: object = MIMOLinearizingController(model, [[60, 45, 30], [15, 30, 15]])
+        order, measured = 3, [0, 2]
+    else:
+        ctrl = DynamicExtensionController(model, [[16, 32, 24, 8]] * 2, 1e-3)
+        order, measured = 4, [0, 2, 4]
+    simulate_mimo_compiled(plant_cls(fidelity="lab"), Scheme("s", bank, SecondLevelWeights(4)),
+                           ctrl, MultiReference((Step(0.1), Step(0.1))), order, 2e-3, 1e-3,
+                           ContinuousDiscreteEKF(model, measured), "nominal", mod.NOMINAL_THETA)
 
 
 def main() -> None:
