@@ -6,16 +6,21 @@
 the horizon (encoders, EKF update, errors, second-level estimate eq. 3.61,
 controller eq. 5.10 / 6.18, plant, bank eq. 5.20-5.22, weights eq. 3.57, EKF
 prediction A.4.2) inside one compiled function instead of one Python call per
-component and period. The arithmetic is the Python loop's: the same compiled
-kernels (:mod:`.kernels`, the plant models' ``_regressor`` / ``_ekf_predict`` /
-``_control_terms`` / ``_extension_terms``, the simulators' integrators) in the
-same order, and the few lines the Python classes do in numpy (the box
-projection of the combined estimate, the virtual inputs, the controllers' guards,
-the lab effects) written out with the same operations; the lab fidelity's
-measurement noise is drawn before the run from the plant's generator with the
-calls :meth:`measure` would make, so the random stream is the same.
-``tests/test_compiled_loop.py`` holds both loops equal to 1e-9 on every shipped
-MIMO scenario, both fidelities and every scheme.
+component and period. The arithmetic is the Python loop's, operation for
+operation: the same compiled kernels (:mod:`.kernels`, the plant models'
+``_regressor`` / ``_ekf_predict`` / ``_control_terms`` / ``_extension_terms``, the
+simulators' integrators) in the same order, the bank step over the non-zeros of
+its matrices (:mod:`.compiled_kernels`, bit for bit the dense kernel), and the
+few lines the Python classes do in numpy (the box projection of the combined
+estimate, the virtual inputs, the controllers' guards, the lab effects) written
+out with the same operations; the lab fidelity's measurement noise is drawn
+before the run from the plant's generator with the calls ``measure()`` would
+make, so the random stream is the same. The result is the Python loop's to the
+last bit on every shipped MIMO scenario (both fidelities, every scheme, full
+horizons); ``tests/test_compiled_loop.py`` holds it to 1e-9. Bit-exactness is
+the point: versions of the EKF and weight products in plain loops (equal to
+rounding at each step) let the closed loop carry the last bits into other
+saturation periods, volts apart within the horizon on trms_sine and trms_square.
 
 The simulator is not imported here (the core never imports a simulator): the
 module that defines the plant's class provides ``compiled_plant(plant, steps)``
