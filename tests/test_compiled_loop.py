@@ -23,10 +23,9 @@ from mmtla_control.core.compiled_loop import (
 )
 from mmtla_control.core.kernels import affine_bank_step
 from mmtla_control.core.loop import simulate_mimo
-from mmtla_control.mimo_runner import build_parts
+from mmtla_control.runner import build_parts
 from mmtla_control.plants import heli, trms
-from mmtla_control.scenario import builtin_scenarios
-from mmtla_control.scenario_mimo import load_mimo_scenario
+from mmtla_control.scenario import builtin_scenarios, load_scenario
 
 SHIPPED = builtin_scenarios()
 MIMO = ("trms_step", "trms_sine", "trms_square", "trms_faults", "heli_square")
@@ -36,7 +35,7 @@ TOL = 1e-9
 
 
 def _scenario(name: str, horizon: float | None):
-    scn = load_mimo_scenario(SHIPPED[name])
+    scn = load_scenario(SHIPPED[name])
     if name == "trms_faults" and horizon is not None:
         # the tail-rotor loss and the stuck pitch encoder within the short horizon
         scn.changes = [(1.0, scn.changes[0][1])]
@@ -51,7 +50,7 @@ def _run(scn, fidelity: str, scheme: int, horizon: float, loop, observer: bool =
         from trms_sim import make_plant
     parts = build_parts(scn, scn.schemes[scheme])
     every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = loop(make_plant(scn, fidelity), parts.scheme, parts.controller, scn.reference(),
+    res = loop(make_plant(scn, fidelity), parts.scheme, parts.controller, scn.make_reference(),
                parts.order, horizon, scn.control_period, parts.observer if observer else None,
                scn.ekf.get("theta", "nominal"), parts.nominal, every,
                scn.freeze_when_saturated, parts.outputs)
