@@ -23,8 +23,8 @@ from mmtla_control.core.compiled_loop import (
 )
 from mmtla_control.core.kernels import affine_bank_step
 from mmtla_control.core.loop import simulate_mimo
-from mmtla_control.runner import build_parts
 from mmtla_control.plants import heli, trms
+from mmtla_control.runner import build_parts
 from mmtla_control.scenario import builtin_scenarios, load_scenario
 
 SHIPPED = builtin_scenarios()
