@@ -134,6 +134,43 @@ class _BankBase:
         self.theta = self.theta0.copy()
         self.projection_count = 0
 
+    def reseed(self, x: ArrayLike, theta: ArrayLike | None = None,
+               which: ArrayLike | None = None) -> int:
+        """Restart models at new parameters with zero state error (jump-aware MMTLA).
+
+        Sets ``xhat_j = x`` and ``theta_j`` to the rows of ``theta`` (clipped onto the
+        box) for every model selected by ``which`` (a boolean mask over the N models;
+        all models if omitted); ``theta`` is (N, p) and defaults to the initial
+        placement ``theta0``. Vectorized over the bank: one masked assignment.
+
+        With every model restarted at ``x`` the identification errors vanish at
+        once, ``e_j(t_r) = 0``, so ``sum_j w_j e_j(t_r) = 0`` holds for *any*
+        weights, and with ``theta0`` spanning the box the true parameter is again in
+        the convex hull of the models: the two premises of Theorem 3.2 and of the
+        constant-weight argument (eq. 3.46-3.48) hold again from ``t_r`` on.
+        Returns the number of models restarted. ``projection_count`` is kept
+        (it counts over the whole run).
+        """
+        xv = np.asarray(x, dtype=float).reshape(-1)
+        if xv.size != self.n:
+            raise ValueError(f"state has {xv.size} entries, the bank has {self.n}")
+        th = self.theta0 if theta is None else np.asarray(theta, dtype=float)
+        if th.shape != (self.N, self.p):
+            raise ValueError(f"re-seeded models must have shape ({self.N}, {self.p}), "
+                             f"got {th.shape}")
+        if not np.all(np.isfinite(th)):
+            raise ValueError("re-seeded models must be finite")
+        mask = (np.ones(self.N, dtype=bool) if which is None
+                else np.asarray(which, dtype=bool).reshape(-1))
+        if mask.size != self.N:
+            raise ValueError(f"model mask has {mask.size} entries, the bank has {self.N}")
+        xhat = self.xhat.copy()
+        theta_new = self.theta.copy()
+        xhat[mask] = xv
+        theta_new[mask] = np.minimum(np.maximum(th[mask], self.lower), self.upper)
+        self.xhat, self.theta = xhat, theta_new
+        return int(mask.sum())
+
     def errors(self, x: ArrayLike) -> FloatArray:
         """Identification errors ``e_j = xhat_j - x`` as an (N, n) array (eq. 3.41)."""
         return self.xhat - np.asarray(x, dtype=float)

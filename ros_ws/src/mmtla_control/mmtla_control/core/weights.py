@@ -102,6 +102,49 @@ class SecondLevelWeights:
         self.R = np.zeros((self.N, self.N))
         self.exact_steps = 0
 
+    def reseed(self, w: ArrayLike | None = None) -> None:
+        """Restart the second level at ``w`` (projected onto the simplex; ``w0`` if omitted).
+
+        Used by jump-aware MMTLA after the first-level models are re-seeded: the
+        errors the weights (and the information matrix ``R`` of the algebraic
+        method) have learned from belong to the old parameter, so ``R`` is
+        cleared too. ``exact_steps`` keeps counting over the run.
+        """
+        if w is None:
+            self.w = self.w0.copy()
+        else:
+            wv = np.asarray(w, dtype=float).reshape(-1)
+            if wv.size != self.N:
+                raise ValueError(f"w has {wv.size} entries, expected {self.N}")
+            self.w = project_simplex(wv)
+        self.R = np.zeros((self.N, self.N))
+
+    def drop(self, which: ArrayLike) -> None:
+        """Give the models of the boolean mask ``which`` weight zero, renormalized.
+
+        The remaining weights are rescaled to sum to one (the nearest point of the
+        face of the simplex that excludes the dropped models, along the rays from
+        the origin); their rows and columns of ``R`` are cleared. If every model
+        with weight is dropped, the weights restart at ``w0`` restricted to the kept
+        models (uniform over them if ``w0`` gives them nothing).
+        """
+        mask = np.asarray(which, dtype=bool).reshape(-1)
+        if mask.size != self.N:
+            raise ValueError(f"model mask has {mask.size} entries, expected {self.N}")
+        if mask.all():
+            raise ValueError("cannot drop every model of the bank")
+        w = np.where(mask, 0.0, self.w)
+        tot = float(w.sum())
+        if not tot > 0.0:
+            w = np.where(mask, 0.0, self.w0)
+            tot = float(w.sum())
+            if not tot > 0.0:
+                w = (~mask).astype(float)
+                tot = float(w.sum())
+        self.w = w / tot
+        self.R[mask, :] = 0.0
+        self.R[:, mask] = 0.0
+
     def derivative(self, w: FloatArray, E: FloatArray) -> FloatArray:
         """Right-hand side of the weight law for errors ``E`` of shape (N, n)."""
         if self.N == 1:

@@ -1,0 +1,342 @@
+"""Jump-aware MMTLA: detect an abrupt parameter change, re-seed the bank, prune models.
+
+The thesis's future work (Section 7.2): models whose contribution stays below a
+threshold are removed and new models are added online. This module adds that to
+MMTLA as a scheme option, without touching the thesis-exact law.
+
+Why it is needed
+----------------
+Theorem 3.2 keeps the true parameter ``theta`` in the convex hull ``K(t)`` of the
+first-level models *if it was in* ``K(t0)``; the constant-weight argument
+(eq. 3.46-3.48) further needs ``sum_j w_j e_j(t0) = 0``. Both are statements about
+one constant ``theta``. When ``theta`` jumps at ``t_J`` the models have already
+adapted towards the old value (their hull has collapsed onto it), the new value
+lies outside ``K(t_J)`` and no convex weights satisfy ``E(t) w = 0`` (eq. 3.48):
+the second level has lost its premise, and ``theta_s`` can only follow the slow
+first-level adaptation.
+
+The law
+-------
+At each control period, with identification errors ``E = [e_1 ... e_N]`` (eq. 3.41)
+and weights ``w``:
+
+1. **Detector.** The error of the second-level model ``s = E w`` (n,) is the
+   quantity the weight law drives to zero (eq. 3.48, 3.57); it stays near the noise
+   level while the premise holds and grows when it is lost. With a running
+   per-state noise variance ``v_i`` (exponential average of ``s_i^2`` over
+   ``noise_tau`` seconds, learned during the hold-off after each seeding and
+   afterwards only from in-control samples, ``z < drift``) and a floor
+   ``noise_floor`` (state units), the normalized statistic
+   ``z = mean_i s_i^2 / (v_i + floor_i^2)`` drives a one-sided CUSUM
+   ``g <- max(0, g + dt (min(z, z_cap) - drift))``; an alarm is ``g > threshold``.
+   After each seeding (the start of the run included) the detector holds off for
+   ``holdoff`` seconds: the weights are converging then, and ``s`` is large by
+   design.
+2. **Re-seeding** on an alarm, at ``t_r``: every model restarts at the initial
+   placement (``theta_j(t_r) = theta_j(t0)``, a placement that spans the box) with
+   zero state error (``xhat_j(t_r) = x(t_r)``), and the weights restart at ``w0``
+   (:meth:`SecondLevelWeights.reseed`, on the simplex). Then ``E(t_r) = 0``, so
+   ``sum_j w_j e_j(t_r) = 0`` for any ``w``, and any ``theta`` of the box lies in
+   ``K(t_r)``: both premises hold again, Theorem 3.2 applies from ``t_r`` on, and
+   the Lyapunov function of the second level (eq. 3.55) restarts from a finite
+   value and is non-increasing (eq. 3.58) until the next change of ``theta``.
+   The first-level Lyapunov argument (``V_j = e_j^T P e_j + thetatilde_j^T
+   Gamma^-1 thetatilde_j``) restarts the same way: the reset is a jump of the state
+   to a bounded value, after which ``V_j`` is again non-increasing. A false alarm
+   therefore costs a transient (the one of the start of the run), never stability.
+3. **Pruning and re-adding.** A model whose weight stays below ``prune_weight`` for
+   ``prune_dwell`` seconds (outside a hold-off) contributes nothing (the thesis's
+   observation in 7.2): its weight is set to zero and the others renormalized
+   (:meth:`SecondLevelWeights.drop`), and it is added back where the hull needs
+   it: at the point of the initial placement farthest from the convex hull of the
+   models kept (its own initial point if the kept hull already covers the whole
+   placement), with zero state error. The bank keeps N models (fixed array
+   sizes, as every topic layout needs), so each removal is paired with one
+   addition. Since the dropped weight is below ``prune_weight``, ``theta_s`` moves
+   by at most ``prune_weight`` times the model's distance from it; the re-added
+   model has weight zero, so ``sum_j w_j e_j = 0`` is unchanged at that instant.
+   A model kept far out in the box lets the second level follow a later jump
+   within the hull, without waiting for the detector.
+
+Counters: ``detections``, ``reseedings``, ``pruned``, ``added`` and the times of the
+detections (``detection_times``, s).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+from . import placement
+from .bank import EstimatorBank, NonlinearEstimatorBank
+from .loop import Scheme
+from .weights import SecondLevelWeights
+
+__all__ = ["JumpAwareScheme", "JumpDetector", "JumpSettings"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class JumpSettings:
+    """Settings of jump-aware MMTLA (see the module docstring for the law).
+
+    Attributes
+    ----------
+    threshold : float
+        CUSUM alarm level ``h`` (normalized excess times seconds), > 0.
+    drift : float
+        CUSUM drift ``nu``: the normalized statistic ``z`` (mean 1 on noise) counts
+        only above it, > 1.
+    z_cap : float
+        Cap of ``z`` per sample (an outlier adds at most ``dt (z_cap - drift)``),
+        > drift.
+    holdoff : float
+        Seconds without alarms after each seeding (and at the start), >= 0.
+    noise_tau : float
+        Time constant (s) of the running noise variance, > 0.
+    noise_floor : float or (n,)
+        Floor of the noise standard deviation per state (state units), > 0.
+    prune : bool
+        Remove models whose weight stays low and add them back where the hull
+        needs them.
+    prune_weight : float
+        Weight below which a model counts as unused, in [0, 1 / N).
+    prune_dwell : float
+        Seconds a model must stay below ``prune_weight`` before it is moved, > 0.
+    """
+
+    threshold: float = 0.2
+    drift: float = 9.0
+    z_cap: float = 100.0
+    holdoff: float = 1.0
+    noise_tau: float = 1.0
+    noise_floor: float | tuple[float, ...] = 1e-3
+    prune: bool = True
+    prune_weight: float = 1e-3
+    prune_dwell: float = 2.0
+
+    def __post_init__(self) -> None:
+        def bad(key: str, what: str) -> None:
+            raise ValueError(f"jump_aware.{key}: expected {what}, got {getattr(self, key)!r}")
+
+        for key in ("threshold", "noise_tau", "prune_dwell"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
+                                           and v > 0):
+                bad(key, "a finite number > 0")
+        if not (math.isfinite(self.holdoff) and self.holdoff >= 0):
+            bad("holdoff", "a finite number >= 0")
+        if not (math.isfinite(self.drift) and self.drift > 1.0):
+            bad("drift", "a finite number > 1 (z has mean 1 on noise)")
+        if not (math.isfinite(self.z_cap) and self.z_cap > self.drift):
+            bad("z_cap", f"a finite number > drift = {self.drift}")
+        fl = np.asarray(self.noise_floor, dtype=float)
+        if fl.ndim > 1 or not np.all(np.isfinite(fl)) or not np.all(fl > 0):
+            bad("noise_floor", "a number or a list of numbers > 0")
+        if not (math.isfinite(self.prune_weight) and 0.0 <= self.prune_weight < 1.0):
+            bad("prune_weight", "a number in [0, 1)")
+        if not isinstance(self.prune, bool):
+            bad("prune", "true or false")
+
+    @classmethod
+    def from_mapping(cls, d: dict[str, Any] | None) -> JumpSettings:
+        """Settings from a scenario's ``jump_aware`` mapping; unknown keys are refused."""
+        d = dict(d or {})
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"jump_aware: unknown key {unknown[0]!r}; expected one of "
+                             f"{sorted(known)}")
+        if isinstance(d.get("noise_floor"), list):
+            d["noise_floor"] = tuple(float(v) for v in d["noise_floor"])
+        try:
+            return cls(**d)
+        except TypeError as exc:
+            raise ValueError(f"jump_aware: {exc}") from None
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain mapping (for rows and parameter files)."""
+        d = asdict(self)
+        if isinstance(d["noise_floor"], tuple):
+            d["noise_floor"] = list(d["noise_floor"])
+        return d
+
+
+class JumpDetector:
+    """CUSUM on the normalized error of the second-level model (module docstring, 1).
+
+    Parameters
+    ----------
+    n : int
+        Number of states of the identification error.
+    settings : JumpSettings
+        Threshold, drift, cap, hold-off, noise time constant and floor.
+    """
+
+    def __init__(self, n: int, settings: JumpSettings) -> None:
+        self.n = int(n)
+        self.settings = settings
+        floor = np.broadcast_to(np.asarray(settings.noise_floor, dtype=float), (self.n,))
+        self.floor2 = floor * floor
+        self.reset()
+
+    def reset(self) -> None:
+        """Forget the noise estimate, clear the CUSUM, start a hold-off."""
+        self.var = np.zeros(self.n)
+        self.g = 0.0
+        self.z = 0.0
+        self.since = 0.0
+        self.alarms = 0
+
+    def rearm(self) -> None:
+        """After a seeding: clear the CUSUM and hold off (the noise estimate is kept)."""
+        self.g = 0.0
+        self.since = 0.0
+
+    @property
+    def holding(self) -> bool:
+        """True during a hold-off."""
+        return self.since < self.settings.holdoff
+
+    def update(self, s: ArrayLike, dt: float) -> bool:
+        """Feed the second-level error ``s = E w`` (n,) of one period; True on an alarm."""
+        st = self.settings
+        s2 = np.square(np.asarray(s, dtype=float).reshape(-1))
+        if s2.size != self.n:
+            raise ValueError(f"error has {s2.size} entries, the detector has {self.n}")
+        z = float(np.mean(s2 / (self.var + self.floor2)))
+        if not math.isfinite(z):
+            raise FloatingPointError("non-finite identification errors")
+        self.z = z
+        a = min(1.0, dt / st.noise_tau)
+        if self.since < st.holdoff:
+            self.since += dt
+            self.var += a * (s2 - self.var)
+            return False
+        if z < st.drift:
+            self.var += a * (s2 - self.var)
+        self.g = max(0.0, self.g + dt * (min(z, st.z_cap) - st.drift))
+        if self.g > st.threshold:
+            self.alarms += 1
+            self.rearm()
+            return True
+        return False
+
+
+class JumpAwareScheme(Scheme):
+    """MMTLA with jump detection, re-seeding and pruning (module docstring).
+
+    Parameters
+    ----------
+    name : str
+        Scheme name (the row's ``scheme``).
+    bank : EstimatorBank or NonlinearEstimatorBank
+        Adaptive first-level bank; its ``theta0`` is the placement re-seeded to.
+    weights : SecondLevelWeights
+        Second level; its ``w0`` is the weights re-seeded to.
+    settings : JumpSettings
+        Detector and pruning settings.
+    label : str, optional
+        Human-readable name.
+    """
+
+    def __init__(self, name: str, bank: EstimatorBank | NonlinearEstimatorBank,
+                 weights: SecondLevelWeights, settings: JumpSettings | None = None,
+                 label: str | None = None) -> None:
+        if weights is None:
+            raise ValueError("jump-aware MMTLA needs second-level weights (an mmtla scheme)")
+        if not bank.adapt:
+            raise ValueError("jump-aware MMTLA needs an adaptive bank")
+        super().__init__(name, bank, weights, None, label)
+        self.settings = settings or JumpSettings()
+        if self.settings.prune and self.settings.prune_weight * bank.N >= 1.0:
+            raise ValueError(f"jump_aware.prune_weight: {self.settings.prune_weight} * N = "
+                             f"{self.settings.prune_weight * bank.N} must be < 1 (some model "
+                             f"always has weight >= 1/N)")
+        self.detector = JumpDetector(bank.n, self.settings)
+        self._reset_counters()
+
+    def _reset_counters(self) -> None:
+        self.t = 0.0
+        self.detections = 0
+        self.reseedings = 0
+        self.pruned = 0
+        self.added = 0
+        self.detection_times: list[float] = []
+        self.low_time = np.zeros(self.bank.N)
+
+    def reset(self, x0: ArrayLike) -> None:
+        super().reset(x0)
+        self.detector.reset()
+        self._reset_counters()
+
+    @property
+    def _w(self) -> SecondLevelWeights:
+        assert self.weights is not None
+        return self.weights
+
+    def observe(self, x: FloatArray, dt: float) -> FloatArray:
+        """Errors at the new measurement, after detection, re-seeding and pruning."""
+        bank = self.bank
+        E = bank.errors(x)
+        t = self.t
+        self.t = t + dt
+        if self.detector.update(self._w.w @ E, dt):
+            self.detections += 1
+            self.detection_times.append(round(t, 9))
+            self.reseed(x)
+            return bank.errors(x)
+        if self.settings.prune and not self.detector.holding and self._prune(x, dt):
+            return bank.errors(x)
+        return E
+
+    def reseed(self, x: ArrayLike) -> None:
+        """Restart every model at the initial placement with zero state error, ``w = w0``."""
+        self.bank.reseed(x)
+        self._w.reseed()
+        self.detector.rearm()
+        self.low_time[:] = 0.0
+        self.reseedings += 1
+
+    def _prune(self, x: ArrayLike, dt: float) -> bool:
+        st = self.settings
+        low = self._w.w < st.prune_weight
+        self.low_time = np.where(low, self.low_time + dt, 0.0)
+        out = self.low_time >= st.prune_dwell
+        if not out.any():
+            return False
+        keep = ~out
+        theta = self.bank.theta.copy()
+        cand = self.bank.theta0
+        for j in np.nonzero(out)[0]:
+            target = self._hull_need(theta[keep], cand)
+            theta[j] = cand[j] if target is None else cand[target]
+            keep[j] = True
+        self._w.drop(out)
+        self.bank.reseed(x, theta, out)
+        self.low_time[out] = 0.0
+        k = int(out.sum())
+        self.pruned += k
+        self.added += k
+        return True
+
+    @staticmethod
+    def _hull_need(kept: FloatArray, cand: FloatArray) -> int | None:
+        """Index of the candidate farthest from conv(kept); None if all are inside."""
+        best, dist = None, 0.0
+        for i, c in enumerate(cand):
+            d = placement.hull_distance(c, kept).distance
+            if d > dist + 1e-12:
+                best, dist = i, d
+        return best
+
+    def counters(self) -> dict[str, Any]:
+        c: dict[str, Any] = super().counters()
+        c.update(detections=self.detections, reseedings=self.reseedings, pruned=self.pruned,
+                 added=self.added, detection_times=list(self.detection_times))
+        return c

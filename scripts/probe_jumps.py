@@ -1,0 +1,116 @@
+"""Probe jump-aware MMTLA on the SISO jump cases and variants of them (not a test).
+
+Runs the thesis-exact MMTLA row, the switching baseline and jump-aware MMTLA of a
+shipped SISO scenario, with the scenario's own parameter schedule or with other
+jump times and values, and prints RMSE, M_p and the jump-aware counters::
+
+    python scripts/probe_jumps.py case_3_1 case_3_2
+    python scripts/probe_jumps.py case_3_1 --variants
+    python scripts/probe_jumps.py case_3_1 --no-jump --noise 0.01 --horizon 100
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+from typing import Any
+
+import numpy as np
+
+from mmtla_control.core.jump import JumpAwareScheme, JumpSettings
+from mmtla_control.core.loop import ThetaSchedule, simulate
+from mmtla_control.core.metrics import tracking_metrics
+from mmtla_control.core.reference import make_reference
+from mmtla_control.plants.siso import MODELS
+from mmtla_control.runner import build_controller, build_scheme
+from mmtla_control.scenario import Scenario, load_scenario, resolve_scenario
+from mmtla_control.simulators.siso import SIMULATORS
+
+#: Other jump schedules than the thesis's: (label, initial theta, [(t, value), ...]).
+VARIANTS: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]]]] = {
+    "case_3_1": [
+        ("5->-3@6", [5.0], [(6.0, [-3.0])]),
+        ("-2->7@3,->-6@11", [-2.0], [(3.0, [7.0]), (11.0, [-6.0])]),
+        ("5->2@5", [5.0], [(5.0, [2.0])]),
+        ("0->-6.5@7,->3@15", [0.0], [(7.0, [-6.5]), (15.0, [3.0])]),
+        ("7->-1@2.5,->6@9.5", [7.0], [(2.5, [-1.0]), (9.5, [6.0])]),
+    ],
+    "case_3_2": [
+        ("->[8,-35]@15", [10.0, -33.0], [(15.0, [8.0, -35.0])]),
+        ("->[15.5,-32.5]@6", [10.0, -33.0], [(6.0, [15.5, -32.5])]),
+        ("[12,-36]->[7.5,-32.5]@12", [12.0, -36.0], [(12.0, [7.5, -32.5])]),
+        ("->[14.5,-36.7]@10,->[9,-34]@25", [10.0, -33.0],
+         [(10.0, [14.5, -36.7]), (25.0, [9.0, -34.0])]),
+        ("[14,-34]->[11,-36.5]@8", [14.0, -34.0], [(8.0, [11.0, -36.5])]),
+    ],
+}
+
+
+def run(scn: Scenario, name: str, jump: JumpSettings | None = None) -> dict[str, Any]:
+    spec = next(s for s in scn.schemes if s.name == name)
+    model = MODELS[scn.plant](**scn.plant_options)
+    scheme = build_scheme(scn, spec, model)
+    if jump is not None:
+        assert scheme.weights is not None
+        scheme = JumpAwareScheme(name + "_jump", scheme.bank, scheme.weights, jump)
+    controller = build_controller(scn, model)
+    order = model.gamma if model.kind == "linear" else model.n
+    every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
+    res = simulate(SIMULATORS[scn.plant], scn.x0, scheme, controller,
+                   make_reference(scn.reference), order, scn.horizon, scn.control_period,
+                   ThetaSchedule(scn.theta0, scn.theta_changes), scn.substeps, scn.noise_std,
+                   scn.seed, every, continuous_control=scn.control_mode == "continuous")
+    met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
+                           scn.upper - scn.lower, scn.band, False)
+    return {"rmse": met["rmse"], "mp": met["mp"], "counters": res.counters}
+
+
+def main(argv: list[str] | None = None) -> int:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("scenarios", nargs="+")
+    ap.add_argument("--variants", action="store_true", help="run the VARIANTS schedules")
+    ap.add_argument("--no-jump", action="store_true", help="drop the parameter changes")
+    ap.add_argument("--noise", type=float, default=None, help="measurement noise std")
+    ap.add_argument("--horizon", type=float, default=None)
+    ap.add_argument("--seed", type=int, default=None)
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a jump_aware setting")
+    ap.add_argument("--only-jump", action="store_true", help="run only the jump-aware row")
+    a = ap.parse_args(argv)
+    js: dict[str, Any] = {}
+    for kv in a.set:
+        k, v = kv.split("=", 1)
+        js[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
+    jump = JumpSettings.from_mapping(js)
+    for name in a.scenarios:
+        base = load_scenario(resolve_scenario(name))
+        cases = [("thesis", list(base.theta0), [(t, list(v)) for t, v in base.theta_changes])]
+        if a.variants:
+            cases = VARIANTS[base.name]
+        for label, th0, changes in cases:
+            scn = dataclasses.replace(
+                base, theta0=np.asarray(th0, dtype=float),
+                theta_changes=[] if a.no_jump else [(t, np.asarray(v, dtype=float))
+                                                    for t, v in changes])
+            if a.noise is not None:
+                scn = dataclasses.replace(scn, noise_std=a.noise)
+            if a.horizon is not None:
+                scn = dataclasses.replace(scn, horizon=a.horizon)
+            if a.seed is not None:
+                scn = dataclasses.replace(scn, seed=a.seed)
+            out = {}
+            if not a.only_jump:
+                out["mmtla"] = run(scn, "mmtla")
+                out["cezayirli"] = run(scn, "cezayirli")
+            out["jump"] = run(scn, "mmtla", jump)
+            c = out["jump"]["counters"]
+            print(f"{base.name} {label}: " + "  ".join(
+                f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}" for k, v in out.items())
+                + f"  | det {c['detections']} at {c['detection_times']} "
+                  f"pruned {c['pruned']} added {c['added']}", flush=True)
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
