@@ -1,0 +1,241 @@
+"""Jump-aware MMTLA (core/jump.py): re-seeding, pruning, the detector, the counters."""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+import pytest
+from hypothesis import given, settings
+from hypothesis import strategies as st
+from hypothesis.extra.numpy import arrays
+
+from mmtla_control.core.bank import EstimatorBank
+from mmtla_control.core.jump import JumpAwareScheme, JumpDetector, JumpSettings
+from mmtla_control.core.loop import ThetaSchedule, simulate
+from mmtla_control.core.metrics import tracking_metrics
+from mmtla_control.core.reference import make_reference
+from mmtla_control.core.weights import SecondLevelWeights
+from mmtla_control.plants.siso import MODELS
+from mmtla_control.runner import build_controller, build_scheme
+from mmtla_control.scenario import load_scenario, resolve_scenario
+from mmtla_control.simulators.siso import SIMULATORS
+
+
+class Scalar:
+    """``x' = u + theta x`` (n = p = 1)."""
+
+    n, p = 1, 1
+
+    def regressor(self, x, u):
+        return np.array([float(u)]), np.array([[float(x[0])]])
+
+
+def _bank(theta0, lower=-2.0, upper=3.0):
+    return EstimatorBank(Scalar(), [[-4.0]], 5.0, [lower], [upper], theta0)
+
+
+# --- re-seeding keeps the models in the box and the weights on the simplex -------------
+
+box_models = arrays(float, (4, 1), elements=st.floats(-2.0, 3.0, allow_nan=False))
+any_models = arrays(float, (4, 1), elements=st.floats(-1e3, 1e3, allow_nan=False))
+weights4 = arrays(float, 4, elements=st.floats(-5.0, 5.0, allow_nan=False))
+masks4 = arrays(bool, 4)
+
+
+@settings(max_examples=60, deadline=None)
+@given(box_models, any_models, masks4, weights4, masks4,
+       st.floats(-10.0, 10.0, allow_nan=False))
+def test_reseed_and_drop_keep_models_in_the_box_and_weights_on_the_simplex(
+        theta0, new, which, w, drop, x):
+    bank = _bank(theta0)
+    bank.reset([0.3])
+    bank.theta = np.minimum(bank.theta + 0.5, 3.0)  # adapted away from the placement
+    before = bank.theta.copy()
+    k = bank.reseed([x], new, which)
+    assert k == int(which.sum())
+    assert np.all(bank.theta >= bank.lower) and np.all(bank.theta <= bank.upper)
+    np.testing.assert_array_equal(bank.theta[~which], before[~which])
+    np.testing.assert_array_equal(bank.xhat[which], np.full((k, 1), x))
+    np.testing.assert_array_equal(bank.errors([x])[which], 0.0)
+    sw = SecondLevelWeights(4, w0=[0.1, 0.2, 0.3, 0.4])
+    sw.reseed(w)
+    assert np.all(sw.w >= 0.0) and abs(sw.w.sum() - 1.0) < 1e-12
+    if drop.all():
+        with pytest.raises(ValueError, match="every model"):
+            sw.drop(drop)
+        return
+    sw.drop(drop)
+    assert np.all(sw.w >= 0.0) and abs(sw.w.sum() - 1.0) < 1e-12
+    np.testing.assert_array_equal(sw.w[drop], 0.0)
+
+
+def test_full_reseed_restores_the_initial_placement_and_zero_errors():
+    bank = _bank([[-2.0], [3.0]])
+    bank.reset([1.0])
+    for _ in range(200):
+        bank.step([1.0], 0.5, 1e-2)
+    assert not np.allclose(bank.theta, bank.theta0)
+    bank.reseed([0.7])
+    np.testing.assert_array_equal(bank.theta, bank.theta0)
+    np.testing.assert_array_equal(bank.errors([0.7]), 0.0)
+    sw = SecondLevelWeights(2, w0=[0.25, 0.75])
+    sw.w = np.array([1.0, 0.0])
+    sw.reseed()
+    np.testing.assert_array_equal(sw.w, [0.25, 0.75])
+
+
+def test_reseed_refuses_wrong_shapes():
+    bank = _bank([[-2.0], [3.0]])
+    with pytest.raises(ValueError, match="shape"):
+        bank.reseed([0.0], [[1.0]])
+    with pytest.raises(ValueError, match="mask"):
+        bank.reseed([0.0], None, [True])
+    with pytest.raises(ValueError, match="state"):
+        bank.reseed([0.0, 1.0])
+
+
+# --- settings ----------------------------------------------------------------------------
+
+@pytest.mark.parametrize("key, value, match", [
+    ("threshold", 0.0, "threshold"), ("drift", 1.0, "drift"), ("z_cap", 5.0, "z_cap"),
+    ("holdoff", -1.0, "holdoff"), ("noise_floor", 0.0, "noise_floor"),
+    ("prune_weight", 1.0, "prune_weight"), ("prune_dwell", 0.0, "prune_dwell")])
+def test_settings_name_the_bad_key(key, value, match):
+    with pytest.raises(ValueError, match=f"jump_aware.{match}"):
+        JumpSettings(**{key: value})
+
+
+def test_settings_from_mapping_refuses_unknown_keys():
+    with pytest.raises(ValueError, match="unknown key 'treshold'"):
+        JumpSettings.from_mapping({"treshold": 1.0})
+    s = JumpSettings.from_mapping({"noise_floor": [1e-3, 2e-3], "holdoff": 0.5})
+    assert s.noise_floor == (1e-3, 2e-3) and s.as_dict()["noise_floor"] == [1e-3, 2e-3]
+
+
+def test_prune_weight_must_leave_room_for_the_largest_weight():
+    bank = _bank([[-2.0], [0.0], [3.0]])
+    with pytest.raises(ValueError, match="prune_weight"):
+        JumpAwareScheme("j", bank, SecondLevelWeights(3), JumpSettings(prune_weight=0.4))
+
+
+# --- the detector on synthetic errors ------------------------------------------------------
+
+def _noise(rng, K, n, color):
+    """White or first-order coloured (pole 0.98 per sample) unit-variance noise."""
+    e = rng.standard_normal((K, n))
+    if color:
+        a = 0.98
+        for k in range(1, K):
+            e[k] = a * e[k - 1] + np.sqrt(1 - a * a) * e[k]
+    return e
+
+
+@pytest.mark.parametrize("seed", range(4))
+@pytest.mark.parametrize("color", [False, True])
+def test_detector_is_silent_on_100_s_of_noise(seed, color):
+    dt, K, sigma = 2e-3, 50_000, 0.05
+    det = JumpDetector(3, JumpSettings())
+    e = sigma * _noise(np.random.default_rng(seed), K, 3, color)
+    alarms = sum(det.update(e[k], dt) for k in range(K))
+    assert alarms == 0, f"{alarms} false alarms on noise (seed {seed}, coloured {color})"
+    np.testing.assert_allclose(det.var, sigma**2, rtol=0.5, err_msg="noise variance estimate")
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_detector_fires_on_a_step_in_the_error_within_a_bounded_delay(seed):
+    # the error ramp a parameter jump produces (e' = A e + W thetatilde: linear at first),
+    # reaching 10 sigma in every state after 0.1 s: z = 1 + 1e4 tau^2 passes the drift 9
+    # at tau = 28 ms and the CUSUM integral reaches the threshold 0.2 at tau = 45 ms
+    dt, sigma, t_jump = 2e-3, 0.05, 6.0
+    det = JumpDetector(3, JumpSettings())
+    rng = np.random.default_rng(seed)
+    t_alarm = None
+    for k in range(5000):
+        t = k * dt
+        e = sigma * rng.standard_normal(3)
+        if t >= t_jump:
+            e += 10.0 * sigma * (t - t_jump) / 0.1
+        if det.update(e, dt):
+            t_alarm = t
+            break
+    assert t_alarm is not None and t_jump <= t_alarm <= t_jump + 0.07, t_alarm
+    assert det.holding, "a hold-off starts at the alarm"
+
+
+def test_detector_holds_off_after_start_and_after_an_alarm():
+    st_ = JumpSettings(holdoff=0.5)
+    det = JumpDetector(1, st_)
+    big = np.array([10.0])
+    assert not any(det.update(big, 0.01) for _ in range(50))  # 0.5 s hold-off
+    fired = [det.update(big * 100, 0.01) for _ in range(10)]
+    assert fired.count(True) == 1, "one alarm, then a hold-off"
+
+
+# --- pruning and re-adding ------------------------------------------------------------------
+
+def test_unused_model_is_pruned_after_the_dwell_and_added_where_the_hull_needs_it():
+    # three models; the third has weight zero and has drifted next to the others: after the
+    # dwell it is dropped and re-added at the placement point farthest from the kept hull
+    bank = _bank([[-2.0], [0.5], [3.0]])
+    w = SecondLevelWeights(3, gamma=0.0, w0=[0.5, 0.5, 0.0])
+    js = JumpSettings(holdoff=0.1, prune_weight=1e-3, prune_dwell=0.3)
+    sch = JumpAwareScheme("j", bank, w, js)
+    sch.reset([0.0])
+    bank.theta = np.array([[0.9], [1.0], [1.1]])  # all adapted towards theta = 1
+    x = np.array([0.0])
+    dt = 0.01
+    for k in range(39):
+        sch.observe(x, dt)
+        assert sch.pruned == 0, f"pruned before the dwell at k = {k}"
+    for _ in range(2):
+        sch.observe(x, dt)
+    assert sch.pruned == 1 and sch.added == 1
+    # kept hull [0.9, 1.0]; farthest placement point is -2 (distance 2.9) vs 3 (2.0)
+    np.testing.assert_allclose(bank.theta[:, 0], [0.9, 1.0, -2.0])
+    assert w.w[2] == 0.0 and abs(w.w.sum() - 1.0) < 1e-12
+    assert sch.counters()["detections"] == 0
+
+
+# --- closed loop: the SISO jump cases -----------------------------------------------------
+
+def _run(name, *, changes=None, noise=None, horizon=None, seed=None, jump=True):
+    scn = load_scenario(resolve_scenario(name))
+    rep = {}
+    if changes is not None:
+        rep["theta_changes"] = [(t, np.asarray(v, float)) for t, v in changes]
+    if noise is not None:
+        rep["noise_std"] = noise
+    if horizon is not None:
+        rep["horizon"] = horizon
+    if seed is not None:
+        rep["seed"] = seed
+    scn = dataclasses.replace(scn, **rep)
+    model = MODELS[scn.plant](**scn.plant_options)
+    spec = next(s for s in scn.schemes if s.name == "mmtla")
+    scheme = build_scheme(scn, spec, model)
+    if jump:
+        scheme = JumpAwareScheme("mmtla_jump", scheme.bank, scheme.weights, JumpSettings())
+    res = simulate(SIMULATORS[scn.plant], scn.x0, scheme, build_controller(scn, model),
+                   make_reference(scn.reference), model.gamma, scn.horizon, scn.control_period,
+                   ThetaSchedule(scn.theta0, scn.theta_changes), scn.substeps, scn.noise_std,
+                   scn.seed, 5, continuous_control=scn.control_mode == "continuous")
+    met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
+                           scn.upper - scn.lower, scn.band, False)
+    return res, met
+
+
+def test_case_3_1_jump_detected_within_50_ms_and_counters_consistent():
+    res, _ = _run("case_3_1", changes=[(3.0, [-4.0])], horizon=5.0)
+    c = res.counters
+    assert c["detections"] == 1 == len(c["detection_times"]) == c["reseedings"]
+    assert 3.0 <= c["detection_times"][0] <= 3.05, c["detection_times"]
+    assert c["pruned"] == c["added"]
+    # after the re-seeding the second level finds the new value: within 2 % of the box
+    assert abs(res.theta_c[-1, 0] + 4.0) < 0.02 * 15.0, res.theta_c[-1]
+
+
+def test_case_3_2_noise_only_100_s_no_reseeding():
+    res, met = _run("case_3_2", changes=[], noise=0.002, horizon=100.0)
+    assert res.counters["reseedings"] == 0, res.counters["detection_times"]
+    assert met["rmse"] < 0.1
