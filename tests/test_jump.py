@@ -199,9 +199,11 @@ def test_unused_model_is_pruned_after_the_dwell_and_added_where_the_hull_needs_i
 
 # --- closed loop: the SISO jump cases -----------------------------------------------------
 
-def _run(name, *, changes=None, noise=None, horizon=None, seed=None, jump=True):
+def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, jump=True):
     scn = load_scenario(resolve_scenario(name))
     rep = {}
+    if mode is not None:
+        rep["control_mode"] = mode
     if changes is not None:
         rep["theta_changes"] = [(t, np.asarray(v, float)) for t, v in changes]
     if noise is not None:
@@ -235,7 +237,22 @@ def test_case_3_1_jump_detected_within_50_ms_and_counters_consistent():
     assert abs(res.theta_c[-1, 0] + 4.0) < 0.02 * 15.0, res.theta_c[-1]
 
 
-def test_case_3_2_noise_only_100_s_no_reseeding():
-    res, met = _run("case_3_2", changes=[], noise=0.002, horizon=100.0)
-    assert res.counters["reseedings"] == 0, res.counters["detection_times"]
-    assert met["rmse"] < 0.1
+@pytest.mark.parametrize("name, noise", [("case_3_1", 0.05), ("case_3_2", 0.005)])
+def test_noise_only_100_s_no_reseeding(name, noise):
+    # sampled control (zoh): the noise enters the bank's errors, the controller and the
+    # weights; 0.05 is 0.4 % of case 3.1's amplitude of 12, 0.005 rad 0.25 % of case 3.2's 2
+    res, _ = _run(name, changes=[], noise=noise, horizon=100.0, seed=7, mode="zoh")
+    c = res.counters
+    assert c["reseedings"] == 0 == c["detections"], c["detection_times"]
+    assert c["pruned"] == c["added"]
+
+
+@pytest.mark.parametrize("name", ["case_3_1", "case_3_2"])
+def test_without_a_jump_the_scheme_is_thesis_exact_mmtla(name):
+    # no alarm and no model unused for the dwell: the same arithmetic, bit for bit
+    res, met = _run(name, changes=[], horizon=5.0)
+    ref, met_ref = _run(name, changes=[], horizon=5.0, jump=False)
+    assert res.counters["detections"] == 0 and res.counters["pruned"] == 0
+    np.testing.assert_array_equal(res.x, ref.x)
+    np.testing.assert_array_equal(res.theta_c, ref.theta_c)
+    assert met["rmse"] == met_ref["rmse"]
