@@ -77,6 +77,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                     help="a jump_aware setting")
     ap.add_argument("--only-jump", action="store_true", help="run only the jump-aware row")
+    ap.add_argument("--baseline", default="cezayirli", help="the baseline scheme's name")
     a = ap.parse_args(argv)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -87,7 +88,7 @@ def main(argv: list[str] | None = None) -> int:
         base = load_scenario(resolve_scenario(name))
         cases = [("thesis", list(base.theta0), [(t, list(v)) for t, v in base.theta_changes])]
         if a.variants:
-            cases = VARIANTS[base.name]
+            cases = VARIANTS.get(base.name, [])
         for label, th0, changes in cases:
             scn = dataclasses.replace(
                 base, theta0=np.asarray(th0, dtype=float),
@@ -102,7 +103,7 @@ def main(argv: list[str] | None = None) -> int:
             out = {}
             if not a.only_jump:
                 out["mmtla"] = run(scn, "mmtla")
-                out["cezayirli"] = run(scn, "cezayirli")
+                out[a.baseline] = run(scn, a.baseline)
             out["jump"] = run(scn, "mmtla", jump)
             c = out["jump"]["counters"]
             print(f"{base.name} {label}: " + "  ".join(

@@ -100,7 +100,8 @@ def test_reseed_refuses_wrong_shapes():
 @pytest.mark.parametrize("key, value, match", [
     ("threshold", 0.0, "threshold"), ("drift", 1.0, "drift"), ("z_cap", 5.0, "z_cap"),
     ("holdoff", -1.0, "holdoff"), ("noise_floor", 0.0, "noise_floor"),
-    ("prune_weight", 1.0, "prune_weight"), ("prune_dwell", 0.0, "prune_dwell")])
+    ("prune_weight", 1.0, "prune_weight"), ("prune_dwell", 0.0, "prune_dwell"),
+    ("prune_band", 1.0, "prune_band")])
 def test_settings_name_the_bad_key(key, value, match):
     with pytest.raises(ValueError, match=f"jump_aware.{match}"):
         JumpSettings(**{key: value})
@@ -197,6 +198,18 @@ def test_unused_model_is_pruned_after_the_dwell_and_added_where_the_hull_needs_i
     assert sch.counters()["detections"] == 0
 
 
+def test_unused_model_already_where_the_hull_needs_it_is_left_alone():
+    bank = _bank([[-2.0], [0.5], [3.0]])
+    w = SecondLevelWeights(3, gamma=0.0, w0=[0.5, 0.5, 0.0])
+    sch = JumpAwareScheme("j", bank, w, JumpSettings(holdoff=0.1, prune_dwell=0.3))
+    sch.reset([0.0])
+    bank.theta = np.array([[0.9], [1.0], [-2.0 + 0.01 * 5.0]])  # 1 % of the width off -2
+    for _ in range(100):
+        sch.observe(np.array([0.0]), 0.01)
+    assert sch.pruned == 0 == sch.added
+    np.testing.assert_allclose(bank.theta[:, 0], [0.9, 1.0, -1.95])
+
+
 # --- closed loop: the SISO jump cases -----------------------------------------------------
 
 def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, jump=True):
@@ -219,7 +232,8 @@ def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, 
     if jump:
         scheme = JumpAwareScheme("mmtla_jump", scheme.bank, scheme.weights, JumpSettings())
     res = simulate(SIMULATORS[scn.plant], scn.x0, scheme, build_controller(scn, model),
-                   make_reference(scn.reference), model.gamma, scn.horizon, scn.control_period,
+                   make_reference(scn.reference), getattr(model, "gamma", model.n), scn.horizon,
+                   scn.control_period,
                    ThetaSchedule(scn.theta0, scn.theta_changes), scn.substeps, scn.noise_std,
                    scn.seed, 5, continuous_control=scn.control_mode == "continuous")
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,

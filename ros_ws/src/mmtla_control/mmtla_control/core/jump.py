@@ -50,7 +50,9 @@ and weights ``w``:
    (:meth:`SecondLevelWeights.drop`), and it is added back where the hull needs
    it: at the point of the initial placement farthest from the convex hull of the
    models kept (its own initial point if the kept hull already covers the whole
-   placement), with zero state error. The bank keeps N models (fixed array
+   placement), with zero state error, unless it is already within ``prune_band``
+   of that point (then moving it would only reset its state error, which breaks
+   the superposition the weights rely on for nothing). The bank keeps N models (fixed array
    sizes, as every topic layout needs), so each removal is paired with one
    addition. Since the dropped weight is below ``prune_weight``, ``theta_s`` moves
    by at most ``prune_weight`` times the model's distance from it; the re-added
@@ -107,7 +109,13 @@ class JumpSettings:
     prune_weight : float
         Weight below which a model counts as unused, in [0, 1 / N).
     prune_dwell : float
-        Seconds a model must stay below ``prune_weight`` before it is moved, > 0.
+        Seconds a model must stay below ``prune_weight`` before it is moved, > 0;
+        longer than the slowest period of the reference, so that a model the
+        second level uses once per cycle is kept (case 4.2: 2 pi s).
+    prune_band : float
+        A model within this fraction of the box width (every coordinate) of the point
+        where it would be re-added is left alone (moving it would only reset its
+        state error), in [0, 1).
     """
 
     threshold: float = 0.2
@@ -115,10 +123,11 @@ class JumpSettings:
     z_cap: float = 100.0
     holdoff: float = 1.0
     noise_tau: float = 1.0
-    noise_floor: float | tuple[float, ...] = 1e-3
+    noise_floor: float | tuple[float, ...] = 1e-2
     prune: bool = True
     prune_weight: float = 1e-3
-    prune_dwell: float = 2.0
+    prune_dwell: float = 10.0
+    prune_band: float = 0.02
 
     def __post_init__(self) -> None:
         def bad(key: str, what: str) -> None:
@@ -138,6 +147,8 @@ class JumpSettings:
         fl = np.asarray(self.noise_floor, dtype=float)
         if fl.ndim > 1 or not np.all(np.isfinite(fl)) or not np.all(fl > 0):
             bad("noise_floor", "a number or a list of numbers > 0")
+        if not (math.isfinite(self.prune_band) and 0.0 <= self.prune_band < 1.0):
+            bad("prune_band", "a number in [0, 1)")
         if not (math.isfinite(self.prune_weight) and 0.0 <= self.prune_weight < 1.0):
             bad("prune_weight", "a number in [0, 1)")
         if not isinstance(self.prune, bool):
@@ -313,13 +324,20 @@ class JumpAwareScheme(Scheme):
         keep = ~out
         theta = self.bank.theta.copy()
         cand = self.bank.theta0
+        width = self.bank.upper - self.bank.lower
         for j in np.nonzero(out)[0]:
             target = self._hull_need(theta[keep], cand)
-            theta[j] = cand[j] if target is None else cand[target]
+            new = cand[j] if target is None else cand[target]
+            if np.all(np.abs(new - theta[j]) <= self.settings.prune_band * width):
+                out[j] = False  # already where the hull needs it: leave it alone
+            else:
+                theta[j] = new
             keep[j] = True
+        self.low_time[self.low_time >= st.prune_dwell] = 0.0
+        if not out.any():
+            return False
         self._w.drop(out)
         self.bank.reseed(x, theta, out)
-        self.low_time[out] = 0.0
         k = int(out.sum())
         self.pruned += k
         self.added += k
