@@ -19,11 +19,10 @@ HORIZON = 0.5
 def _in_process_metrics(scheme, scenario="trms_step"):
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.core.metrics import tracking_metrics
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario(scenario))
+    scn = load_scenario(resolve_scenario(scenario))
     if scn.plant == "heli":
         from heli_sim import make_plant
     else:
@@ -42,7 +41,7 @@ def _check_layouts(b: dict, model, N: int = 4) -> None:
     """Every array topic in the bag has the layout of ``messages.FIELDS`` (the one the
     receivers unpack with), with the sizes of this loop's ``model``."""
     from mmtla_control.messages import layout
-    from mmtla_control.nodes.common import TOPICS
+    from mmtla_control.nodes.topics import TOPICS
 
     n, p, m = model.n, model.p, model.m
 
@@ -83,6 +82,7 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     _check_layouts(b, TRMSModel())
     # the experiment's own clock (remapped under its namespace): one tick every
     # clock_period (the plant's default, 0.01 s = 10 steps), none lost
+    # a stamp is whole nanoseconds: 1e-9 s is its resolution
     np.testing.assert_allclose(b["clock"]["data"][:, 0], np.arange(0, steps, 10) * 1e-3,
                                atol=1e-9)
     # the diagnostics of its five nodes, stamped with sim time (the nodes' clock)
@@ -96,6 +96,8 @@ def test_experiment_records_every_topic_and_scores_like_the_in_process_run(tmp_p
     ref = _in_process_metrics("mmtla")
     for o in ("pitch", "yaw"):
         for k in ("rmse", "ise", "iae", "tv", "ce", "mp"):
+            # the same step functions on the same doubles (messages carry them bit for bit); as for
+            # the golden files, 1e-9 leaves room only for a reordered floating-point sum
             assert ours[o][k] == pytest.approx(ref[o][k], rel=1e-9, abs=1e-12), (o, k)
     rows = json.loads((out / "metrics.json").read_text())
     assert {r["output"] for r in rows} == {"pitch", "yaw"}
@@ -131,6 +133,8 @@ def test_helicopter_experiment_records_every_topic_and_scores_like_the_in_proces
     ref = _in_process_metrics("mmtla", "heli_square")
     for o in ("elevation", "travel"):
         for k in ("rmse", "ise", "iae", "tv", "ce"):
+            # the same step functions on the same doubles (messages carry them bit for bit); as for
+            # the golden files, 1e-9 leaves room only for a reordered floating-point sum
             assert ours[o][k] == pytest.approx(ref[o][k], rel=1e-9, abs=1e-12), (o, k)
     again = subprocess.run([str(BIN / "mmtla-score"), str(bag)], capture_output=True,
                            text=True, timeout=60)
@@ -179,7 +183,7 @@ def test_replaying_a_bag_into_a_fresh_ekf_reproduces_the_recorded_estimates(tmp_
     from std_msgs.msg import Float64MultiArray
 
     from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.nodes.topics import record_qos
 
     os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
     ctx = Context()

@@ -16,11 +16,10 @@ STEPS = 300
 
 def _in_process(scheme_name: str, steps: int, scenario: str = "trms_step") -> np.ndarray:
     from mmtla_control.core.loop import simulate_mimo
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario(scenario))
+    scn = load_scenario(resolve_scenario(scenario))
     if scn.plant == "heli":
         from heli_sim import make_plant
     else:
@@ -67,7 +66,7 @@ class Loop:
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
 
-        from mmtla_control.nodes.common import record_qos
+        from mmtla_control.nodes.topics import record_qos
 
         self.ctx = Context()
         rclpy.init(context=self.ctx)
@@ -110,7 +109,7 @@ class Loop:
     def start(self) -> None:
         from std_srvs.srv import Trigger
 
-        from mmtla_control.nodes.common import loop_watch
+        from mmtla_control.nodes.matching import loop_watch
 
         client = self.node.create_client(Trigger, "start")
         watch = loop_watch(self.node, self.ns, {"cmd": 1} if self.watch == "cmd" else {})
@@ -122,7 +121,7 @@ class Loop:
                 break
         else:
             pytest.fail(f"graph not ready within 60 s: {watch.missing()}")
-        from mmtla_control.nodes.common import call_start
+        from mmtla_control.nodes.start_service import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
                    lambda: self.n_cmds > 0)
@@ -162,6 +161,8 @@ def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), (  # clean SIGINT shutdown; else say why
         codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
+    # the same step functions on the same doubles (messages carry them bit for bit); as for
+    # the golden files, 1e-9 leaves room only for a reordered floating-point sum
     np.testing.assert_allclose(loop.u(), _in_process(scheme, STEPS), rtol=0, atol=1e-9)
 
 
@@ -355,8 +356,8 @@ def test_a_node_whose_spin_loop_hangs_is_ended_with_its_traceback(executor, tmp_
     script = tmp_path / "hung_node.py"
     script.write_text(
         "import sys, time\n"
-        "from mmtla_control.nodes.common import run\n"
-        "def make(argv):\n"
+        "from mmtla_control.nodes.spin import run\n"
+        "def make():\n"
         "    import rclpy\n"
         "    node = rclpy.create_node('hung')\n"
         "    node.create_timer(0.2, lambda: time.sleep(60))  # a callback that hangs\n"
@@ -435,9 +436,21 @@ def test_mmtla_nice_lowers_the_whole_process_or_refuses_a_bad_value(value, ok):
             out, _ = p.communicate(timeout=30)
             assert p.returncode != 0 and "MMTLA_NICE must be an integer 1-19" in out
             return
+        def dds_threads(tasks: list[str]) -> int:
+            """Threads of the node's rclpy.init (DDS names them ``dds.*``)."""
+            n = 0
+            for tid in tasks:
+                try:
+                    n += Path(f"/proc/{p.pid}/task/{tid}/comm").read_text().startswith("dds.")
+                except OSError:  # a thread that ended meanwhile
+                    pass
+            return n
+
+        # wait for rclpy.init's DDS threads (the module imports, rclpy's included, come
+        # before the node's main applies MMTLA_NICE, with threads of their own)
         deadline = time.monotonic() + 30
         tasks: list[str] = []
-        while time.monotonic() < deadline and len(tasks) < 3:
+        while time.monotonic() < deadline and (len(tasks) < 3 or not dds_threads(tasks)):
             assert p.poll() is None, p.stdout.read() if p.stdout else ""
             tasks = os.listdir(f"/proc/{p.pid}/task")
             time.sleep(0.2)
