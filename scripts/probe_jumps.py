@@ -18,14 +18,9 @@ from typing import Any
 
 import numpy as np
 
-from mmtla_control.core.jump import JumpAwareScheme, JumpSettings
-from mmtla_control.core.loop import ThetaSchedule, simulate
-from mmtla_control.core.metrics import tracking_metrics
-from mmtla_control.core.reference import make_reference
-from mmtla_control.plants.siso import MODELS
-from mmtla_control.runner import build_controller, build_scheme
+from mmtla_control.core.jump import JumpSettings
+from mmtla_control.runner import run_scheme
 from mmtla_control.scenario import Scenario, load_scenario, resolve_scenario
-from mmtla_control.simulators.siso import SIMULATORS
 
 #: Other jump schedules than the thesis's: (label, initial theta, [(t, value), ...]).
 VARIANTS: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]]]] = {
@@ -49,21 +44,11 @@ VARIANTS: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]
 
 def run(scn: Scenario, name: str, jump: JumpSettings | None = None) -> dict[str, Any]:
     spec = next(s for s in scn.schemes if s.name == name)
-    model = MODELS[scn.plant](**scn.plant_options)
-    scheme = build_scheme(scn, spec, model)
     if jump is not None:
-        assert scheme.weights is not None
-        scheme = JumpAwareScheme(name + "_jump", scheme.bank, scheme.weights, jump)
-    controller = build_controller(scn, model)
-    order = model.gamma if model.kind == "linear" else model.n
-    every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = simulate(SIMULATORS[scn.plant], scn.x0, scheme, controller,
-                   make_reference(scn.reference), order, scn.horizon, scn.control_period,
-                   ThetaSchedule(scn.theta0, scn.theta_changes), scn.substeps, scn.noise_std,
-                   scn.seed, every, continuous_control=scn.control_mode == "continuous")
-    met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
-                           scn.upper - scn.lower, scn.band, False)
-    return {"rmse": met["rmse"], "mp": met["mp"], "counters": res.counters}
+        spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
+    r = run_scheme(scn, spec)
+    met = r.metrics[scn.outputs[0]]
+    return {"rmse": met["rmse"], "mp": met["mp"], "counters": r.result.counters}
 
 
 def main(argv: list[str] | None = None) -> int:

@@ -10,14 +10,13 @@ times) and the yaw/pitch RMSE beside thesis-exact MMTLA::
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
 
-from mmtla_control import mimo_runner
-from mmtla_control.core.jump import JumpAwareScheme, JumpSettings
-from mmtla_control.scenario import resolve_scenario
-from mmtla_control.scenario_mimo import load_mimo_scenario
+from mmtla_control.runner import run_scheme
+from mmtla_control.scenario import load_scenario, resolve_scenario
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -27,28 +26,20 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=float, default=100.0)
     ap.add_argument("--plain", action="store_true", help="also run thesis-exact MMTLA")
     a = ap.parse_args(argv)
-    from trms_sim import make_plant
-
-    build = mimo_runner._build
-    for jump in ([False] if a.plain else []) + [True]:
-        def wrapped(scn, spec, model, jump=jump):
-            s = build(scn, spec, model)
-            return JumpAwareScheme(s.name + "_jump", s.bank, s.weights, JumpSettings()) \
-                if jump else s
-        mimo_runner._build = wrapped
-        scn = load_mimo_scenario(resolve_scenario(a.scenario))
-        scn.horizon = a.horizon
-        spec = next(s for s in scn.schemes if s.name == "mmtla")
-        run = mimo_runner.run_mimo(scn, spec, make_plant, a.fidelity)
+    scn = dataclasses.replace(load_scenario(resolve_scenario(a.scenario)), horizon=a.horizon)
+    base = next(s for s in scn.schemes if s.name == "mmtla")
+    specs = ([base] if a.plain else []) + [
+        dataclasses.replace(base, name="mmtla_jump", jump_aware={})]
+    for spec in specs:
+        run = run_scheme(scn, spec, a.fidelity)
         res = run.result
         rm = {o: float(np.sqrt(np.mean((res.yd[:, i, 0] - res.y[:, i]) ** 2)))
               for i, o in enumerate(scn.outputs)}
         c = res.counters
-        print(f"{a.scenario} [{a.fidelity}] {'jump' if jump else 'mmtla'}: rmse "
+        print(f"{a.scenario} [{a.fidelity}] {spec.name}: rmse "
               + " ".join(f"{o} {v:.4f}" for o, v in rm.items())
               + (f" | det {c['detections']} at {c['detection_times']} pruned {c['pruned']}"
-                 if jump else ""), flush=True)
-    mimo_runner._build = build
+                 if "detections" in c else ""), flush=True)
     return 0
 
 

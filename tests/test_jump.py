@@ -12,14 +12,9 @@ from hypothesis.extra.numpy import arrays
 
 from mmtla_control.core.bank import EstimatorBank
 from mmtla_control.core.jump import JumpAwareScheme, JumpDetector, JumpSettings
-from mmtla_control.core.loop import ThetaSchedule, simulate
-from mmtla_control.core.metrics import tracking_metrics
-from mmtla_control.core.reference import make_reference
 from mmtla_control.core.weights import SecondLevelWeights
-from mmtla_control.plants.siso import MODELS
-from mmtla_control.runner import build_controller, build_scheme
-from mmtla_control.scenario import load_scenario, resolve_scenario
-from mmtla_control.simulators.siso import SIMULATORS
+from mmtla_control.runner import build_parts, rows_for, run_scheme
+from mmtla_control.scenario import ScenarioError, load_scenario, resolve_scenario
 
 
 class Scalar:
@@ -226,19 +221,11 @@ def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, 
     if seed is not None:
         rep["seed"] = seed
     scn = dataclasses.replace(scn, **rep)
-    model = MODELS[scn.plant](**scn.plant_options)
     spec = next(s for s in scn.schemes if s.name == "mmtla")
-    scheme = build_scheme(scn, spec, model)
     if jump:
-        scheme = JumpAwareScheme("mmtla_jump", scheme.bank, scheme.weights, JumpSettings())
-    res = simulate(SIMULATORS[scn.plant], scn.x0, scheme, build_controller(scn, model),
-                   make_reference(scn.reference), getattr(model, "gamma", model.n), scn.horizon,
-                   scn.control_period,
-                   ThetaSchedule(scn.theta0, scn.theta_changes), scn.substeps, scn.noise_std,
-                   scn.seed, 5, continuous_control=scn.control_mode == "continuous")
-    met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
-                           scn.upper - scn.lower, scn.band, False)
-    return res, met
+        spec = dataclasses.replace(spec, name="mmtla_jump", jump_aware={})
+    r = run_scheme(scn, spec)
+    return r.result, r.metrics[scn.outputs[0]]
 
 
 def test_case_3_1_jump_detected_within_50_ms_and_counters_consistent():
@@ -270,3 +257,44 @@ def test_without_a_jump_the_scheme_is_thesis_exact_mmtla(name):
     np.testing.assert_array_equal(res.x, ref.x)
     np.testing.assert_array_equal(res.theta_c, ref.theta_c)
     assert met["rmse"] == met_ref["rmse"]
+
+
+# --- the scenario option ---------------------------------------------------------------------
+
+def _with_scheme(tmp_path, extra, kind="mmtla"):
+    src = resolve_scenario("case_3_1").read_text()
+    body = ("  - name: probe\n    kind: %s\n    models: {type: list, values: [[-7.0], [8.0]]}\n"
+            % kind) + "".join(f"    {line}\n" for line in extra)
+    p = tmp_path / "probe.yaml"
+    p.write_text(src.replace("\nthesis:", "\n" + body + "thesis:", 1))
+    return p
+
+
+@pytest.mark.parametrize("kind, extra, match", [
+    ("switching", ["switching: {kappa: 0.001}", "jump_aware: {}"], "only for kind 'mmtla'"),
+    ("mmtla", ["jump_aware: {treshold: 1.0}"], r"schemes\[4\]\.jump_aware: unknown key"),
+    ("mmtla", ["jump_aware: {drift: 0.5}"], r"schemes\[4\]\.jump_aware\.drift"),
+    ("mmtla", ["jump_aware: [1, 2]"], "expected a mapping"),
+])
+def test_scenario_refuses_bad_jump_aware(tmp_path, kind, extra, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_with_scheme(tmp_path, extra, kind))
+
+
+@pytest.mark.parametrize("name", ["case_3_1", "case_3_2", "case_4_1", "case_4_2"])
+def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
+    scn = load_scenario(resolve_scenario(name))
+    spec = next(s for s in scn.schemes if s.name == "mmtla_jump")
+    assert isinstance(build_parts(scn, spec).scheme, JumpAwareScheme)
+    assert all(not isinstance(build_parts(scn, s).scheme, JumpAwareScheme)
+               for s in scn.schemes if s.name != "mmtla_jump")
+
+
+def test_rows_carry_the_counters_and_settings():
+    scn = dataclasses.replace(load_scenario(resolve_scenario("case_3_1")), horizon=5.0)
+    spec = next(s for s in scn.schemes if s.name == "mmtla_jump")
+    row = rows_for(scn, [run_scheme(scn, spec)])[0]
+    c = row["extra"]["counters"]
+    assert c["detections"] == c["reseedings"] == len(c["detection_times"]) == 1
+    assert c["pruned"] == c["added"] == 0
+    assert row["extra"]["jump_aware"]["noise_floor"] == 0.01

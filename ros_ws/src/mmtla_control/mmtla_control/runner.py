@@ -18,6 +18,7 @@ import numpy as np
 
 from .core import placement
 from .core.bank import EstimatorBank, NonlinearEstimatorBank
+from .core.jump import JumpAwareScheme, JumpSettings
 from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate, simulate_mimo
 from .core.metrics import METRIC_KEYS, recovery, tracking_metrics
 from .core.switching import SwitchingSelector
@@ -109,6 +110,9 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
                 sw.get("index", "instantaneous"), float(sw.get("alpha", 1.0)),
                 float(sw.get("beta", 0.0)), float(sw.get("lambda", 1.0)),
                 int(sw.get("initial", 0)))
+        if spec.jump_aware is not None and weights is not None:
+            return JumpAwareScheme(spec.name, bank, weights,
+                                   JumpSettings.from_mapping(spec.jump_aware), spec.label)
     except (ValueError, KeyError) as exc:
         raise ScenarioError(f"{scn.source}: scheme {spec.name!r}: {exc}") from None
     return Scheme(spec.name, bank, weights, selector, spec.label)
@@ -259,17 +263,20 @@ def _extra(scn: Scenario, r: SchemeRun, out: str) -> dict[str, Any]:
     met, res = r.metrics[out], r.result
     hull = [{**h, "distance": _clean(h["distance"])} for h in r.hull]
     times = {k: _clean(met[k]) for k in ("ise_time", "iae_time", "ce_time")}
+    # jump-aware rows say which settings their counters come from
+    jump = ({} if r.spec.jump_aware is None else
+            {"jump_aware": _clean(JumpSettings.from_mapping(r.spec.jump_aware).as_dict())})
     if isinstance(res, SimResult):
         return {**times, "N": int(r.models0.shape[0]), "kind": r.spec.kind,
                 "counters": _clean(res.counters), "hull": hull,
                 "wall_time_s": round(res.wall_time, 3), "rate_hz": scn.rate_hz,
-                "band": scn.band, "final_theta": _clean(res.theta_c[-1].tolist())}
+                "band": scn.band, "final_theta": _clean(res.theta_c[-1].tolist()), **jump}
     return {"kind": r.spec.kind, "N": int(res.theta_bank.shape[1]),
             "counters": _clean(res.counters), "hull": hull,
             "observer_rms_error": _clean(float(np.sqrt(np.mean((res.xhat - res.x) ** 2)))),
             "wall_time_s": round(res.wall_time, 3),
             "timing_s": {k: round(v, 3) for k, v in res.timing.items()},
-            "rate_hz": scn.rate_hz, "band": scn.band, **times, **_recovery(scn, r, out)}
+            "rate_hz": scn.rate_hz, "band": scn.band, **times, **_recovery(scn, r, out), **jump}
 
 
 def rows_for(scn: Scenario, runs: list[SchemeRun]) -> list[dict[str, Any]]:

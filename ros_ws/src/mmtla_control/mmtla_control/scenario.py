@@ -22,6 +22,7 @@ from typing import Any
 import numpy as np
 import yaml
 
+from .core.jump import JumpSettings
 from .core.reference import MultiReference, make_reference
 from .registry import PLANTS, PlantSpec
 
@@ -110,6 +111,8 @@ class SchemeSpec:
     weights: dict[str, Any] = field(default_factory=dict)
     switching: dict[str, Any] = field(default_factory=dict)
     project_models: bool = True
+    #: Jump-aware MMTLA's settings (``core.jump.JumpSettings``); ``None``: thesis-exact.
+    jump_aware: dict[str, Any] | None = None
 
 
 @dataclass
@@ -313,7 +316,9 @@ def _references(ref: Any, outputs: tuple[str, ...], src: str) -> dict[str, dict[
 def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
     where = f"schemes[{i}]"
     kinds = spec.schema.scheme_kinds
-    s = _keys(s, (_SCHEME_REQUIRED, spec.schema.scheme_optional), where, src)
+    # jump-aware re-seeding is an option of every mmtla scheme, whatever the plant
+    optional = spec.schema.scheme_optional | ({"jump_aware"} if "mmtla" in kinds else set())
+    s = _keys(s, (_SCHEME_REQUIRED, optional), where, src)
     if s["kind"] not in kinds:
         raise ScenarioError(f"{src}: {where}.kind: expected one of {kinds}, got {s['kind']!r}")
     m = s["models"]
@@ -331,8 +336,20 @@ def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
     proj = s.get("project_models", True)
     if not isinstance(proj, bool):
         raise ScenarioError(f"{src}: {where}.project_models: expected true or false")
+    jump = s.get("jump_aware")
+    if jump is not None:
+        if s["kind"] != "mmtla":
+            raise ScenarioError(f"{src}: {where}.jump_aware: only for kind 'mmtla'")
+        if not isinstance(jump, dict):
+            raise ScenarioError(f"{src}: {where}.jump_aware: expected a mapping, "
+                                f"got {type(jump).__name__}")
+        try:
+            JumpSettings.from_mapping(jump)
+        except ValueError as exc:
+            raise ScenarioError(f"{src}: {where}.{exc}") from None
     return SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,
-                      s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj)
+                      s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj,
+                      None if jump is None else dict(jump))
 
 
 def _thesis(d: dict[str, Any], names: list[str], outputs: tuple[str, ...],

@@ -52,6 +52,15 @@ schemes:
                [13.0, -34.5], [13.0, -36.0], [13.0, -34.0], [13.0, -32.0],
                [16.0, -34.5], [16.0, -36.0], [16.0, -34.0], [16.0, -32.0]]
     switching: {index: instantaneous, kappa: 0.001}
+  - name: mmtla_jump
+    label: "MMTLA, jump-aware (4 adaptive models, re-seeded on a detected jump)"
+    kind: mmtla
+    models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+    # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
+    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, noise_tau: 1.0,
+                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
+                 prune_band: 0.02}
 thesis:
   cezayirli: {mp: 57.87, mu: 21.3, ts: 27.2, ess: 0.134, tc: [32.1, 29.25], tv: 10.52, ce: 1850.0, rmse: 0.4037, ise: null, iae: null}
   mmtla: {mp: 22.17, mu: 6.3, ts: 23.9, ess: 0.093, tc: [26.7, 25.1], tv: 10.50, ce: 1770.0, rmse: 0.2916, ise: null, iae: null}

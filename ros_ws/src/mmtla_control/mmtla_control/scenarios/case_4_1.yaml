@@ -45,6 +45,15 @@ schemes:
     label: "single adaptive model at Ge et al.'s start (projected: [0.5, 0])"
     kind: single
     models: {type: list, values: [[0.5, 0.0]]}
+  - name: mmtla_jump
+    label: "MMTLA, jump-aware (4 adaptive models, re-seeded on a detected jump)"
+    kind: mmtla
+    models: {type: list, values: [[0.5, -0.5], [0.5, 1.5], [3.5, -0.5], [3.5, 1.5]]}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+    # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
+    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, noise_tau: 1.0,
+                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
+                 prune_band: 0.02}
 thesis:
   single: {mp: 13.076, mu: 14.63, ts: 19.87, ess: 0.0, tc: [23.6, 18.7], tv: 5.53, ce: 1570.0, rmse: 0.072, ise: null, iae: null}
   mmtla: {mp: 9.94, mu: 8.60, ts: 10.8, ess: 0.0, tc: [9.8, 8.89], tv: 4.75, ce: 1540.0, rmse: 0.051, ise: null, iae: null}

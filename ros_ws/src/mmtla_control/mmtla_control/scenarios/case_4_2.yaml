@@ -42,6 +42,15 @@ schemes:
     label: "single adaptive model at Ge et al.'s start [0, 0, 0]"
     kind: single
     models: {type: list, values: [[0.0, 0.0, 0.0]]}
+  - name: mmtla_jump
+    label: "MMTLA, jump-aware (8 adaptive models, re-seeded on a detected jump)"
+    kind: mmtla
+    models: {type: vertices}
+    weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
+    # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
+    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, noise_tau: 1.0,
+                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
+                 prune_band: 0.02}
 thesis:
   single: {mp: 70.35, mu: 5.4, ts: 18.62, ess: 0.0, tc: [20.1, 40.3, 30.56], tv: 3.54, ce: 1217.0, rmse: 0.0663, ise: null, iae: null}
   mmtla: {mp: 52.7, mu: 4.57, ts: 9.47, ess: 0.0, tc: [7.72, 40.1, 25.1], tv: 1.74, ce: 1091.0, rmse: 0.0662, ise: null, iae: null}
