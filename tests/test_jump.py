@@ -298,3 +298,13 @@ def test_rows_carry_the_counters_and_settings():
     assert c["detections"] == c["reseedings"] == len(c["detection_times"]) == 1
     assert c["pruned"] == c["added"] == 0
     assert row["extra"]["jump_aware"]["noise_floor"] == 0.01
+
+
+def test_trms_lab_fidelity_noise_only_100_s_no_reseeding():
+    # quantized encoders, sensor noise, delay, the EKF's estimate: no parameter changes
+    scn = dataclasses.replace(load_scenario(resolve_scenario("trms_step")), horizon=100.0)
+    base = next(s for s in scn.schemes if s.name == "mmtla")
+    spec = dataclasses.replace(base, name="mmtla_jump", jump_aware={})
+    c = run_scheme(scn, spec, "lab").result.counters
+    assert c["detections"] == 0 == c["reseedings"], c["detection_times"]
+    assert c["pruned"] == c["added"]
