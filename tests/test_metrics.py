@@ -67,3 +67,32 @@ def test_bad_metric_input_rejected():
         tracking_metrics([0, 1], [0, 1, 2], [0, 1], [0, 1])
     with pytest.raises(ValueError, match="identically zero"):
         tracking_metrics([0, 1], [0, 1], [0, 0], [0, 1])
+
+
+def test_ts_edge_per_edge_settling_by_hand():
+    from mmtla_control.core.metrics import edge_settling, square_edges, ts_edge
+
+    t = np.round(np.arange(0.0, 20.0, 0.01), 10)
+    edges = square_edges(10.0, 20.0)
+    assert edges == [0.0, 5.0, 10.0, 15.0]
+    # the error leaves the band at each edge and is back s_k seconds later
+    s = [1.0, 2.0, 0.5, 3.0]
+    err = np.zeros_like(t)
+    for tk, sk in zip(edges, s):
+        err[(t >= tk) & (t < tk + sk - 1e-9)] = 0.5
+    per = edge_settling(t, err, edges, 0.02)
+    np.testing.assert_allclose(per, s, atol=1e-9, err_msg="per-edge settling time")
+    te = ts_edge(t, err, edges, 0.02)
+    assert te["mean"] == pytest.approx(np.mean(s)) and te["max"] == pytest.approx(3.0)
+    assert te["edges"] == 4 and te["settled"] == 4
+    # ts (whole run) is set by the last edge alone: 15 + 3
+    assert settling_time(t, err, 0.02) == pytest.approx(18.0)
+    # an edge that never settles within its window: max undefined, mean over the rest
+    err[t >= 15.0] = 0.5
+    te = ts_edge(t, err, edges, 0.02)
+    assert te["max"] is None and te["settled"] == 3
+    assert te["mean"] == pytest.approx(np.mean(s[:3]))
+    # a run that never leaves the band settles at 0 after every edge
+    assert edge_settling(t, np.zeros_like(t), edges, 0.02) == [0.0] * 4
+    with pytest.raises(ValueError, match="period"):
+        square_edges(0.0, 10.0)

@@ -317,7 +317,9 @@ def simulate_mimo(
     nominal parameter or at the controller's estimate (``observer_theta``).
     ``plant`` has ``reset()``, ``step(u, dt)``, ``measure()``, ``state`` and ``theta``;
     ``outputs`` picks the controlled outputs out of the measurement (all if omitted).
-    Without an observer the true state is used.
+    Without an observer the true state is used. A controller with
+    ``set_measurement`` (the offset-free one, :mod:`.offset_free`) is handed the
+    controlled outputs' encoder readings before each call.
     """
     import time
 
@@ -345,6 +347,7 @@ def simulate_mimo(
         ("tb", (N, p)), ("sig", ()))}
     rec_w = np.empty((nrec, N)) if scheme.weights is not None else None
     tim = dict.fromkeys(("plant", "observer", "bank", "weights", "controller"), 0.0)
+    feed_outputs = hasattr(controller, "set_measurement")
     clock = time.perf_counter
     start = clock()
     r = 0
@@ -361,6 +364,8 @@ def simulate_mimo(
         E = scheme.observe(xh, control_period)
         th_c = scheme.theta_control()
         t3 = clock()
+        if feed_outputs:  # controllers with output integrators read the encoders
+            controller.set_measurement(y if outputs is None else y[list(outputs)])
         u = controller(xh, th_c, ref[k])
         t4 = clock()
         if k % record_every == 0:
@@ -400,6 +405,8 @@ def simulate_mimo(
                         non_finite_u=info.non_finite, min_sigma=info.min_sigma)
     if hasattr(controller, "low_thrust"):
         counters["low_thrust"] = controller.low_thrust
+    if hasattr(controller, "integral_counters"):
+        counters.update(controller.integral_counters())
     if observer is not None:
         counters["observer_rejected"] = observer.rejected
     return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],

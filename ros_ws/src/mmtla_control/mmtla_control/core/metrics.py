@@ -13,6 +13,12 @@ Definitions (tracking error ``e = y_d - y``, ``A = max |y_d|``):
   references; for a step, the wrong-way excursion ``100 max(0, -min sign(y_d) y) / A``.
 * ``ts`` settling time (s): the first time after which ``|e| <= band A`` holds
   to the end of the run (band 2 %); ``None`` if it never settles.
+* ``ts_edge`` per-edge settling time of a periodic (square) reference, the
+  thesis's reading in Tables 5.6, 5.7 and 6.2 (:func:`edge_settling`): for each
+  edge ``t_k`` of the command, the time from ``t_k`` after which ``|e| <= band A``
+  holds until the next edge; reported as ``{"mean", "max", "edges", "settled"}``
+  over the edges, ``mean``/``max`` over the settled ones, ``max`` ``None`` if any
+  edge did not settle within its window. ``ts`` is unchanged beside it.
 * ``ess`` steady-state error: mean ``|e|`` over the last 10 % of the run.
 * ``tc`` parameter convergence time (s), per parameter: the first time after
   which ``|theta_s,i - theta_i| <= band (upper_i - lower_i)`` holds to the end
@@ -30,7 +36,8 @@ from typing import Any
 import numpy as np
 from numpy.typing import ArrayLike
 
-__all__ = ["METRIC_KEYS", "recovery", "settling_time", "tracking_metrics"]
+__all__ = ["METRIC_KEYS", "edge_settling", "recovery", "settling_time", "square_edges",
+           "tracking_metrics", "ts_edge"]
 
 METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae")
 
@@ -50,6 +57,44 @@ def settling_time(t: ArrayLike, err: ArrayLike, tol: float | ArrayLike) -> float
     if last == tt.size - 1:
         return None
     return float(tt[last + 1])
+
+
+def square_edges(period: float, horizon: float, start: float = 0.0) -> list[float]:
+    """Edges of a square command of ``period`` (one every half period from ``start``)."""
+    if not (period > 0 and math.isfinite(period)):
+        raise ValueError(f"period must be > 0 and finite, got {period!r}")
+    half = 0.5 * period
+    n = int(math.floor((horizon - start) / half + 1e-9)) + 1
+    return [start + k * half for k in range(n) if start + k * half < horizon]
+
+
+def edge_settling(t: ArrayLike, err: ArrayLike, edges: list[float], tol: float
+                  ) -> list[float | None]:
+    """Settling time after each edge: within ``[t_k, t_(k+1))`` (the last to the end),
+    the time from ``t_k`` after which ``|err| <= tol`` holds to the window's end
+    (0 if it never leaves the band, ``None`` if it is outside at the window's last
+    sample or the window holds no sample)."""
+    tt = np.asarray(t, dtype=float)
+    e = np.asarray(err, dtype=float)
+    bounds = sorted(float(x) for x in edges) + [math.inf]
+    out: list[float | None] = []
+    for k in range(len(bounds) - 1):
+        w = (tt >= bounds[k]) & (tt < bounds[k + 1])
+        if not w.any():
+            out.append(None)
+            continue
+        ts = settling_time(tt[w], e[w], tol)
+        out.append(None if ts is None else max(ts - bounds[k], 0.0))
+    return out
+
+
+def ts_edge(t: ArrayLike, err: ArrayLike, edges: list[float], tol: float) -> dict[str, Any]:
+    """Summary of :func:`edge_settling`: mean and max over the edges (see module doc)."""
+    per = edge_settling(t, err, edges, tol)
+    done = [v for v in per if v is not None]
+    return {"mean": float(np.mean(done)) if done else None,
+            "max": float(max(done)) if done and len(done) == len(per) else None,
+            "edges": len(per), "settled": len(done)}
 
 
 def recovery(t: ArrayLike, err: ArrayLike, events: list[tuple[float, str]], tol: float

@@ -1,0 +1,170 @@
+"""Offset-free tracking (core/offset_free): offset removal, anti-windup, settings.
+
+The plant is two decoupled triple integrators ``y_i''' = u_i + d_i`` with a constant
+input disturbance ``d`` the controller's model does not know: the thesis's law (5.14)
+then rests at ``e = d / c1`` (closed form: at rest ``v = c1 e`` must cancel ``d``), the
+integral action must remove it.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from mmtla_control.core.linearizing import MIMOLinearizingController
+from mmtla_control.core.offset_free import (
+    DisturbanceModel,
+    IntegralSettings,
+    OffsetFreeController,
+    OffsetFreeError,
+)
+
+GAINS = [[6.0, 11.0, 6.0], [6.0, 11.0, 6.0]]  # (s + 1)(s + 2)(s + 3)
+DT = 1e-3
+
+
+class TripleIntegrators:
+    """Controller-side model of ``y_i''' = u_i``: state [y1, y1', y1'', y2, y2', y2'']."""
+
+    n, p, m = 6, 1, 2
+
+    def control_terms(self, x, th):
+        A = np.eye(2)
+        A[0, 1] = 0.0
+        return np.zeros(2), A, np.array([x[0:3], x[3:6]])
+
+    def f(self, x, u, th):
+        return np.array([x[1], x[2], u[0], x[4], x[5], u[1]])
+
+    def jacobian(self, x, u, th):
+        J = np.zeros((6, 6))
+        J[0, 1] = J[1, 2] = J[3, 4] = J[4, 5] = 1.0
+        return J
+
+
+class StableTriples(TripleIntegrators):
+    """Plant ``y_i^(3) = -(y + 3 dy + 3 ddy) + u_i`` (poles at -1): at rest ``y = u``."""
+
+    def control_terms(self, x, th):
+        _, A, yh = super().control_terms(x, th)
+        B = -np.array([x[0] + 3 * x[1] + 3 * x[2], x[3] + 3 * x[4] + 3 * x[5]])
+        return B, A, yh
+
+    def f(self, x, u, th):
+        B, _, _ = self.control_terms(x, th)
+        return np.array([x[1], x[2], B[0] + u[0], x[4], x[5], B[1] + u[1]])
+
+
+def run(ctrl, d, horizon, ref=(1.0, -0.5), ref_after=None, plant=None):
+    """Euler loop of ``plant`` (the controller's model) with input disturbance ``d``; the
+    controller sees the true state and the encoder angles. Returns t, outputs, integrators."""
+    plant = plant or ctrl.model
+    x = np.zeros(6)
+    yd = np.zeros((2, 4))
+    yd[:, 0] = ref
+    if hasattr(ctrl, "prepare"):
+        ctrl.prepare(np.zeros(1), x)
+    K = int(round(horizon / DT))
+    ys, xis = np.empty((K, 2)), np.empty((K, 2))
+    for k in range(K):
+        if ref_after is not None and k * DT >= ref_after[0]:
+            yd[:, 0] = ref_after[1]
+        if hasattr(ctrl, "set_measurement"):
+            ctrl.set_measurement(x[[0, 3]])
+        u = ctrl(x, np.zeros(1), yd)
+        ys[k] = x[[0, 3]]
+        xis[k] = getattr(ctrl, "xi", np.zeros(2))
+        x = x + DT * plant.f(x, np.asarray(u) + np.asarray(d), None)
+    return np.arange(K) * DT, ys, xis
+
+
+def settings(ki=(2.0, 2.0), sep=(math.inf, math.inf), lim=(math.inf, math.inf)):
+    return IntegralSettings(("a", "b"), tuple(ki), tuple(sep), tuple(lim))
+
+
+def test_constant_input_disturbance_offset_is_removed():
+    d = np.array([0.6, -0.3])
+    ref = np.array([1.0, -0.5])
+    base = MIMOLinearizingController(TripleIntegrators(), GAINS, u_limit=None)
+    _, y0, _ = run(base, d, 30.0, plant=TripleIntegrators())
+    # without integral action: the closed-form offset d / c1 (the test can fail)
+    np.testing.assert_allclose(ref - y0[-1], -d / 6.0, rtol=1e-3,
+                               err_msg="baseline offset is not d / c1")
+    ctrl = OffsetFreeController(MIMOLinearizingController(TripleIntegrators(), GAINS, None),
+                                settings(), DT)
+    _, y1, xi = run(ctrl, d, 50.0, plant=TripleIntegrators())
+    # augmented poles of s^4 + 6 s^3 + 11 s^2 + 6 s + 2: slowest real part -0.306 1/s, so
+    # the initial offset 0.1 has decayed to about 0.1 exp(-0.306 * 50) ~ 2e-8
+    np.testing.assert_allclose(y1[-1], ref, atol=1e-4, err_msg="offset not removed")
+    # at rest the integral term cancels the disturbance: k xi = -d
+    np.testing.assert_allclose(2.0 * xi[-1], -d, rtol=1e-3)
+
+
+def test_integrator_held_while_saturated_and_unwinds_after():
+    # the stable plant rests at y = u: y = 2 needs u = 2, beyond the limit 1, so the loop
+    # sits at the limit with e = 1 > 0 for 30 s; then a reachable set point 0.5
+    inner = MIMOLinearizingController(StableTriples(), GAINS, u_limit=1.0)
+    ctrl = OffsetFreeController(inner, settings(), DT, u_limit=1.0)
+    d = np.array([0.1, 0.0])  # an unknown offset, so the integral is needed afterwards
+    t, y, xi = run(ctrl, d, 80.0, ref=(2.0, 0.0), ref_after=(30.0, (0.5, 0.0)))
+    sat = (t > 10.0) & (t < 30.0)
+    # while saturated the integrator does not grow (plain integration would reach ~20)
+    assert np.ptp(xi[sat, 0]) < 1e-12, "integrator moved while its input was saturated"
+    assert abs(xi[sat, 0]).max() < 1.0
+    assert ctrl.counters.held_saturated[0] > 0.9 * 20.0 / DT
+    # once the limit is no longer needed the offset-free loop returns to the set point
+    assert abs(y[-1, 0] - 0.5) < 1e-3, "did not recover after the saturation ended"
+    assert ctrl.xi[0] == pytest.approx(-0.1 / 2.0, rel=1e-2)  # k xi = -d
+
+
+def test_integral_separation_and_clamp():
+    # offset without integral d / c1 = 0.04, inside the band 0.05; k xi = -d needs
+    # |xi| = 0.12, beyond the clamp 0.1
+    d = np.array([0.24, 0.0])
+    ctrl = OffsetFreeController(MIMOLinearizingController(TripleIntegrators(), GAINS, None),
+                                settings(sep=(0.05, math.inf), lim=(0.1, math.inf)), DT)
+    _, y, xi = run(ctrl, d, 30.0, plant=TripleIntegrators())
+    far = np.abs(1.0 - y[:, 0]) > 0.05
+    # outside the separation band the integrator holds (xi[k] is the value after the
+    # step that read y[k])
+    moved = np.abs(np.diff(xi[:, 0])) > 0
+    assert not np.any(moved & far[1:]), "integrated outside the separation band"
+    assert moved.any()
+    assert np.all(np.abs(xi[:, 0]) <= 0.1 + 1e-15)
+    assert ctrl.counters.clamped[0] > 0
+    # clamped: k xi = -0.2 leaves e = -(d + k xi) / c1 = -0.04 / 6
+    assert y[-1, 0] - 1.0 == pytest.approx(0.04 / 6.0, rel=1e-3)
+    assert ctrl.counters.separated[0] > 0
+
+
+def test_settings_validation_names_the_setting():
+    with pytest.raises(OffsetFreeError, match=r"ki\.b"):
+        OffsetFreeController(MIMOLinearizingController(TripleIntegrators(), GAINS, None),
+                             settings(ki=(1.0, 100.0)), DT)  # Routh: need k < 10
+    with pytest.raises(OffsetFreeError, match="unknown key 'gain'"):
+        IntegralSettings.from_mapping({"gain": 1.0}, ("a", "b"))
+    with pytest.raises(OffsetFreeError, match=r"separation\.a"):
+        IntegralSettings.from_mapping({"ki": 1.0, "separation": {"a": -1, "b": 1}}, ("a", "b"))
+    with pytest.raises(OffsetFreeError, match="unknown output 'c'"):
+        IntegralSettings.from_mapping({"ki": {"a": 1, "b": 1, "c": 1}}, ("a", "b"))
+    with pytest.raises(OffsetFreeError, match="set_measurement"):
+        c = OffsetFreeController(MIMOLinearizingController(TripleIntegrators(), GAINS, None),
+                                 settings(), DT)
+        c(np.zeros(6), np.zeros(1), np.zeros((2, 4)))
+    st = IntegralSettings.from_mapping({"ki": {"a": 1, "b": 0}, "limit": 2}, ("a", "b"))
+    assert st.ki == (1.0, 0.0) and st.limit == (2.0, 2.0) and st.separation[0] == math.inf
+
+
+def test_disturbance_model_jacobian_matches_finite_differences():
+    dm = DisturbanceModel(TripleIntegrators(), (2, 5))
+    rng = np.random.default_rng(3)
+    x, u = rng.standard_normal(8), rng.standard_normal(2)
+    J = dm.jacobian(x, u, None)
+    h = 1e-6
+    fd = np.column_stack([(dm.f(x + h * e, u, None) - dm.f(x - h * e, u, None)) / (2 * h)
+                          for e in np.eye(8)])
+    np.testing.assert_allclose(J, fd, atol=1e-8)
+    with pytest.raises(OffsetFreeError, match="channels"):
+        DisturbanceModel(TripleIntegrators(), (2, 2))
