@@ -30,12 +30,12 @@ from mmtla_control.mimo_runner import build_parts
 from mmtla_control.scenario import resolve_scenario
 from mmtla_control.scenario_mimo import OUTPUT_STATES, load_mimo_scenario
 
-#: Offset-free settings per plant (the defaults measured in docs/control.md).
+#: Offset-free settings per plant (the ones measured in docs/control.md): disturbance
+#: states in the EKF (``q_d``), no integral action (``ki`` 0) unless asked for.
 DEFAULTS: dict[str, dict[str, Any]] = {
-    "trms": {"ki": {"pitch": 20.0, "yaw": 3.0}, "separation": {"pitch": 0.05, "yaw": 0.6},
-             "limit": {"pitch": 0.5, "yaw": 2.0}},
-    "heli": {"ki": {"elevation": 2.0, "travel": 2.0},
-             "separation": {"elevation": 0.05, "travel": 0.1},
+    "trms": {"q_d": 100.0, "ki": 0.0, "separation": {"pitch": 0.05, "yaw": 0.6},
+             "limit": {"pitch": 0.5, "yaw": 4.0}},
+    "heli": {"q_d": 100.0, "ki": 0.0, "separation": {"elevation": 0.05, "travel": 0.1},
              "limit": {"elevation": 0.5, "travel": 0.5}},
 }
 
@@ -51,7 +51,7 @@ def run(name: str, scheme: str, fidelity: str, settings: dict[str, Any] | None,
     ctrl: Any = parts.controller
     observer = parts.observer
     if settings is not None and settings.get("q_d") is not None:
-        channels = (1, 3) if scn.plant == "trms" else (1, 3, 5)
+        channels = settings.get("channels") or ((1, 3) if scn.plant == "trms" else (1, 3, 5))
         ek = scn.ekf
         observer = disturbance_observer(
             parts.model, parts.measured,
@@ -59,7 +59,7 @@ def run(name: str, scheme: str, fidelity: str, settings: dict[str, Any] | None,
             ek.get("Q", 1.0 / 3.0), ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0),
             ek.get("noise_time", "continuous"))
     if settings is not None:
-        settings = {k: v for k, v in settings.items() if k != "q_d"}
+        settings = {k: v for k, v in settings.items() if k not in ("q_d", "channels")}
         st = IntegralSettings.from_mapping(settings, scn.outputs)
         ctrl = OffsetFreeController(ctrl, st, scn.control_period,
                                     None if scn.plant == "heli" else scn.u_limit)
@@ -99,7 +99,9 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--separation", type=float, nargs="*")
     ap.add_argument("--limit", type=float, nargs="*")
     ap.add_argument("--horizon", type=float)
-    ap.add_argument("--qd", type=float, help="EKF disturbance-state intensity (TRMS)")
+    ap.add_argument("--qd", type=float, help="EKF disturbance-state intensity (0: none)")
+    ap.add_argument("--channels", type=int, nargs="*",
+                    help="states the disturbances enter (TRMS default: 1 3)")
     ap.add_argument("--baseline", action="store_true", help="also run the unwrapped scheme")
     args = ap.parse_args(argv)
     plant = "heli" if args.scenario.startswith("heli") else "trms"
@@ -108,7 +110,9 @@ def main(argv: list[str] | None = None) -> int:
         if getattr(args, k):
             st[k] = getattr(args, k)
     if args.qd is not None:
-        st["q_d"] = args.qd
+        st["q_d"] = args.qd or None
+    if args.channels:
+        st["channels"] = tuple(args.channels)
     print("settings", json.dumps(st))
     new = run(args.scenario, args.scheme, args.fidelity, st, args.horizon)
     print("offset-free", json.dumps(new))
