@@ -168,3 +168,22 @@ def test_disturbance_model_jacobian_matches_finite_differences():
     np.testing.assert_allclose(J, fd, atol=1e-8)
     with pytest.raises(OffsetFreeError, match="channels"):
         DisturbanceModel(TripleIntegrators(), (2, 2))
+
+
+def test_scheme_option_mapping():
+    from mmtla_control.core.offset_free import OffsetFreeSettings
+
+    st = OffsetFreeSettings.from_mapping(
+        {"disturbance": {"q": 100.0}, "integral": {"ki": {"pitch": 20, "yaw": 0}}},
+        ("pitch", "yaw"), (1, 3))
+    assert st.disturbance is not None and st.disturbance.q == (100.0, 100.0)
+    assert st.disturbance.p0 == (1.0, 1.0) and st.disturbance.channels == (1, 3)
+    assert st.integral is not None and st.integral.ki == (20.0, 0.0)
+    with pytest.raises(OffsetFreeError, match=r"integral\.ki\.yaw"):
+        OffsetFreeSettings.from_mapping({"integral": {"ki": {"pitch": 1, "yaw": "x"}}},
+                                        ("pitch", "yaw"), (1, 3))
+    with pytest.raises(OffsetFreeError, match=r"disturbance\.q\[1\]"):
+        OffsetFreeSettings.from_mapping({"disturbance": {"q": [1.0, -1.0]}},
+                                        ("pitch", "yaw"), (1, 3))
+    with pytest.raises(OffsetFreeError, match="unknown key 'integrl'"):
+        OffsetFreeSettings.from_mapping({"integrl": {}}, ("pitch", "yaw"), (1, 3))

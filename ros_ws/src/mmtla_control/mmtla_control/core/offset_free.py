@@ -85,6 +85,7 @@ __all__ = [
     "IntegralSettings",
     "OffsetFreeController",
     "OffsetFreeError",
+    "OffsetFreeSettings",
     "disturbance_observer",
 ]
 
@@ -496,3 +497,42 @@ def disturbance_observer(model: Any, measured: Sequence[int], settings: Disturba
     ekf = ContinuousDiscreteEKF(dm, measured, diag(Q, settings.q, "EKF Q"), R,
                                 diag(P0, settings.p0, "EKF P0"), noise_time)
     return DisturbanceObserver(ekf, dm)
+
+
+@dataclass(frozen=True)
+class OffsetFreeSettings:
+    """The offset-free option of a scheme: disturbance states, integral action, or both.
+
+    From a scenario's ``offset_free`` mapping::
+
+        offset_free:
+          disturbance: {q: 100.0}                 # EKF disturbance states (P0 optional)
+          integral: {ki: {pitch: 20, yaw: 3}, separation: {...}, limit: {...}}
+    """
+
+    disturbance: DisturbanceSettings | None = None
+    integral: IntegralSettings | None = None
+
+    @classmethod
+    def from_mapping(cls, raw: Mapping[str, Any], outputs: Sequence[str],
+                     channels: Sequence[int]) -> OffsetFreeSettings:
+        """Validated settings; errors name the key (``disturbance.q``, ``integral.ki.yaw``)."""
+        if not isinstance(raw, Mapping) or not raw:
+            raise OffsetFreeError("expected a mapping with 'disturbance' and/or 'integral'")
+        unknown = sorted(set(raw) - {"disturbance", "integral"})
+        if unknown:
+            raise OffsetFreeError(f"unknown key {unknown[0]!r}; expected 'disturbance', "
+                                  "'integral'")
+        dist = integ = None
+        if raw.get("disturbance") is not None:
+            if not channels:
+                raise OffsetFreeError("disturbance: this plant declares no disturbance states")
+            dist = DisturbanceSettings.from_mapping(raw["disturbance"], channels)
+        if raw.get("integral") is not None:
+            try:
+                integ = IntegralSettings.from_mapping(raw["integral"], outputs)
+            except OffsetFreeError as exc:
+                raise OffsetFreeError(f"integral.{exc}") from None
+        if dist is None and integ is None:
+            raise OffsetFreeError("expected 'disturbance' and/or 'integral'")
+        return cls(dist, integ)
