@@ -96,3 +96,20 @@ def test_ts_edge_per_edge_settling_by_hand():
     assert edge_settling(t, np.zeros_like(t), edges, 0.02) == [0.0] * 4
     with pytest.raises(ValueError, match="period"):
         square_edges(0.0, 10.0)
+
+
+def test_tracking_metrics_ts_edge_beside_ts():
+    t = np.round(np.arange(0.0, 20.0, 0.01), 10)
+    yd = np.where(np.mod(t, 10.0) < 5.0, 1.0, -1.0)
+    # first-order lag behind each edge: |e| = 2 exp(-(t - t_k)/tau) after the switch
+    tau = 0.5
+    tk = np.floor(t / 5.0) * 5.0
+    y = yd - np.where(t < 5.0, 1.0, 2.0) * yd * np.exp(-(t - tk) / tau)
+    m = tracking_metrics(t, y, yd, np.zeros_like(t), edges=[0.0, 5.0, 10.0, 15.0])
+    # by hand: 2 exp(-s/tau) <= 0.02 from s = tau ln 100 (1 exp(-s/tau) for the first)
+    s1, s2 = tau * np.log(50.0), tau * np.log(100.0)
+    te = m["ts_edge"]
+    assert te["max"] == pytest.approx(s2, abs=0.011)  # one sample of 0.01 s
+    assert te["mean"] == pytest.approx((s1 + 3 * s2) / 4, abs=0.011)
+    assert m["ts"] == pytest.approx(15.0 + s2, abs=0.011)  # the whole-run reading
+    assert tracking_metrics(t, y, yd, np.zeros_like(t))["ts_edge"] is None

@@ -133,11 +133,14 @@ def tracking_metrics(
     box_width: ArrayLike | None = None,
     band: float = 0.02,
     step: bool = False,
+    edges: list[float] | None = None,
 ) -> dict[str, Any]:
     """Metrics of one output and one input, sampled at the same instants ``t``.
 
-    Returns the ten keys of :data:`METRIC_KEYS` (``tc`` a list per parameter,
-    ``None`` where undefined) plus ``ise_time``, ``iae_time``, ``ce_time``.
+    Returns the keys of :data:`METRIC_KEYS` (``tc`` a list per parameter,
+    ``None`` where undefined) plus ``ise_time``, ``iae_time``, ``ce_time`` and
+    ``ts_edge`` (:func:`ts_edge` over ``edges``, the command's edges; ``None``
+    without edges).
     """
     tt = np.asarray(t, dtype=float)
     yy = np.asarray(y, dtype=float)
@@ -181,4 +184,5 @@ def tracking_metrics(
         "ise_time": float(np.sum(0.5 * (e[1:] ** 2 + e[:-1] ** 2) * dt)),
         "iae_time": float(np.sum(0.5 * (np.abs(e[1:]) + np.abs(e[:-1])) * dt)),
         "ce_time": float(np.sqrt(np.sum(0.5 * (uu[1:] ** 2 + uu[:-1] ** 2) * dt))),
+        "ts_edge": None if not edges else ts_edge(tt, e, edges, band * A),
     }
