@@ -1,91 +1,48 @@
-"""Measure the offset-free option against the targets of issue 14 (in process).
+"""Measure offset-free settings on a shipped rig scenario (in process).
 
-Runs a scheme of a shipped MIMO scenario with its controller wrapped in
-:class:`mmtla_control.core.offset_free.OffsetFreeController` and prints per output
-the rows' metrics (RMSE, M_p, t_s, e_ss, and the fault recovery where the scenario
-has faults), beside the unwrapped scheme's figures.
+Runs the scenario's ``mmtla`` scheme (or ``--scheme``) with the offset-free option
+given on the command line (``core.offset_free``; the shipped ``mmtla_offset_free``
+rows use ``--qd 1000`` on the TRMS, ``--ki 2 2 --separation 0.05 0.1 --limit 0.5 0.5``
+on the helicopter) and prints per output RMSE, M_p, t_s, e_ss, ts_edge and the fault
+recovery, as the rows of ``mmtla-sim`` give them.
 
-    python scripts/measure_offset_free.py trms_step --fidelity lab
-    python scripts/measure_offset_free.py trms_faults --fidelity thesis --ki 20 3
+    python scripts/measure_offset_free.py trms_step --fidelity lab --qd 1000
+    python scripts/measure_offset_free.py trms_faults --fidelity thesis --qd 1000
+    python scripts/measure_offset_free.py trms_step --fidelity lab --ki 20 3 \\
+        --separation 0.05 0.6 --limit 0.5 4
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import json
 import sys
 from typing import Any
 
-import numpy as np
-
-from mmtla_control.core.loop import simulate_mimo
-from mmtla_control.core.metrics import recovery, tracking_metrics
-from mmtla_control.core.offset_free import (
-    DisturbanceSettings,
-    IntegralSettings,
-    OffsetFreeController,
-    disturbance_observer,
-)
-from mmtla_control.mimo_runner import build_parts
-from mmtla_control.scenario import resolve_scenario
-from mmtla_control.scenario_mimo import OUTPUT_STATES, load_mimo_scenario
-
-#: Offset-free settings per plant (the ones measured in docs/control.md): disturbance
-#: states in the EKF (``q_d``), no integral action (``ki`` 0) unless asked for.
-DEFAULTS: dict[str, dict[str, Any]] = {
-    "trms": {"q_d": 100.0, "ki": 0.0, "separation": {"pitch": 0.05, "yaw": 0.6},
-             "limit": {"pitch": 0.5, "yaw": 4.0}},
-    "heli": {"q_d": 100.0, "ki": 0.0, "separation": {"elevation": 0.05, "travel": 0.1},
-             "limit": {"elevation": 0.5, "travel": 0.5}},
-}
+from mmtla_control.core.offset_free import OffsetFreeSettings
+from mmtla_control.runner import rows_for, run_scheme
+from mmtla_control.scenario import load_scenario, resolve_scenario
 
 
-def run(name: str, scheme: str, fidelity: str, settings: dict[str, Any] | None,
-        horizon: float | None = None) -> dict[str, Any]:
-    """Metrics per output of one run; ``settings`` None runs the scheme unwrapped."""
-    scn = load_mimo_scenario(resolve_scenario(name))
-    if horizon is not None:
-        scn.horizon = horizon
+def measure(name: str, scheme: str, fidelity: str, option: dict[str, Any] | None
+            ) -> dict[str, Any]:
+    """Figures per output of one run; ``option`` is an ``offset_free`` mapping (None: off)."""
+    scn = load_scenario(resolve_scenario(name))
     spec = next(s for s in scn.schemes if s.name == scheme)
-    parts = build_parts(scn, spec)
-    ctrl: Any = parts.controller
-    observer = parts.observer
-    if settings is not None and settings.get("q_d") is not None:
-        channels = settings.get("channels") or ((1, 3) if scn.plant == "trms" else (1, 3, 5))
-        ek = scn.ekf
-        observer = disturbance_observer(
-            parts.model, parts.measured,
-            DisturbanceSettings.from_mapping({"q": settings["q_d"]}, channels),
-            ek.get("Q", 1.0 / 3.0), ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0),
-            ek.get("noise_time", "continuous"))
-    if settings is not None:
-        settings = {k: v for k, v in settings.items() if k not in ("q_d", "channels")}
-        st = IntegralSettings.from_mapping(settings, scn.outputs)
-        ctrl = OffsetFreeController(ctrl, st, scn.control_period,
-                                    None if scn.plant == "heli" else scn.u_limit)
-    if scn.plant == "heli":
-        from heli_sim import make_plant
-    else:
-        from trms_sim import make_plant
-    plant = make_plant(scn, fidelity)
-    every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = simulate_mimo(plant, parts.scheme, ctrl, parts.reference, parts.order, scn.horizon,
-                        scn.control_period, observer, scn.ekf.get("theta", "nominal"),
-                        parts.nominal, every, scn.freeze_when_saturated, parts.outputs)
-    out: dict[str, Any] = {"counters": {k: v for k, v in res.counters.items()
-                                        if k.startswith("integral")}}
-    for i, o in enumerate(scn.outputs):
-        step = scn.references[o].get("type") == "step"
-        m = tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
-                             band=scn.band, step=step)
-        row = {k: m[k] for k in ("rmse", "mp", "ts", "ess")}
-        ev = scn.events()
-        if ev:
-            y = res.x[:, OUTPUT_STATES[scn.plant][i]]
-            yd = res.yd[:, i, 0]
-            rec = recovery(res.t, y - yd, ev, scn.band * float(np.max(np.abs(yd))))
-            row["recovery_s"] = [r["recovery_s"] for r in rec]
-        out[o] = row
+    off = None if option is None else OffsetFreeSettings.from_mapping(
+        option, scn.spec.outputs, scn.spec.disturbance_states)
+    spec = dataclasses.replace(spec, offset_free=off)
+    run = run_scheme(scn, spec, fidelity)
+    out: dict[str, Any] = {}
+    for row in rows_for(scn, [run]):
+        m = row["metrics"]
+        fig = {k: m[k] for k in ("rmse", "mp", "ts", "ess", "ts_edge")}
+        if "recovery" in row["extra"]:
+            fig["recovery_s"] = [r["recovery_s"] for r in row["extra"]["recovery"]]
+        out[row["output"]] = fig
+    out["counters"] = {k: v for k, v in run.result.counters.items()
+                       if k.startswith("integral")}
     return out
 
 
@@ -95,30 +52,21 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("scenario")
     ap.add_argument("--fidelity", default="lab", choices=("thesis", "lab"))
     ap.add_argument("--scheme", default="mmtla")
+    ap.add_argument("--qd", type=float, help="EKF disturbance-state intensity q")
     ap.add_argument("--ki", type=float, nargs="*", help="integral gains per output")
-    ap.add_argument("--separation", type=float, nargs="*")
-    ap.add_argument("--limit", type=float, nargs="*")
-    ap.add_argument("--horizon", type=float)
-    ap.add_argument("--qd", type=float, help="EKF disturbance-state intensity (0: none)")
-    ap.add_argument("--channels", type=int, nargs="*",
-                    help="states the disturbances enter (TRMS default: 1 3)")
-    ap.add_argument("--baseline", action="store_true", help="also run the unwrapped scheme")
+    ap.add_argument("--separation", type=float, nargs="*", help="per output (rad)")
+    ap.add_argument("--limit", type=float, nargs="*", help="integrator clamp per output")
     args = ap.parse_args(argv)
-    plant = "heli" if args.scenario.startswith("heli") else "trms"
-    st = dict(DEFAULTS[plant])
-    for k in ("ki", "separation", "limit"):
-        if getattr(args, k):
-            st[k] = getattr(args, k)
-    if args.qd is not None:
-        st["q_d"] = args.qd or None
-    if args.channels:
-        st["channels"] = tuple(args.channels)
-    print("settings", json.dumps(st))
-    new = run(args.scenario, args.scheme, args.fidelity, st, args.horizon)
-    print("offset-free", json.dumps(new))
-    if args.baseline:
-        print("baseline   ", json.dumps(run(args.scenario, args.scheme, args.fidelity, None,
-                                            args.horizon)))
+    option: dict[str, Any] = {}
+    if args.qd:
+        option["disturbance"] = {"q": args.qd}
+    if args.ki:
+        option["integral"] = {"ki": args.ki}
+        for k in ("separation", "limit"):
+            if getattr(args, k):
+                option["integral"][k] = getattr(args, k)
+    print("offset_free", json.dumps(option or None))
+    print(json.dumps(measure(args.scenario, args.scheme, args.fidelity, option or None)))
     return 0
 
 

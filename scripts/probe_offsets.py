@@ -1,6 +1,6 @@
 """Why the TRMS yaw settles off its set point: EKF states against the true ones.
 
-Runs one scheme of a TRMS scenario in process (``mmtla_control.mimo_runner``) and
+Runs one scheme of a TRMS scenario in process (``mmtla_control.runner``) and
 prints, at chosen instants, the true states beside the EKF's estimate, the virtual
 inputs and their terms, and the steady-state (DC) balance of the yaw equation in the
 rig and in the controller's model. The evidence of ``docs/control.md``.
@@ -18,10 +18,8 @@ import sys
 import numpy as np
 
 from mmtla_control.core.linearizing import virtual_input
-from mmtla_control.mimo_runner import build_parts, run_mimo
-from mmtla_control.scenario import resolve_scenario
-from mmtla_control.scenario_mimo import load_mimo_scenario
-from trms_sim import make_plant
+from mmtla_control.runner import build_parts, run_scheme
+from mmtla_control.scenario import load_scenario, resolve_scenario
 
 STATES = ("pitch", "pitch rate", "yaw", "yaw rate", "main mom.", "tail mom.")
 
@@ -35,11 +33,11 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--at", type=float, nargs="*", default=[20.0, 29.9],
                     help="instants (s) to print")
     args = ap.parse_args(argv)
-    scn = load_mimo_scenario(resolve_scenario(args.scenario))
+    scn = load_scenario(resolve_scenario(args.scenario))
     spec = next((s for s in scn.schemes if s.name == args.scheme), None)
     if spec is None:
         ap.error(f"no scheme {args.scheme!r} in {args.scenario}")
-    run = run_mimo(scn, spec, make_plant, args.fidelity)
+    run = run_scheme(scn, spec, args.fidelity)
     res = run.result
     parts = build_parts(scn, spec)  # the controller's model and gains, unchanged
     model, ctrl = parts.model, parts.controller

@@ -107,6 +107,9 @@ class PlantSpec:
         Fidelity levels of its simulator (empty: one).
     input_labels : tuple of str
         Axis labels of the inputs in the plots.
+    disturbance_states : tuple of int
+        States an offset-free scheme's EKF disturbances enter (one per measured
+        output, on the state that carries its second derivative; ``core.offset_free``).
     """
 
     name: str
@@ -124,6 +127,7 @@ class PlantSpec:
     nominal_theta: np.ndarray | None = None
     fidelities: tuple[str, ...] = ()
     input_labels: tuple[str, ...] = ("u",)
+    disturbance_states: tuple[int, ...] = ()
 
     @property
     def output_joints(self) -> tuple[int, ...]:
@@ -248,7 +252,7 @@ def _rig_schema() -> Schema:
         observer=_k({"A"}, set()),
         ekf=_k(set(), {"Q", "R", "P0", "theta", "noise_time", "enabled"}),
         scheme_kinds=("mmtla", "single"),
-        scheme_optional=frozenset({"label", "weights", "project_models"}),
+        scheme_optional=frozenset({"label", "weights", "project_models", "offset_free"}),
         controller_defaults=MappingProxyType({
             "u_limit": 2.5, "sigma_min": 1e-3, "freeze_when_saturated": True,
             "v_max": 24.0, "z1_min": 0.2}),
@@ -261,7 +265,7 @@ register(PlantSpec(
     model=lambda options: trms.TRMSModel(), controller=_trms_controller, ekf=_rig_ekf,
     simulator="trms_sim:make_plant", schema=_rig_schema(),
     nominal_theta=trms.NOMINAL_THETA, fidelities=("thesis", "lab"),
-    input_labels=("u_v (main) [V]", "u_h (tail) [V]")))
+    input_labels=("u_v (main) [V]", "u_h (tail) [V]"), disturbance_states=(1, 3)))
 
 register(PlantSpec(
     name="heli", loop="mimo", outputs=("elevation", "travel"),
@@ -269,4 +273,4 @@ register(PlantSpec(
     order=4, model=lambda options: heli.HeliModel(), controller=_heli_controller,
     ekf=_rig_ekf, simulator="heli_sim:make_plant", schema=_rig_schema(),
     nominal_theta=heli.NOMINAL_THETA, fidelities=("thesis", "lab"),
-    input_labels=("u1 = Vf + Vb [V]", "u2 = Vf - Vb [V]")))
+    input_labels=("u1 = Vf + Vb [V]", "u2 = Vf - Vb [V]"), disturbance_states=(1, 3, 5)))

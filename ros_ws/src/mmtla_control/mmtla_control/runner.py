@@ -19,13 +19,14 @@ import numpy as np
 from .core import placement
 from .core.bank import EstimatorBank, NonlinearEstimatorBank
 from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate, simulate_mimo
-from .core.metrics import METRIC_KEYS, recovery, tracking_metrics
+from .core.metrics import METRIC_KEYS, recovery, square_edges, tracking_metrics
 from .core.switching import SwitchingSelector
 from .core.weights import SecondLevelWeights
 from .scenario import Scenario, ScenarioError, SchemeSpec
 
 __all__ = ["Parts", "SchemeRun", "build_controller", "build_models", "build_parts",
-           "build_scheme", "build_weights", "rows_for", "run_scenario", "run_scheme"]
+           "build_scheme", "build_weights", "reference_edges", "rows_for", "run_scenario",
+           "run_scheme"]
 
 
 @dataclass
@@ -154,9 +155,46 @@ def build_parts(scn: Scenario, spec: SchemeSpec) -> Parts:
             observer = plant.ekf(scn, model)
         except ValueError as exc:
             raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
+    if spec.offset_free is not None:
+        observer, controller = _offset_free(scn, spec, model, observer, controller)
     return Parts(model, scheme, controller, observer, scn.make_reference(),
                  plant.nominal_theta, plant.measured_states, plant.order,
                  plant.output_joints if plant.joints else ())
+
+
+def reference_edges(ref: dict[str, Any], horizon: float) -> list[float] | None:
+    """Edges of a reference's command for ``ts_edge``: a step's instant, a square's
+    half periods; ``None`` for a reference without edges (a sine)."""
+    kind = ref.get("type")
+    if kind == "step":
+        return [float(ref.get("t0", 0.0))]
+    if kind == "square":
+        return square_edges(float(ref["period"]), horizon)
+    return None
+
+
+def _offset_free(scn: Scenario, spec: SchemeSpec, model: Any, observer: Any,
+                 controller: Any) -> tuple[Any, Any]:
+    """The offset-free option of a scheme (``core.offset_free``): the EKF with disturbance
+    states in place of the plant's, and/or the controller with output integrators."""
+    from .core.offset_free import OffsetFreeController, disturbance_observer
+
+    off, where = spec.offset_free, f"{scn.source}: scheme {spec.name!r}: offset_free"
+    try:
+        if off.disturbance is not None:
+            if observer is None:
+                raise ValueError("disturbance states need the EKF (ekf.enabled is false)")
+            ek = scn.ekf
+            observer = disturbance_observer(
+                model, scn.spec.measured_states, off.disturbance, ek.get("Q", 1.0 / 3.0),
+                ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0), ek.get("noise_time", "continuous"))
+        if off.integral is not None:
+            # the pivot-directional anti-windup needs the per-input limit of a static law
+            controller = OffsetFreeController(controller, off.integral, scn.control_period,
+                                              getattr(controller, "u_limit", None))
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return observer, controller
 
 
 def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> SchemeRun:
@@ -168,7 +206,8 @@ def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> Sche
                    continuous_control=scn.control_mode == "continuous")
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
-                           scn.upper - scn.lower, scn.band, step)
+                           scn.upper - scn.lower, scn.band, step,
+                           reference_edges(scn.reference, scn.horizon))
     models0 = parts.scheme.bank.theta0
     hull = []
     for label, th in [("initial", scn.theta0)] + [(f"after t={t:g}", v)
@@ -198,7 +237,8 @@ def _run_rig(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any,
     for i, out in enumerate(scn.outputs):
         step = scn.references[out].get("type") == "step"
         metrics[out] = tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
-                                        band=scn.band, step=step)
+                                        band=scn.band, step=step,
+                                        edges=reference_edges(scn.references[out], scn.horizon))
     hd = placement.hull_distance(parts.nominal, parts.scheme.bank.theta0)
     return SchemeRun(spec, res, metrics, parts.scheme.bank.theta0,
                      [{"theta": "nominal", "inside": hd.inside, "distance": hd.distance}],

@@ -110,6 +110,8 @@ class SchemeSpec:
     weights: dict[str, Any] = field(default_factory=dict)
     switching: dict[str, Any] = field(default_factory=dict)
     project_models: bool = True
+    #: the offset-free option (``core.offset_free.OffsetFreeSettings``), ``None`` without
+    offset_free: Any = None
 
 
 @dataclass
@@ -331,8 +333,17 @@ def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
     proj = s.get("project_models", True)
     if not isinstance(proj, bool):
         raise ScenarioError(f"{src}: {where}.project_models: expected true or false")
+    off = None
+    if s.get("offset_free") is not None:
+        from .core.offset_free import OffsetFreeError, OffsetFreeSettings
+
+        try:
+            off = OffsetFreeSettings.from_mapping(s["offset_free"], spec.outputs,
+                                                  spec.disturbance_states)
+        except OffsetFreeError as exc:
+            raise ScenarioError(f"{src}: {where}.offset_free: {exc}") from None
     return SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,
-                      s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj)
+                      s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj, off)
 
 
 def _thesis(d: dict[str, Any], names: list[str], outputs: tuple[str, ...],

@@ -39,7 +39,7 @@ from numpy.typing import ArrayLike
 __all__ = ["METRIC_KEYS", "edge_settling", "recovery", "settling_time", "square_edges",
            "tracking_metrics", "ts_edge"]
 
-METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae")
+METRIC_KEYS = ("mp", "mu", "ts", "ess", "tc", "tv", "ce", "rmse", "ise", "iae", "ts_edge")
 
 
 def settling_time(t: ArrayLike, err: ArrayLike, tol: float | ArrayLike) -> float | None:

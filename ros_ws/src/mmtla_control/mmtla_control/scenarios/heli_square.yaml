@@ -60,6 +60,24 @@ schemes:
     type: list
     values:
     - [-2.5, -3.0, -0.5, 0.1, -0.8, -8.0, -0.8, 1.5, -0.8, -0.8]
+- name: mmtla_offset_free
+  label: MMTLA offset-free (integral action)
+  kind: mmtla
+  models:
+    type: list
+    values:
+    - [-2.5, -3.0, -0.5, 0.1, -0.8, -8.0, -0.8, 1.5, -0.8, -0.8]
+    - [-2.0, -2.4, -0.3, 0.3, -0.4, -7.0, -0.6, 1.7, -0.5, -0.6]
+    - [-1.4, -1.8, -0.1, 0.4, 0.1, -6.0, -0.3, 2.0, -0.2, -0.4]
+    - [-0.8, -1.2, 0.0, 0.6, 0.5, -5.2, 0.0, 2.2, 0.0, -0.2]
+  weights:
+    method: gradient
+    gamma: 1000.0
+    normalized: true
+    eps: 1.0e-06
+    w0: [0.25, 0.25, 0.25, 0.25]
+  offset_free:
+    integral: {ki: 2.0, separation: {elevation: 0.05, travel: 0.1}, limit: 0.5}
 thesis:
   single:
     elevation: {mp: 25.56, mu: 13.4, ts: 9.84, ess: 0.0, tv: 104.31, ce: 1424.7, rmse: 0.0195}

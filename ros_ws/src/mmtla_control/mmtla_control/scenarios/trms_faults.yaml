@@ -202,3 +202,21 @@ schemes:
       - 3
       - 3
       - 3
+- name: mmtla_offset_free
+  label: MMTLA offset-free (EKF disturbance states)
+  kind: mmtla
+  models:
+    type: list
+    values:
+    - [-1, -1, 3, -1, -1, -1, -1, -1, 3, 3, -2, -2, -1, -1, -1, -1]
+    - [1, 1, 4, 0, 1, 0, 0, 1, 4, 4, -1, -1, 1, 1, 1, 1]
+    - [2, 2, 7, 1, 2, 1, 1, 2, 7, 7, 0, 0, 2, 2, 2, 2]
+    - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, 1, 1, 3, 3, 3, 3]
+  weights:
+    method: gradient
+    gamma: 1000.0
+    normalized: true
+    eps: 1.0e-06
+    w0: [0.25, 0.25, 0.25, 0.25]
+  offset_free:
+    disturbance: {q: 1000.0}

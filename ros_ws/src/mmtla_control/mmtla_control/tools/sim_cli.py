@@ -36,12 +36,15 @@ HELI_TABLES = ("heli_square",)
 TABLES = {"siso": SISO_TABLES, "trms": TRMS_TABLES, "heli": HELI_TABLES}
 
 _LABELS = {"mp": "M_p [%]", "mu": "M_u [%]", "ts": "t_s [s]", "ess": "e_ss", "tc": "t_c [s]",
-           "tv": "TV", "ce": "CE", "rmse": "RMSE", "ise": "ISE", "iae": "IAE"}
+           "tv": "TV", "ce": "CE", "rmse": "RMSE", "ise": "ISE", "iae": "IAE",
+           "ts_edge": "t_s edge"}
 
 
 def _fmt(v: Any) -> str:
     if v is None:
         return "-"
+    if isinstance(v, dict) and "mean" in v:  # ts_edge: mean/max over the edges
+        return f"{_fmt(v['mean'])}/{_fmt(v['max'])}"
     if isinstance(v, list):
         return "/".join(_fmt(x) for x in v)
     if isinstance(v, float):
@@ -70,7 +73,9 @@ def format_table(rows: list[dict[str, Any]], title: str) -> str:
     for k in METRIC_KEYS:
         line = f"{_LABELS[k]:<{w0}}"
         for _, ours, th in cols:
-            line += f"{_fmt(ours.get(k)):<{width}}{_fmt(th.get(k)):<{width}}"
+            # the thesis's settling times of square references are per edge (5.6, 5.7, 6.2)
+            thv = th.get("ts") if k == "ts_edge" else th.get(k)
+            line += f"{_fmt(ours.get(k)):<{width}}{_fmt(thv):<{width}}"
         lines.append(line.rstrip())
     for r in rows:
         ex = r.get("extra") or {}
