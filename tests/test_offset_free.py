@@ -187,3 +187,80 @@ def test_scheme_option_mapping():
                                         ("pitch", "yaw"), (1, 3))
     with pytest.raises(OffsetFreeError, match="unknown key 'integrl'"):
         OffsetFreeSettings.from_mapping({"integrl": {}}, ("pitch", "yaw"), (1, 3))
+
+
+def _trms_step_variant(tmp_path, edit):
+    import yaml
+
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    raw = yaml.safe_load(resolve_scenario("trms_step").read_text())
+    edit(raw)
+    path = tmp_path / "trms_step_variant.yaml"
+    path.write_text(yaml.safe_dump(raw))
+    return load_scenario(path)
+
+
+def test_scenario_option_loads_and_errors_name_the_key(tmp_path):
+    from mmtla_control.scenario import ScenarioError, load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario("trms_step"))
+    spec = {s.name: s for s in scn.schemes}["mmtla_offset_free"]
+    assert spec.offset_free.disturbance.channels == (1, 3)
+    assert spec.offset_free.integral is None
+    assert {s.name: s for s in scn.schemes}["mmtla"].offset_free is None
+
+    def bad(raw):
+        raw["schemes"][2]["offset_free"] = {"integral": {"ki": {"pitch": 100.0, "yaw": 1.0}}}
+
+    from mmtla_control.runner import build_parts
+
+    scn_bad = _trms_step_variant(tmp_path, bad)  # the gain is checked against the loop's
+    with pytest.raises(ScenarioError, match=r"offset_free: ki\.pitch: 100 .* non-Hurwitz"):
+        build_parts(scn_bad, scn_bad.schemes[2])
+
+    def typo(raw):
+        raw["schemes"][2]["offset_free"] = {"disturbance": {"qq": 1.0}}
+
+    with pytest.raises(ScenarioError, match="unknown key 'qq'"):
+        _trms_step_variant(tmp_path, typo)
+
+
+def test_trms_lab_yaw_offset_removed_by_the_disturbance_states(tmp_path):
+    """Lab fidelity, 20 s of the step: the thesis-exact MMTLA rests 0.40 rad off in yaw
+    (the EKF's phantom rate, docs/control.md); the offset-free row is inside 0.005 rad."""
+    from mmtla_control.runner import run_scheme
+
+    def short(raw):
+        raw["horizon"] = 20.0
+
+    scn = _trms_step_variant(tmp_path, short)
+    by = {s.name: s for s in scn.schemes}
+    base = run_scheme(scn, by["mmtla"], "lab")
+    new = run_scheme(scn, by["mmtla_offset_free"], "lab")
+    yaw = scn.outputs.index("yaw")
+    off_base = abs(1.0 - base.result.x[-1000:, 2].mean())
+    off_new = abs(1.0 - new.result.x[-1000:, 2].mean())
+    assert off_base > 0.3, f"the baseline offset {off_base} vanished: the test lost its point"
+    assert off_new < 0.005, f"yaw offset {off_new} with the disturbance states"
+    assert new.metrics["yaw"]["ts"] is not None and new.metrics["yaw"]["ts"] < 15.0
+    assert new.metrics["pitch"]["ts"] is not None and new.metrics["pitch"]["ts"] < 15.0
+    assert yaw == 1
+
+
+def test_lockstep_nodes_run_the_offset_free_scheme_equal_to_in_process():
+    """The five loop nodes build the scheme's parts with runner.build_parts, so the EKF node
+    runs the disturbance states: the commands equal the in-process run to 1e-9."""
+    pytest.importorskip("rclpy")
+    from test_nodes_lockstep import STEPS, Loop, _domain, _in_process
+
+    loop = Loop("mmtla_offset_free", STEPS, _domain(9) + 64)
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), (
+        codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
+    np.testing.assert_allclose(loop.u(), _in_process("mmtla_offset_free", STEPS),
+                               rtol=0, atol=1e-9)

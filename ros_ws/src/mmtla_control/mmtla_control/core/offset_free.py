@@ -388,6 +388,27 @@ class DisturbanceObserver:
         return int(self.ekf.rejected)
 
     @property
+    def n(self) -> int:
+        """States of the augmented filter (plant states and disturbances)."""
+        return int(self.ekf.n)
+
+    @property
+    def m(self) -> int:
+        return int(self.ekf.m)
+
+    @property
+    def Qc(self) -> FloatArray:
+        return self.ekf.Qc  # type: ignore[no-any-return]
+
+    @property
+    def Rc(self) -> FloatArray:
+        return self.ekf.Rc  # type: ignore[no-any-return]
+
+    def set_noise(self, Q: ArrayLike | None = None, R: ArrayLike | None = None) -> None:
+        """Replace Q (augmented: plant states then disturbances) and/or R."""
+        self.ekf.set_noise(Q, R)
+
+    @property
     def x(self) -> FloatArray:
         return self.ekf.x[:self.model.n0]
 
