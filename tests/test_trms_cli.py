@@ -57,9 +57,13 @@ def test_mmtla_sim_runs_a_trms_scenario_at_both_fidelities(tmp_path):
     assert main(["tables", "--plant", "trms", "--horizon", "1.0", "--json", str(out),
                  "--plots", str(tmp_path / "p")]) == 0
     rows = json.loads(out.read_text())
-    assert len(rows) == 3 * 2 * 2 * 2  # cases x schemes x fidelities x outputs
+    # cases x schemes (the thesis's two and the offset-free one) x fidelities x outputs
+    assert len(rows) == 3 * 3 * 2 * 2
     assert {r["fidelity"] for r in rows} == {"thesis", "lab"}
-    assert all(r["thesis"] is not None for r in rows if r["fidelity"] == "thesis")
+    thesis_schemes = {"mmtla", "single"}
+    assert all(r["thesis"] is not None for r in rows
+               if r["fidelity"] == "thesis" and r["scheme"] in thesis_schemes)
+    assert all(r["thesis"] is None for r in rows if r["scheme"] not in thesis_schemes)
     assert all(r["thesis"] is None for r in rows if r["fidelity"] == "lab")
     for r in rows:
         assert r["extra"]["counters"]["non_finite_u"] == 0

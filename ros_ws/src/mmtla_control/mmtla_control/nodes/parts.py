@@ -47,5 +47,9 @@ def load_parts(node: Any) -> tuple[Any, Any]:
     if vals["scheme"] not in specs:
         raise ValueError(f"parameter scheme: {vals['scheme']!r} is not one of {sorted(specs)}")
     parts = build_parts(scn, specs[vals["scheme"]])
+    if hasattr(parts.controller, "set_measurement"):
+        raise ValueError(f"parameter scheme: {vals['scheme']!r} has offset_free.integral, "
+                         "which reads the encoders in the controller; the controller node "
+                         "receives the state estimate only (run it with mmtla-sim)")
     compile_all((scn.plant,))  # load the compiled kernels now, not at the first step
     return scn, parts
