@@ -26,7 +26,10 @@ then identifies the rig's actual behaviour from unbiased states, and at rest its
 identification errors vanish, so ``f(xhat, u, theta_i) -> 0`` for each model and, ``f``
 being affine in theta (5.20) and the weights on the simplex, ``f(xhat, u, theta_s) -> 0``:
 the certainty-equivalence derivatives (5.15) are zero, ``v = c1 (y_d - yhat) = B + A u``
-with ``B + A u = 0`` at rest, hence ``y = yhat = y_d``. (Cancelling ``d`` in the control
+with ``B + A u = 0`` at rest, hence ``y = yhat = y_d``. This is an argument about the
+equilibrium (where the loop comes to rest it rests without offset), not a proof that it
+converges: that rests on the thesis's results for the bank and weights, and is measured
+(``docs/control.md``). (Cancelling ``d`` in the control
 law as well counts the mismatch twice, once in ``d`` and once in the adapted theta:
 measured, the lab pitch then saturates at 0.60 rad and the yaw drifts to 0.25 rad.)
 
