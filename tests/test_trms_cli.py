@@ -20,7 +20,8 @@ def test_trms_scenarios_ship_and_validate():
     for name in TRMS_TABLES:
         scn = load_scenario(SHIPPED[name])
         assert scn.outputs == ("pitch", "yaw")
-        assert {s.name for s in scn.schemes} == {"mmtla", "single"}
+        # the thesis's two schemes, with its figures, and the offset-free row (issue 14)
+        assert {s.name for s in scn.schemes} == {"mmtla", "single", "mmtla_offset_free"}
         assert set(scn.thesis) == {"mmtla", "single"}
 
 
