@@ -113,6 +113,8 @@ class SchemeSpec:
     project_models: bool = True
     #: Jump-aware MMTLA's settings (``core.jump.JumpSettings``); ``None``: thesis-exact.
     jump_aware: dict[str, Any] | None = None
+    #: the offset-free option (``core.offset_free.OffsetFreeSettings``), ``None`` without
+    offset_free: Any = None
 
 
 @dataclass
@@ -347,9 +349,18 @@ def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
             JumpSettings.from_mapping(jump)
         except ValueError as exc:
             raise ScenarioError(f"{src}: {where}.{exc}") from None
+    off = None
+    if s.get("offset_free") is not None:
+        from .core.offset_free import OffsetFreeError, OffsetFreeSettings
+
+        try:
+            off = OffsetFreeSettings.from_mapping(s["offset_free"], spec.outputs,
+                                                  spec.disturbance_states)
+        except OffsetFreeError as exc:
+            raise ScenarioError(f"{src}: {where}.offset_free: {exc}") from None
     return SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,
                       s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj,
-                      None if jump is None else dict(jump))
+                      None if jump is None else dict(jump), off)
 
 
 def _thesis(d: dict[str, Any], names: list[str], outputs: tuple[str, ...],
