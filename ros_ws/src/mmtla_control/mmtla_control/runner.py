@@ -18,8 +18,9 @@ import numpy as np
 
 from .core import placement
 from .core.bank import EstimatorBank, NonlinearEstimatorBank
+from .core.compiled_loop import simulate_mimo_fast
 from .core.jump import JumpAwareScheme, JumpSettings
-from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate, simulate_mimo
+from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate
 from .core.metrics import METRIC_KEYS, recovery, square_edges, tracking_metrics
 from .core.switching import SwitchingSelector
 from .core.weights import SecondLevelWeights
@@ -233,10 +234,12 @@ def _run_rig(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any,
              fidelity: str) -> SchemeRun:
     """A laboratory rig: encoders, the EKF's estimate, constants scaled at a time."""
     every = int(round(1.0 / (scn.rate_hz * scn.control_period)))
-    res = simulate_mimo(plant, parts.scheme, parts.controller, scn.make_reference(),
-                        parts.order, scn.horizon, scn.control_period, parts.observer,
-                        scn.ekf.get("theta", "nominal"), parts.nominal, every,
-                        scn.freeze_when_saturated, parts.outputs)
+    # the whole horizon in one compiled call where it covers the configuration (the
+    # thesis's schemes), equal to simulate_mimo to the bit; simulate_mimo otherwise
+    res = simulate_mimo_fast(plant, parts.scheme, parts.controller, scn.make_reference(),
+                             parts.order, scn.horizon, scn.control_period, parts.observer,
+                             scn.ekf.get("theta", "nominal"), parts.nominal, every,
+                             scn.freeze_when_saturated, parts.outputs)
     metrics = {}
     for i, out in enumerate(scn.outputs):
         step = scn.references[out].get("type") == "step"
