@@ -8,11 +8,12 @@ setup(
     name=package_name,
     version="0.1.0",
     packages=find_packages(exclude=["test"]),
-    package_data={package_name: ["scenarios/*.yaml", "py.typed"]},
+    package_data={package_name: ["scenarios/*.yaml", "campaigns/*.yaml", "py.typed"]},
     data_files=[
         ("share/ament_index/resource_index/packages", ["resource/" + package_name]),
         ("share/" + package_name, ["package.xml"]),
         ("share/" + package_name + "/scenarios", glob(package_name + "/scenarios/*.yaml")),
+        ("share/" + package_name + "/campaigns", glob(package_name + "/campaigns/*.yaml")),
     ],
     install_requires=["setuptools"],
     zip_safe=False,
