@@ -118,7 +118,7 @@ def run_batch(spec: CampaignSpec, runs: list[int]) -> list[dict[str, Any]]:
     """The rows of the runs ``runs`` (one Dask task)."""
     rows: list[dict[str, Any]] = []
     for i in runs:
-        rows.extend(run_draw(draw_run(spec, i), spec.cells.index(spec.cell_of(i))))
+        rows.extend(run_draw(draw_run(spec, i), i // spec.runs))
     return rows
 
 
