@@ -259,3 +259,20 @@ def test_grid_counts() -> None:
     assert grid_counts(7, 2) == [7, 1]
     assert grid_counts(64, 2) == [8, 8]
     assert grid_counts(4, 16)[:3] == [2, 2, 1] and math.prod(grid_counts(48, 3)) == 48
+
+
+def test_shipped_specs_validate() -> None:
+    from mmtla_control.campaign import shipped_specs
+
+    names = sorted(shipped_specs())
+    assert names == ["heli_theta", "placement", "siso_jumps", "trms_theta"]
+    for n in names:
+        spec = load_spec(n)
+        assert spec.total == spec.runs * len(spec.cells) > 0
+    trms = load_spec("trms_theta")
+    assert [c.fidelity for c in trms.cells] == ["thesis", "lab"]
+    d = draw_run(trms, 0)
+    f = d.settings["constants"]
+    assert all(0.9 <= v <= 1.1 for v in f.values()) and len(f) > 10
+    assert {(c.placement_type, c.placement_n) for c in load_spec("placement").cells} >= \
+        {("grid", 64), ("qmc", 2), ("simplex", None)}
