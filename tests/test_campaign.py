@@ -271,6 +271,9 @@ def test_shipped_specs_validate() -> None:
         assert spec.total == spec.runs * len(spec.cells) > 0
     trms = load_spec("trms_theta")
     assert [c.fidelity for c in trms.cells] == ["thesis", "lab"]
+    small = load_spec("trms_theta", runs=2)  # --runs: the same spec, 2 runs per cell
+    assert small.total == 4 and small.digest != trms.digest
+    assert draw_run(small, 1).settings == draw_run(trms, 1).settings
     d = draw_run(trms, 0)
     f = d.settings["constants"]
     assert all(0.9 <= v <= 1.1 for v in f.values()) and len(f) > 10

@@ -27,6 +27,9 @@ def add_arguments(ap: argparse.ArgumentParser) -> None:
                          "--workers is ignored)")
     ap.add_argument("--resume", action="store_true",
                     help="continue the campaign in --out: skip the runs already there")
+    ap.add_argument("--runs", type=int, default=None,
+                    help="runs per cell, in place of the spec's (a smaller or larger campaign "
+                         "of the same spec; --resume needs the same value)")
     ap.add_argument("--timeout", type=float, default=10.0,
                     help="seconds to wait for the scheduler (default 10)")
     ap.add_argument("--no-plots", action="store_true", help="write no PNG plots")
@@ -44,7 +47,7 @@ def run(args: argparse.Namespace) -> int:
         return 2
     start = time.perf_counter()
     try:
-        spec = load_spec(args.spec)
+        spec = load_spec(args.spec, args.runs)
         res = run_campaign(spec, args.out, args.workers, args.scheduler, args.resume,
                            args.timeout)
     except CampaignError as exc:

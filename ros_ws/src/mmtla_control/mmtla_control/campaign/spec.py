@@ -330,8 +330,13 @@ def parse_spec(raw: Any, src: str, here: Path | None = None) -> CampaignSpec:
     return spec
 
 
-def load_spec(path: str | Path) -> CampaignSpec:
-    """Load and validate a spec file or a shipped spec's name; raise :class:`CampaignError`."""
+def load_spec(path: str | Path, runs: int | None = None) -> CampaignSpec:
+    """Load and validate a spec file or a shipped spec's name; raise :class:`CampaignError`.
+
+    ``runs`` replaces the spec's runs per cell (a smaller or larger campaign of the same
+    spec; run ``i`` is drawn from ``(seed, i)`` as always, so the first cell's runs are
+    those of the spec's campaign and the other cells' differ).
+    """
     p = Path(path)
     if not p.is_file():
         shipped = shipped_specs()
@@ -346,6 +351,8 @@ def load_spec(path: str | Path) -> CampaignSpec:
         raise CampaignError(f"{p}: cannot read campaign spec: {exc.strerror}") from None
     except yaml.YAMLError as exc:
         raise CampaignError(f"{p}: not valid YAML: {exc}") from None
+    if runs is not None and isinstance(raw, dict):
+        raw["runs"] = runs
     return parse_spec(raw, str(p), p.parent)
 
 

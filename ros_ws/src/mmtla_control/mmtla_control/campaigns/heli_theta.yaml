@@ -5,7 +5,7 @@
 name: heli_theta
 title: "Helicopter: true theta drawn around the nominal, thesis and lab fidelity"
 seed: 6162
-runs: 5
+runs: 10
 batch_size: 1
 base: heli_square
 horizon: 30.0

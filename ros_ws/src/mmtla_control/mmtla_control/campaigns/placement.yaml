@@ -6,7 +6,7 @@
 name: placement
 title: "Placement: N = 2, 8, 64 as list / grid / qmc, and the simplex, on case 3.2"
 seed: 3443
-runs: 4
+runs: 8
 batch_size: 1
 base: case_3_2
 horizon: 3.0

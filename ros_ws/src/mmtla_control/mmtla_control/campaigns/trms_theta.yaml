@@ -4,7 +4,7 @@
 name: trms_theta
 title: "TRMS step: true theta drawn around the nominal, thesis and lab fidelity"
 seed: 5152
-runs: 8
+runs: 25
 batch_size: 1
 base: trms_step
 horizon: 20.0
