@@ -151,7 +151,7 @@ def _fmt(v: float) -> str:
 
 
 def _varying(comps: list[Comparison]) -> list[str]:
-    return [k for k in GROUP if len({json.dumps(c.group[k]) for c in comps}) > 1
+    return [k for k in GROUP if k == "base" or len({json.dumps(c.group[k]) for c in comps}) > 1
             or (k == "output" and any(c.group[k] not in (None, "y") for c in comps))]
 
 
@@ -162,8 +162,9 @@ def summary_markdown(spec: Any, table: pa.Table, comps: list[Comparison],
     runs = len(set(table["run"].to_pylist()))
     errs = [e for e in table["error"].to_pylist() if e is not None]
     lines = [f"# Campaign {spec.name}: {spec.title}", "",
-             f"{runs} runs ({len(spec.cells)} cell(s) x {spec.runs}), {rows} rows, seed "
-             f"{spec.seed}, spec digest {spec.digest}; {len(errs)} scheme run(s) raised.", ""]
+             f"{runs} of {spec.total} runs ({len(spec.cells)} cell(s) x {spec.runs}), {rows} rows, "
+             f"seed {spec.seed}, spec digest {spec.digest}; {len(errs)} scheme run(s) raised.",
+             ""]
     if errs:
         common: dict[str, int] = defaultdict(int)
         for e in errs:
