@@ -16,7 +16,7 @@ from typing import Any
 import numpy as np
 from numpy.typing import NDArray
 
-__all__ = ["SchemeOutcome", "plant_constants", "run_scheme"]
+__all__ = ["SchemeOutcome", "is_rig", "plant_constants", "run_scheme"]
 
 FloatArray = NDArray[np.float64]
 
@@ -43,8 +43,16 @@ class SchemeOutcome:
     wall_time_s: float
 
 
-def plant_constants(plant: str) -> tuple[str, ...]:
-    """Names of the physical constants of a MIMO plant's simulator (what a draw may scale)."""
+def is_rig(plant: object) -> bool:
+    """Whether ``plant`` (a ``plant.model`` name) is a rig: a simulator of physical
+    constants and fidelity levels, not of theta."""
+    return plant in MIMO_PLANTS
+
+
+def plant_constants(raw: dict[str, Any], src: str) -> tuple[str, ...]:
+    """Names of the physical constants of a rig's simulator (what a draw may scale), for
+    the scenario mapping ``raw``."""
+    plant = raw["plant"]["model"]
     if plant == "trms":
         from trms_sim import TRMSParams as params
     elif plant == "heli":
@@ -79,7 +87,7 @@ def run_scheme(raw: dict[str, Any], scheme: str, fidelity: str | None, src: str,
         The mapping does not validate (the loader's message names the key).
     """
     plant = (raw.get("plant") or {}).get("model") if isinstance(raw, dict) else None
-    if plant in MIMO_PLANTS:
+    if is_rig(plant):
         from ..mimo_runner import build_parts, mimo_rows, run_mimo
         from ..scenario_mimo import _parse as parse_mimo
 

@@ -199,7 +199,7 @@ def _resolve_base(name: Any, src: str, here: Path) -> tuple[str, dict[str, Any]]
 
 def parse_spec(raw: Any, src: str, here: Path | None = None) -> CampaignSpec:
     """Validate a spec mapping (``here``: directory that relative base paths start from)."""
-    from .adapter import MIMO_PLANTS, plant_constants
+    from .adapter import is_rig, plant_constants
 
     here = here or Path.cwd()
     if not isinstance(raw, dict):
@@ -224,7 +224,7 @@ def parse_spec(raw: Any, src: str, here: Path | None = None) -> CampaignSpec:
             raise _err(src, "base", f"{bname!r} named twice")
         plant = (braw.get("plant") or {}).get("model") if isinstance(braw.get("plant"),
                                                                     dict) else None
-        mimo = plant in MIMO_PLANTS
+        mimo = is_rig(plant)
         all_schemes = [str(s.get("name")) for s in braw.get("schemes") or []
                        if isinstance(s, dict)]
         kinds = {str(s.get("name")): s.get("kind") for s in braw.get("schemes") or []
@@ -252,7 +252,8 @@ def parse_spec(raw: Any, src: str, here: Path | None = None) -> CampaignSpec:
     plants = {b.plant for b in bases.values() if b.mimo}
     if len(plants) > 1 and ("theta" in raw or "jumps" in raw):
         raise _err(src, "base", "theta/jumps of different MIMO plants need separate specs")
-    constants = plant_constants(next(iter(plants))) if plants else ()
+    constants = plant_constants(next(b.raw for b in bases.values() if b.mimo), src) \
+        if plants else ()
     if mimo_any and siso_any and ("theta" in raw or "jumps" in raw):
         raise _err(src, "base", "theta/jumps draws mix single-input and MIMO plants; "
                    "use one spec for each")
