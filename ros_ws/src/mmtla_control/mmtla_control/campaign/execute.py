@@ -81,7 +81,7 @@ def _client(workers: int, scheduler: str | None, timeout: float) -> tuple[Any, A
             raise SchedulerUnreachable(f"no Dask scheduler answered at {scheduler} within "
                                        f"{timeout:g} s ({type(exc).__name__})") from None
     cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.WARNING)
+                           dashboard_address=None, silence_logs=logging.ERROR)
     try:
         return Client(cluster, timeout=timeout), cluster
     except BaseException:
