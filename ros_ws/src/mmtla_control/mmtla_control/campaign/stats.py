@@ -188,7 +188,7 @@ def summary_markdown(spec: Any, table: pa.Table, comps: list[Comparison],
         lines.append("| " + " | ".join(head) + " |")
         lines.append("|" + "---|" * len(head))
         for c in sel:
-            cells = [str(c.group[k]) for k in var]
+            cells = ["-" if c.group[k] is None else str(c.group[k]) for k in var]
             cells.append(str(c.metrics["rmse"].n))
             for m in COMPARED_METRICS:
                 mc = c.metrics[m]
