@@ -38,7 +38,7 @@ def _bench(n_workers: int, spec: object) -> tuple[float, dict[int, list[float]]]
     from distributed import Client, LocalCluster
 
     cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.WARNING)
+                           dashboard_address=None, silence_logs=logging.ERROR)
     client = Client(cluster)
     pids = list(client.run(os.getpid).values())
     procs = {pid: psutil.Process(pid) for pid in pids}
