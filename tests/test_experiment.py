@@ -19,11 +19,10 @@ HORIZON = 0.5
 def _in_process_metrics(scheme, scenario="trms_step"):
     from mmtla_control.core.loop import simulate_mimo
     from mmtla_control.core.metrics import tracking_metrics
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario(scenario))
+    scn = load_scenario(resolve_scenario(scenario))
     if scn.plant == "heli":
         from heli_sim import make_plant
     else:
@@ -42,7 +41,7 @@ def _check_layouts(b: dict, model, N: int = 4) -> None:
     """Every array topic in the bag has the layout of ``messages.FIELDS`` (the one the
     receivers unpack with), with the sizes of this loop's ``model``."""
     from mmtla_control.messages import layout
-    from mmtla_control.nodes.common import TOPICS
+    from mmtla_control.nodes.topics import TOPICS
 
     n, p, m = model.n, model.p, model.m
 
@@ -184,7 +183,7 @@ def test_replaying_a_bag_into_a_fresh_ekf_reproduces_the_recorded_estimates(tmp_
     from std_msgs.msg import Float64MultiArray
 
     from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import record_qos
+    from mmtla_control.nodes.topics import record_qos
 
     os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
     ctx = Context()
