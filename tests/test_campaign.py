@@ -279,3 +279,28 @@ def test_shipped_specs_validate() -> None:
     assert all(0.9 <= v <= 1.1 for v in f.values()) and len(f) > 10
     assert {(c.placement_type, c.placement_n) for c in load_spec("placement").cells} >= \
         {("grid", 64), ("qmc", 2), ("simplex", None)}
+
+
+def test_mmtla_sim_campaign_command(spec_path: Path, tmp_path: Path,
+                                    capsys: pytest.CaptureFixture[str]) -> None:
+    from mmtla_control.tools.sim_cli import main as sim_main
+
+    raw = yaml.safe_load(spec_path.read_text())
+    raw["base"] = ["short.yaml"]
+    p = spec_path.parent / "cli.yaml"
+    p.write_text(yaml.safe_dump(raw))
+    out = tmp_path / "out"
+    assert sim_main(["campaign", str(p), "--out", str(out), "--workers", "0", "--runs", "2"]) == 0
+    assert "2 run(s)" in capsys.readouterr().out
+    t = pq.read_table(out / "runs.parquet")
+    assert sorted(set(t["run"].to_pylist())) == [0, 1] and t.num_rows == 4
+    summary = (out / "summary.md").read_text()
+    assert "## mmtla vs cezayirli" in summary and "| short |" in summary
+    assert sorted(f.name for f in (out / "plots").iterdir()) == [
+        "ecdf_short_y_vs_cezayirli.png", "hull_short_y_vs_cezayirli.png"]
+    # a second campaign into the same directory without --resume: exit 2, nothing run
+    assert sim_main(["campaign", str(p), "--out", str(out), "--workers", "0", "--runs", "2"]) == 2
+    assert "--resume" in capsys.readouterr().err
+    assert sim_main(["campaign", str(p), "--out", str(tmp_path / "x"), "--scheduler",
+                     "tcp://127.0.0.1:9", "--timeout", "1"]) == 1
+    assert "tcp://127.0.0.1:9" in capsys.readouterr().err

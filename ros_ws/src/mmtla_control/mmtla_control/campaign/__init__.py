@@ -9,23 +9,23 @@ batches on Dask (with resume), ``stats`` and ``plots`` give the verdicts
 
 from __future__ import annotations
 
-from .cli import main
-from .errors import CampaignError, SchedulerUnreachable
-from .execute import CampaignResult, run_campaign
-from .spec import CampaignSpec, load_spec, parse_spec, shipped_specs
-from .stats import bootstrap_ci, comparisons, summary_markdown
+import importlib
+from typing import Any
 
-__all__ = [
-    "CampaignError",
-    "CampaignResult",
-    "CampaignSpec",
-    "SchedulerUnreachable",
-    "bootstrap_ci",
-    "comparisons",
-    "load_spec",
-    "main",
-    "parse_spec",
-    "run_campaign",
-    "shipped_specs",
-    "summary_markdown",
-]
+#: public name -> submodule (imported on first use: ``mmtla-sim`` loads pyarrow and Dask
+#: only for its campaign command)
+_EXPORTS = {
+    "CampaignError": "errors", "SchedulerUnreachable": "errors",
+    "CampaignResult": "execute", "run_campaign": "execute",
+    "CampaignSpec": "spec", "load_spec": "spec", "parse_spec": "spec", "shipped_specs": "spec",
+    "bootstrap_ci": "stats", "comparisons": "stats", "summary_markdown": "stats",
+    "main": "cli",
+}
+
+__all__ = sorted(_EXPORTS)
+
+
+def __getattr__(name: str) -> Any:
+    if name in _EXPORTS:
+        return getattr(importlib.import_module(f".{_EXPORTS[name]}", __name__), name)
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")

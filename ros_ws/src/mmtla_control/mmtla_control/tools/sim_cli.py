@@ -9,6 +9,7 @@ Examples::
     mmtla-sim tables --json out/tables.json --plots out/plots
     mmtla-sim tables --plant trms --horizon 5 --json out/trms.json
     mmtla-sim list
+    mmtla-sim campaign siso_jumps --out out/siso_jumps --workers 2
 """
 
 from __future__ import annotations
@@ -181,7 +182,14 @@ def main(argv: list[str] | None = None) -> int:
         p.add_argument("--jobs", type=int, default=min(2, os.cpu_count() or 1),
                        help="worker processes (default: 2)")
     sub.add_parser("list", help="list the shipped scenarios")
+    from ..campaign import cli as campaign_cli
+
+    c = sub.add_parser("campaign", help="a Monte Carlo campaign of drawn runs on Dask "
+                       "(docs/campaigns.md)")
+    campaign_cli.add_arguments(c)
     args = ap.parse_args(argv)
+    if args.cmd == "campaign":
+        return campaign_cli.run(args)
     try:
         if args.cmd == "list":
             for name, path in sorted(builtin_scenarios().items()):
