@@ -16,7 +16,6 @@ Usage: ``python scripts/bench_campaign.py [--runs 8] [--horizon 30] [--workers 1
 from __future__ import annotations
 
 import argparse
-import logging
 import os
 import platform
 import tempfile
@@ -27,6 +26,7 @@ import psutil
 import yaml
 
 from mmtla_control.campaign import parse_spec, run_campaign, shipped_specs
+from mmtla_control.campaign.execute import local_cluster
 
 
 def _spec(name: str, runs: int, horizon: float, batch: int) -> object:
@@ -38,10 +38,9 @@ def _spec(name: str, runs: int, horizon: float, batch: int) -> object:
 
 
 def _bench(n_workers: int, spec: object) -> tuple[float, dict[int, list[float]]]:
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
-    cluster = LocalCluster(n_workers=n_workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = local_cluster(n_workers)
     client = Client(cluster)
     pids = list(client.run(os.getpid).values())
     procs = {pid: psutil.Process(pid) for pid in pids}

@@ -25,7 +25,7 @@ from .errors import CampaignError, SchedulerUnreachable
 from .spec import CampaignSpec
 from .table import read_parts, run_batch, write_part, write_table
 
-__all__ = ["CampaignResult", "batches", "run_campaign"]
+__all__ = ["CampaignResult", "batches", "local_cluster", "run_campaign"]
 
 MANIFEST = "campaign.json"
 
@@ -70,9 +70,26 @@ def _manifest(spec: CampaignSpec, out: Path, resume: bool) -> None:
     os.replace(tmp, path)
 
 
+#: Worker settings of the campaign's LocalCluster: no statistical profiler and shorter
+#: bookkeeping logs (200 one-run tasks grew a worker by 13 MiB with Dask's defaults, by
+#: 4 MiB with these; the same batches in one process by 0.3 MiB)
+WORKER_CONFIG = {"distributed.worker.profile.enabled": False,
+                 "distributed.admin.log-length": 1000}
+
+
+def local_cluster(workers: int) -> Any:
+    """A LocalCluster of ``workers`` processes, one thread each, as campaigns use it."""
+    import dask
+    from distributed import LocalCluster
+
+    with dask.config.set(WORKER_CONFIG):
+        return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
+                            dashboard_address=None, silence_logs=logging.ERROR)
+
+
 def _client(workers: int, scheduler: str | None, timeout: float) -> tuple[Any, Any]:
     """A Dask client (and the LocalCluster it owns, if any)."""
-    from distributed import Client, LocalCluster
+    from distributed import Client
 
     if scheduler:
         try:
@@ -80,8 +97,7 @@ def _client(workers: int, scheduler: str | None, timeout: float) -> tuple[Any, A
         except (OSError, TimeoutError) as exc:
             raise SchedulerUnreachable(f"no Dask scheduler answered at {scheduler} within "
                                        f"{timeout:g} s ({type(exc).__name__})") from None
-    cluster = LocalCluster(n_workers=workers, threads_per_worker=1, processes=True,
-                           dashboard_address=None, silence_logs=logging.ERROR)
+    cluster = local_cluster(workers)
     try:
         return Client(cluster, timeout=timeout), cluster
     except BaseException:
@@ -142,13 +158,18 @@ def run_campaign(spec: CampaignSpec, out: str | Path, workers: int = 2,
                 futs = {client.submit(run_batch, spec_f, b, pure=False,
                                       key=f"campaign-{spec.digest}-{b[0]}-{len(b)}"): b
                         for b in jobs}
-                for fut in as_completed(futs):
-                    b = futs[fut]
+                for fut in as_completed(list(futs)):
+                    # drop the client's hold on the result as soon as it is read, so the
+                    # worker frees it (holding every future kept every batch's rows in
+                    # the workers' memory until the campaign's end)
+                    b = futs.pop(fut)
                     try:
                         rows = fut.result()
                     except Exception as exc:  # a lost batch: resume retries it
                         failed.append((b, f"{type(exc).__name__}: {exc}"))
                         continue
+                    finally:
+                        fut.release()
                     path = write_part(out, rows, b)
                     bar.update(len(b))
                     if on_part:
