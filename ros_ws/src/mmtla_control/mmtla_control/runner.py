@@ -18,14 +18,16 @@ import numpy as np
 
 from .core import placement
 from .core.bank import EstimatorBank, NonlinearEstimatorBank
+from .core.jump import JumpAwareScheme, JumpSettings
 from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate, simulate_mimo
-from .core.metrics import METRIC_KEYS, recovery, tracking_metrics
+from .core.metrics import METRIC_KEYS, recovery, square_edges, tracking_metrics
 from .core.switching import SwitchingSelector
 from .core.weights import SecondLevelWeights
 from .scenario import Scenario, ScenarioError, SchemeSpec
 
 __all__ = ["Parts", "SchemeRun", "build_controller", "build_models", "build_parts",
-           "build_scheme", "build_weights", "rows_for", "run_scenario", "run_scheme"]
+           "build_scheme", "build_weights", "reference_edges", "rows_for", "run_scenario",
+           "run_scheme"]
 
 
 @dataclass
@@ -109,6 +111,9 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
                 sw.get("index", "instantaneous"), float(sw.get("alpha", 1.0)),
                 float(sw.get("beta", 0.0)), float(sw.get("lambda", 1.0)),
                 int(sw.get("initial", 0)))
+        if spec.jump_aware is not None and weights is not None:
+            return JumpAwareScheme(spec.name, bank, weights,
+                                   JumpSettings.from_mapping(spec.jump_aware), spec.label)
     except (ValueError, KeyError) as exc:
         raise ScenarioError(f"{scn.source}: scheme {spec.name!r}: {exc}") from None
     return Scheme(spec.name, bank, weights, selector, spec.label)
@@ -154,9 +159,46 @@ def build_parts(scn: Scenario, spec: SchemeSpec) -> Parts:
             observer = plant.ekf(scn, model)
         except ValueError as exc:
             raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
+    if spec.offset_free is not None:
+        observer, controller = _offset_free(scn, spec, model, observer, controller)
     return Parts(model, scheme, controller, observer, scn.make_reference(),
                  plant.nominal_theta, plant.measured_states, plant.order,
                  plant.output_joints if plant.joints else ())
+
+
+def reference_edges(ref: dict[str, Any], horizon: float) -> list[float] | None:
+    """Edges of a reference's command for ``ts_edge``: a step's instant, a square's
+    half periods; ``None`` for a reference without edges (a sine)."""
+    kind = ref.get("type")
+    if kind == "step":
+        return [float(ref.get("t0", 0.0))]
+    if kind == "square":
+        return square_edges(float(ref["period"]), horizon)
+    return None
+
+
+def _offset_free(scn: Scenario, spec: SchemeSpec, model: Any, observer: Any,
+                 controller: Any) -> tuple[Any, Any]:
+    """The offset-free option of a scheme (``core.offset_free``): the EKF with disturbance
+    states in place of the plant's, and/or the controller with output integrators."""
+    from .core.offset_free import OffsetFreeController, disturbance_observer
+
+    off, where = spec.offset_free, f"{scn.source}: scheme {spec.name!r}: offset_free"
+    try:
+        if off.disturbance is not None:
+            if observer is None:
+                raise ValueError("disturbance states need the EKF (ekf.enabled is false)")
+            ek = scn.ekf
+            observer = disturbance_observer(
+                model, scn.spec.measured_states, off.disturbance, ek.get("Q", 1.0 / 3.0),
+                ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0), ek.get("noise_time", "continuous"))
+        if off.integral is not None:
+            # the pivot-directional anti-windup needs the per-input limit of a static law
+            controller = OffsetFreeController(controller, off.integral, scn.control_period,
+                                              getattr(controller, "u_limit", None))
+    except ValueError as exc:
+        raise ScenarioError(f"{where}: {exc}") from None
+    return observer, controller
 
 
 def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> SchemeRun:
@@ -168,7 +210,8 @@ def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> Sche
                    continuous_control=scn.control_mode == "continuous")
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
-                           scn.upper - scn.lower, scn.band, step)
+                           scn.upper - scn.lower, scn.band, step,
+                           reference_edges(scn.reference, scn.horizon))
     models0 = parts.scheme.bank.theta0
     hull = []
     for label, th in [("initial", scn.theta0)] + [(f"after t={t:g}", v)
@@ -198,7 +241,8 @@ def _run_rig(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any,
     for i, out in enumerate(scn.outputs):
         step = scn.references[out].get("type") == "step"
         metrics[out] = tracking_metrics(res.t, res.y[:, i], res.yd[:, i, 0], res.u[:, i],
-                                        band=scn.band, step=step)
+                                        band=scn.band, step=step,
+                                        edges=reference_edges(scn.references[out], scn.horizon))
     hd = placement.hull_distance(parts.nominal, parts.scheme.bank.theta0)
     return SchemeRun(spec, res, metrics, parts.scheme.bank.theta0,
                      [{"theta": "nominal", "inside": hd.inside, "distance": hd.distance}],
@@ -259,17 +303,20 @@ def _extra(scn: Scenario, r: SchemeRun, out: str) -> dict[str, Any]:
     met, res = r.metrics[out], r.result
     hull = [{**h, "distance": _clean(h["distance"])} for h in r.hull]
     times = {k: _clean(met[k]) for k in ("ise_time", "iae_time", "ce_time")}
+    # jump-aware rows say which settings their counters come from
+    jump = ({} if r.spec.jump_aware is None else
+            {"jump_aware": _clean(JumpSettings.from_mapping(r.spec.jump_aware).as_dict())})
     if isinstance(res, SimResult):
         return {**times, "N": int(r.models0.shape[0]), "kind": r.spec.kind,
                 "counters": _clean(res.counters), "hull": hull,
                 "wall_time_s": round(res.wall_time, 3), "rate_hz": scn.rate_hz,
-                "band": scn.band, "final_theta": _clean(res.theta_c[-1].tolist())}
+                "band": scn.band, "final_theta": _clean(res.theta_c[-1].tolist()), **jump}
     return {"kind": r.spec.kind, "N": int(res.theta_bank.shape[1]),
             "counters": _clean(res.counters), "hull": hull,
             "observer_rms_error": _clean(float(np.sqrt(np.mean((res.xhat - res.x) ** 2)))),
             "wall_time_s": round(res.wall_time, 3),
             "timing_s": {k: round(v, 3) for k, v in res.timing.items()},
-            "rate_hz": scn.rate_hz, "band": scn.band, **times, **_recovery(scn, r, out)}
+            "rate_hz": scn.rate_hz, "band": scn.band, **times, **_recovery(scn, r, out), **jump}
 
 
 def rows_for(scn: Scenario, runs: list[SchemeRun]) -> list[dict[str, Any]]:
