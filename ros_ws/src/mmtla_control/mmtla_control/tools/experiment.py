@@ -105,7 +105,9 @@ def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def _bin(name: str) -> str:
-    return str(Path(sys.executable).parent / name)
+    from .ament import executable
+
+    return executable(name)  # from the colcon install when started from one, else the venv
 
 
 def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str, Any]],
@@ -136,7 +138,8 @@ def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str,
 def _last_line(log: Path) -> str:
     """The last non-empty line of a node's log (why it did not start)."""
     try:
-        lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+        lines = [ln for ln in log.read_text(errors="replace").splitlines()
+                 if ln.strip() and not ln.startswith("# started: ")]
     except OSError:
         return "(no log)"
     return lines[-1].strip() if lines else "(empty log)"
@@ -197,10 +200,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     logs = {}
     for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
         logs[node] = open(run_dir / f"{node}.log", "wb")
-        procs[node] = subprocess.Popen(
-            [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
-             "--params-file", str(files[node])],
-            env=env, stdout=logs[node], stderr=subprocess.STDOUT)
+        cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
+               "--params-file", str(files[node])]
+        logs[node].write(f"# started: {' '.join(cmd)}\n".encode())
+        logs[node].flush()
+        procs[node] = subprocess.Popen(cmd, env=env, stdout=logs[node],
+                                       stderr=subprocess.STDOUT)
     ctx = Context()
     rclpy.init(context=ctx)
     rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
