@@ -4,6 +4,8 @@ from __future__ import annotations
 
 import os
 
+import pytest
+
 # Any ROS process a test starts stays on loopback with its own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
@@ -24,3 +26,18 @@ def pytest_terminal_summary(terminalreporter, exitstatus, config):
     tr.write_line("  ".join(h.ljust(n) for h, n in zip(head, w)))
     for row in FAULTS:
         tr.write_line("  ".join(c.ljust(n) for c, n in zip(row, w)))
+
+
+@pytest.fixture(autouse=True)
+def _every_bag_reads_with_every_reader(request):
+    """After each test, every bag it recorded under its ``tmp_path`` must decode with
+    rosbags and the third-party MCAP readers, its log times within the run
+    (``bagcheck.check_bag``)."""
+    yield
+    tmp = request.node.funcargs.get("tmp_path")
+    if tmp is None:
+        return
+    from bagcheck import bags_under, check_bag
+
+    for bag in bags_under(tmp):
+        check_bag(bag)

@@ -6,8 +6,13 @@ install is needed. Every lockstep message is stamped with its simulation time (t
 step it belongs to times the control period), which makes a seeded lockstep run give
 the same bag every time. Besides those (``RECORDED``) it records the experiment's
 clock (``clock`` under the namespace: the orchestrator remaps each experiment's
-``/clock`` there) and the ``/diagnostics`` of the experiment's nodes, each stamped
-with its own time (sim time: the nodes run on the plant's clock). The bag is closed on
+``/clock`` there), logged at the time it carries, and the ``/diagnostics`` of the
+experiment's nodes, logged at the recorder's simulation time when they arrive (the
+latest step time it has seen, as ``ros2 bag record --use-sim-time`` logs at its
+``/clock``): their header stamps are their publishers' clocks, sim time for the loop
+nodes but the wall clock for the plant (and 0 before a node's first ``/clock``), and
+a bag whose log times mixed the two would span 1970 to now, which Foxglove refuses. So
+every log time of a bag lies within the run, on one time base. The bag is closed on
 any exit.
 """
 
@@ -69,6 +74,8 @@ class Recorder:
         self.counts: dict[str, int] = {}
         self.conns = {}
         self.steps: dict[str, int] = {}
+        #: the recorder's simulation time, ns: the latest step time written
+        self.now_ns = 0
         #: the OSError of the first failed write (then nothing more is written)
         self.error: OSError | None = None
         for rel, tname in RECORDED.items():
@@ -94,10 +101,11 @@ class Recorder:
         if tname.endswith("DiagnosticArray"):
             if not any(st.name.startswith(f"{self.namespace}/") for st in msg.status):
                 return  # another experiment's node in the same ROS domain
-            stamp = msg.header.stamp
-        else:
-            stamp = msg.clock
-        self._write(rel, int(stamp.sec) * 1_000_000_000 + int(stamp.nanosec), raw)
+            self._write(rel, self.now_ns, raw)
+            return
+        t_ns = int(msg.clock.sec) * 1_000_000_000 + int(msg.clock.nanosec)
+        self.now_ns = max(self.now_ns, t_ns)
+        self._write(rel, t_ns, raw)
 
     def _write(self, rel: str, t_ns: int, raw: bytes) -> bool:
         """Write one message; after a failed write (disk full, quota, I/O error) keep
@@ -121,6 +129,7 @@ class Recorder:
             t_ns = int(round(step * self.dt * 1e9))
         if not self._write(rel, t_ns, raw):
             return
+        self.now_ns = max(self.now_ns, t_ns)
         self.counts[rel] += 1
         self.steps[rel] = step
 
