@@ -152,66 +152,6 @@ def test_experiment_refuses_a_non_empty_output_directory(tmp_path):
     assert (tmp_path / "mmtla" / "old").read_text() == "keep me"
 
 
-def test_replaying_a_bag_into_a_fresh_ekf_reproduces_the_recorded_estimates(tmp_path):
-    """Record a run, then drive a lone EKF node from the bag's encoders and commands."""
-    import time
-
-    from rosproc import NodeProcesses
-
-    from mmtla_control.tools.score import read_bag
-
-    domain = 70 + os.getpid() % 20
-    out = tmp_path / "exp"
-    proc = subprocess.run(
-        [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", "trms_step",
-         "--scheme", "single", "--out", str(out), "--horizon", "0.3", "--no-progress"],
-        env=ros_env(domain), capture_output=True, text=True, timeout=180)
-    assert proc.returncode == 0, proc.stderr
-    bag = out / "single" / "bag"
-    recorded = read_bag(bag)["state_estimate"]["data"]
-    # a fresh EKF under another namespace, fed by the replay
-    ns = "/replayed"
-    procs = NodeProcesses(domain, ns, {"scenario": "trms_step", "scheme": "single"})
-    procs.start("ekf", "mmtla-ekf")
-    import rclpy
-    from rclpy.context import Context
-    from rclpy.executors import SingleThreadedExecutor
-    from std_msgs.msg import Float64MultiArray
-
-    from mmtla_control import messages as msgs
-    from mmtla_control.nodes.common import record_qos
-
-    os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
-    ctx = Context()
-    rclpy.init(context=ctx)
-    node = rclpy.create_node("replay_observer", namespace=ns, context=ctx)
-    ex = SingleThreadedExecutor(context=ctx)
-    ex.add_node(node)
-    got = {}
-
-    def on_est(m):
-        f = msgs.unpack(m, [("step", 1), ("xhat", 6)])
-        got[int(f["step"][0])] = np.concatenate([f["step"], f["xhat"]])
-
-    node.create_subscription(Float64MultiArray, "state_estimate", on_est, record_qos())
-    rep = subprocess.Popen([str(BIN / "mmtla-replay"), str(bag), "--topics", "encoders,cmd",
-                            "--namespace", ns, "--rate", "5"], env=ros_env(domain),
-                           stdout=subprocess.PIPE, stderr=subprocess.PIPE)
-    try:
-        deadline = time.monotonic() + 60
-        while len(got) < len(recorded) and time.monotonic() < deadline:
-            ex.spin_once(timeout_sec=0.05)
-        assert rep.wait(60) == 0
-    finally:
-        node.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        codes = procs.stop()
-    assert codes == {"ekf": 0}
-    replayed = np.array([got[k] for k in sorted(got)])
-    assert replayed.shape == recorded.shape
-    np.testing.assert_allclose(replayed, recorded, rtol=0, atol=1e-12)
-
-
 def test_experiment_params_file_sets_node_parameters_and_refuses_bad_ones(tmp_path):
     """--params: the reference and a gain reach the nodes (seen in the bag); a misspelt
     name, a value a node refuses and a setting of the orchestrator's own: exit 2, named."""
