@@ -57,14 +57,13 @@ def check_bag(bag: Path, t_end: float | None = None) -> dict[str, int]:
 
     Every message must decode (rosbags; for MCAP also ``mcap_ros2``, whose messages and
     log times must equal rosbags'), and every log time must lie in ``[0, T]`` with ``T``
-    the last step's log time (the run's end), and ``T <= t_end`` when given.
+    the last step's log time (the run's end; 0 for a bag without steps), and
+    ``T <= t_end`` when given.
     """
     bag = Path(bag)
     msgs = read_rosbags(bag)
-    assert msgs, f"{bag}: no messages"
     steps = [t for topic, t, _ in msgs if topic.split("/", 2)[-1] in STEP_TOPICS]
-    assert steps, f"{bag}: no step topic"
-    end = max(steps)
+    end = max(steps, default=0)  # a run refused before its first step: all at 0
     if t_end is not None:
         assert end <= t_end * 1e9 + 1, f"{bag}: last step at {end * 1e-9} s > {t_end} s"
     outside = [(topic, t * 1e-9) for topic, t, _ in msgs if not 0 <= t <= end]
@@ -73,7 +72,8 @@ def check_bag(bag: Path, t_end: float | None = None) -> dict[str, int]:
         third, span = read_mcap(bag)
         assert Counter(_sig(m) for m in third) == Counter(_sig(m) for m in msgs), \
             f"{bag}: mcap_ros2 and rosbags decode different messages"
-        assert 0 <= span[0] <= span[1] <= end, f"{bag}: summary time range {span}"
+        if third:  # (an empty file's summary range is (int64 max, 0))
+            assert 0 <= span[0] <= span[1] <= end, f"{bag}: summary time range {span}"
     return dict(Counter(topic for topic, _, _ in msgs))
 
 
