@@ -95,6 +95,9 @@ class SubscriberMatching:
             writers = self.node.count_publishers(topic)
             for info in self.node.get_subscriptions_info_by_topic(topic):
                 ns = info.node_namespace
+                if not ns.startswith("/"):  # its node's name not discovered yet
+                    out.append(f"{topic}: a subscription of a node not discovered yet ({ns})")
+                    continue
                 fq = f"{ns.rstrip('/')}/{info.node_name}"
                 if fq == self.node.get_fully_qualified_name() or \
                         not self._reports(info.node_name, ns):
