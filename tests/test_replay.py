@@ -56,7 +56,7 @@ class _Observer:
         self.ex.add_node(self.node)
 
     def subscribe(self, msg_type, topic: str, callback) -> None:
-        from mmtla_control.nodes.common import record_qos
+        from mmtla_control.nodes.topics import record_qos
 
         self.node.create_subscription(msg_type, topic, callback, record_qos())
 

@@ -155,7 +155,7 @@ def main(argv: list[str] | None = None) -> int:
     import rclpy
     from rclpy.duration import Duration
 
-    from ..nodes.common import lockstep_qos
+    from ..nodes.topics import lockstep_qos
     from .recorder import msgtype_of
 
     args_all = sys.argv if argv is None else ["mmtla-replay", *argv]
