@@ -59,8 +59,9 @@ def test_mmtla_sim_runs_a_trms_scenario_at_both_fidelities(tmp_path):
     rows = json.loads(out.read_text())
     assert len(rows) == 3 * 2 * 2 * 2  # cases x schemes x fidelities x outputs
     assert {r["fidelity"] for r in rows} == {"thesis", "lab"}
-    assert all(r["thesis"] is not None for r in rows if r["fidelity"] == "thesis")
-    assert all(r["thesis"] is None for r in rows if r["fidelity"] == "lab")
+    # a 1 s run is not the thesis's 30-100 s: no thesis figures beside it at either level
+    # (at the thesis's own horizon they are there: tests/test_golden.py pins those rows)
+    assert all(r["thesis"] is None for r in rows)
     for r in rows:
         assert r["extra"]["counters"]["non_finite_u"] == 0
     assert (tmp_path / "p" / "trms_step_thesis_observed.png").exists()

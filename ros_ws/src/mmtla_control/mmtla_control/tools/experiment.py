@@ -152,7 +152,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; with any,
-    the rows carry no thesis figures (the settings are no longer the thesis's).
+    or with a ``horizon`` other than the scenario's, the rows carry no thesis figures
+    (the settings are no longer the thesis's).
     """
     import rclpy
     from rclpy.context import Context
@@ -308,8 +309,11 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     rows = []
     for o in scn.outputs:
+        # the thesis's figures only for the thesis's settings: fidelity, node parameters
+        # and horizon (its ISE and IAE are sums over its whole run)
         th = ((scn.thesis.get(scheme) or {}).get(o)
-              if fidelity == "thesis" and not overrides else None)
+              if fidelity == "thesis" and not overrides and K == round(scn.horizon / dt)
+              else None)
         rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
                      "scheme": scheme, "label": next(s.label for s in scn.schemes
                                                      if s.name == scheme),

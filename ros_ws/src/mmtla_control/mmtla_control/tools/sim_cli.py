@@ -18,7 +18,7 @@ import json
 import os
 import sys
 import time
-from concurrent.futures import ProcessPoolExecutor
+from concurrent.futures import ProcessPoolExecutor, as_completed
 from pathlib import Path
 from typing import Any
 
@@ -93,12 +93,30 @@ def _run_task(args: tuple[str, int, str | None, float | None]) -> Any:
     return run_scheme(scn, scn.schemes[args[1]], args[2])
 
 
+def _progress(total: int) -> Any:
+    """A progress bar with the runs done and the time left (ETA) on stderr, shown only
+    when stderr is a terminal (a log or a pipe gets no bar)."""
+    from tqdm import tqdm
+
+    return tqdm(total=total, unit="run", desc="mmtla-sim", file=sys.stderr, leave=False,
+                disable=not sys.stderr.isatty())
+
+
 def _map(fn: Any, tasks: list[Any], jobs: int) -> list[Any]:
-    """``fn`` over ``tasks`` in order, in ``jobs`` worker processes (in-process for 1)."""
-    if jobs <= 1:
-        return [fn(t) for t in tasks]
-    with ProcessPoolExecutor(max_workers=jobs) as ex:
-        return list(ex.map(fn, tasks))
+    """``fn`` over ``tasks`` in order, in ``jobs`` worker processes (in-process for 1),
+    with a progress bar on a terminal (:func:`_progress`), advanced as runs finish."""
+    with _progress(len(tasks)) as bar:
+        if jobs <= 1:
+            out = []
+            for t in tasks:
+                out.append(fn(t))
+                bar.update()
+            return out
+        with ProcessPoolExecutor(max_workers=jobs) as ex:
+            futures = [ex.submit(fn, t) for t in tasks]
+            for _ in as_completed(futures):
+                bar.update()
+            return [f.result() for f in futures]
 
 
 def _write_json(path: str | None, rows: list[dict[str, Any]]) -> None:
@@ -110,11 +128,14 @@ def _write_json(path: str | None, rows: list[dict[str, Any]]) -> None:
 def _run_many(paths: list[str], jobs: int, horizon: float | None = None,
               every_fidelity: bool = False) -> list[tuple[Any, list[Any]]]:
     """Every scheme of every scenario, one task each; with ``every_fidelity`` a plant's
-    schemes run at each of its fidelity levels (a plant of one level runs once)."""
+    schemes run at each of its fidelity levels (a plant of one level runs once). A
+    ``horizon`` other than a scenario's own leaves its rows without the thesis's figures
+    (they were measured over the thesis's horizon), as other settings do."""
     scns = [load_scenario(p) for p in paths]
     for s in scns:
-        if horizon is not None:
+        if horizon is not None and horizon != s.horizon:
             s.horizon = horizon
+            s.thesis = {}
     fids = [tuple(s.spec.fidelities) if every_fidelity and s.spec.fidelities else (None,)
             for s in scns]
     tasks = [(p, i, f, horizon) for p, s, fs in zip(paths, scns, fids) for f in fs
