@@ -71,6 +71,8 @@ def test_an_experiment_bag_reads_with_mcap_ros2_within_the_run(tmp_path, plant, 
     assert proc.returncode == 0, proc.stdout + proc.stderr
     bag = out / "mmtla" / "bag"
     ns = f"/{plant}_mmtla"
+    rows = json.loads((out / "metrics.json").read_text())
+    assert rows and all(r["thesis"] is None for r in rows)  # 1.5 s is not the thesis's run
     counts = check_bag(bag, t_end=HORIZON)
     steps = round(HORIZON / 1e-3)
     for rel in STEP_TOPICS:
@@ -85,9 +87,9 @@ def test_an_experiment_bag_reads_with_mcap_ros2_within_the_run(tmp_path, plant, 
     assert f"{ns}/plant" in names and len(names) >= 2, names
     for t, m in diags:
         assert 0 <= t <= end  # logged at the recorder's sim time
-        if not m.status[0].name.endswith("/plant"):  # the loop nodes stamp in sim time
-            stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
-            assert 0 <= stamp <= HORIZON, (m.status[0].name, stamp)
+        # stamped in sim time: the loop nodes on the plant's /clock, the plant its own
+        stamp = m.header.stamp.sec + 1e-9 * m.header.stamp.nanosec
+        assert 0 <= stamp <= HORIZON, (m.status[0].name, stamp)
     # the Foxglove layout's panels for this plant point at the fields they are named for
     first = {}
     for topic, _, m in msgs:

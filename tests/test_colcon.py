@@ -97,7 +97,7 @@ def test_colcon_install_resolves_every_executable_as_ros2_run_does(ws):
     assert all(w.startswith(str(install.parent / "build")) for w in where), where
 
 
-#: The tools, started with --help.
+#: The tools, started with --help (and mmtla-sim list, which loads every scenario).
 TOOLS = ("mmtla-sim", "mmtla-tune", "mmtla-experiment", "mmtla-score", "mmtla-replay",
          "mmtla-start")
 
@@ -111,6 +111,11 @@ def test_every_tool_starts_from_the_colcon_install(ws):
         proc = subprocess.run([str(path), "--help"], env=env, capture_output=True, text=True,
                               timeout=120)
         assert proc.returncode == 0 and proc.stdout.startswith("usage:"), (exe, proc.stderr)
+    listed = subprocess.run([str(install / "mmtla_control/lib/mmtla_control/mmtla-sim"),
+                             "list"], env=env, capture_output=True, text=True, timeout=120)
+    assert listed.returncode == 0, listed.stderr  # every shipped scenario loads from there
+    assert {"case_3_1", "trms_step", "heli_square"} <= {
+        ln.split()[0] for ln in listed.stdout.splitlines() if ln.strip()}
 
 
 def test_every_node_starts_from_the_colcon_install_and_stops_on_sigint(ws):

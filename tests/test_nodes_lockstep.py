@@ -331,10 +331,37 @@ def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig, executor):
                          preexec_fn=(lambda: signal.signal(signal.SIGINT, signal.SIG_IGN))
                          if ignored else None)
     sig = sig.split(",")[0]
-    time.sleep(3.0)
-    assert p.poll() is None, p.stdout.read()
+    # the node is spinning (its handlers installed) once its first /diagnostics is out;
+    # a signal sent before would hit a process still importing, with SIGINT ignored
+    _wait_for_diagnostics(env, "/controller", p)
     p.send_signal(getattr(signal, sig))
-    assert p.wait(20) == 0
+    assert p.wait(60) == 0
+
+
+def _wait_for_diagnostics(env: dict[str, str], name: str, p, timeout: float = 120.0) -> None:
+    """Wait until the node ``name`` (started as process ``p``) publishes /diagnostics."""
+    from diagnostic_msgs.msg import DiagnosticArray
+    from rclpy.context import Context
+    from rclpy.executors import SingleThreadedExecutor
+
+    os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
+    ctx = Context()
+    rclpy.init(context=ctx)
+    node = rclpy.create_node("diagnostics_watch", context=ctx)
+    ex = SingleThreadedExecutor(context=ctx)
+    ex.add_node(node)
+    seen: set[str] = set()
+    node.create_subscription(DiagnosticArray, "/diagnostics",
+                             lambda m: seen.update(st.name for st in m.status), 10)
+    try:
+        deadline = time.monotonic() + timeout
+        while name not in seen:
+            assert p.poll() is None, p.stdout.read()
+            assert time.monotonic() < deadline, f"no /diagnostics from {name} in {timeout} s"
+            ex.spin_once(timeout_sec=0.1)
+    finally:
+        node.destroy_node()
+        rclpy.try_shutdown(context=ctx)
 
 
 def test_an_unknown_executor_is_refused_with_its_name():
@@ -383,8 +410,10 @@ def test_tunable_parameters_reject_bad_values_with_a_reason():
     tune = str(Path(sys.executable).parent / "mmtla-tune")
 
     def run(*args):
-        return subprocess.run([tune, *args], env=env, capture_output=True, text=True,
-                              timeout=60)
+        # each call waits for the node's parameter services and answer (up to 60 s on a
+        # loaded machine; the default 10 s ran out there and looked like a rejection)
+        return subprocess.run([tune, *args, "--timeout", "60"], env=env, capture_output=True,
+                              text=True, timeout=180)
 
     try:
         loop.start()

@@ -21,7 +21,7 @@ MATCH_WATCH = 10.0
 
 
 def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, Any]]],
-                    period: float = 1.0) -> Any:
+                    period: float = 1.0, stamp: Callable[[], Any] | None = None) -> Any:
     """Publish ``/diagnostics`` (DiagnosticArray) every ``period`` seconds.
 
     ``report()`` returns ``(level, message, values)`` with level 0 OK, 1 WARN, 2 ERROR
@@ -31,7 +31,10 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
     that an orchestrator waiting for the graph (:class:`MatchingWatch`) sees it without
     waiting for the next report. (Not through DDS "matched" event callbacks: they would
     add an event handler to every publisher and subscription, and rclpy's teardown of
-    event handlers under the EventsExecutor is where a node once hung.)
+    event handlers under the EventsExecutor is where a node once hung.) The header
+    stamp is the node's clock, or ``stamp()`` (a ``builtin_interfaces/Time``: the
+    lockstep plant's simulation time, which it publishes on ``/clock`` but does not
+    itself run on).
     """
     pub = node.create_publisher(DiagnosticArray, "/diagnostics", 10)
 
@@ -42,7 +45,7 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
         st.values = [KeyValue(key=str(k), value=str(v))
                      for k, v in {**values, **matching(node)}.items()]
         arr = DiagnosticArray(status=[st])
-        arr.header.stamp = node.get_clock().now().to_msg()
+        arr.header.stamp = stamp() if stamp is not None else node.get_clock().now().to_msg()
         pub.publish(arr)
 
     seen = matching(node)

@@ -135,7 +135,9 @@ class PlantNode(WithoutEventHandlers, Node):
             {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
              "watchdog_trips": self.trips, "watchdog_active": self.tripped,
              **(self.latency.summary() if self.realtime
-                else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
+                else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}),
+            # in lockstep stamped with the simulation time, as the loop nodes stamp theirs
+            stamp=None if self.realtime else lambda: msgs.stamp_of(max(self.k, 0) * self.dt))
 
     def publish_step(self) -> None:
         """The sample of step k first (it starts the loop's step), then the

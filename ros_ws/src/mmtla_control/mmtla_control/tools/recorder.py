@@ -9,11 +9,10 @@ clock (``clock`` under the namespace: the orchestrator remaps each experiment's
 ``/clock`` there), logged at the time it carries, and the ``/diagnostics`` of the
 experiment's nodes, logged at the recorder's simulation time when they arrive (the
 latest step time it has seen, as ``ros2 bag record --use-sim-time`` logs at its
-``/clock``): their header stamps are their publishers' clocks, sim time for the loop
-nodes but the wall clock for the plant (and 0 before a node's first ``/clock``), and
-a bag whose log times mixed the two would span 1970 to now, which Foxglove refuses. So
-every log time of a bag lies within the run, on one time base. The bag is closed on
-any exit.
+``/clock``): their header stamps are their publishers' clocks (0 before a loop
+node's first ``/clock``; the wall clock in real time), and a bag whose log times
+mixed the two would span 1970 to now, which Foxglove refuses. So every log time of a
+bag lies within the run, on one time base. The bag is closed on any exit.
 """
 
 from __future__ import annotations
