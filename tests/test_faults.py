@@ -433,11 +433,26 @@ class LoneEKF:
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=0.02)
 
-    def wait_matched(self, timeout: float = 30.0) -> None:
+    def wait_matched(self, timeout: float = 60.0) -> None:
+        """Until the EKF and this node have matched both streams in DDS, from both sides
+        (the EKF's own count on its /diagnostics, ``sub:<topic>``, and this node's
+        writers'), not only in the graph: a stream matched later than the other arrives
+        later as a burst (transient-local history), out of step with the other."""
+        def ready() -> bool:
+            return all(pub.get_subscription_count() >= 1
+                       and int(self.diag.get(f"sub:{self.ns}/{topic}", 0)) >= 1
+                       for topic, pub in (("encoders", self.enc), ("cmd", self.cmd)))
+
         deadline = time.monotonic() + timeout
-        while (self.node.count_subscribers(f"{self.ns}/encoders") < 1
-               and time.monotonic() < deadline):
+        while not ready():
+            assert time.monotonic() < deadline, f"EKF not matched in {timeout} s: {self.diag}"
             self.spin(0.1)
+
+    def wait_estimates(self, n: int, timeout: float = 60.0) -> None:
+        """Until ``n`` estimates have come (a bound, not a pace)."""
+        deadline = time.monotonic() + timeout
+        while len(self.est) < n and time.monotonic() < deadline:
+            self.ex.spin_once(timeout_sec=0.02)
 
     def sample(self, t: float, pitch: float = 0.01) -> None:
         from mmtla_control import messages as msgs
@@ -533,14 +548,18 @@ def test_in_real_time_the_ekf_goes_on_without_a_lost_command(max_lag):
     pytest.importorskip("rclpy")
     e = LoneEKF(130 + max_lag + 3 * (os.getpid() % 3), "/lag",
                 {"max_lag_steps": str(max_lag)})
+    # the estimates each sample makes possible (estimate k needs sample k and command
+    # k - 1; command 2 never comes, and with max_lag_steps 2 sample 4 releases step 3)
+    due = {0: {0: 1, 1: 2, 2: 3}, 2: {0: 1, 1: 2, 2: 3, 4: 5, 5: 6}}[max_lag]
     try:
         e.wait_matched()
         for k in range(6):
             e.sample(k * 1e-3, pitch=0.01 * k)
             if k != 2:
                 e.command(k)
-            e.spin(0.05)
-        e.spin(2.5)
+            if k in due:  # the next sample only once this one has been used
+                e.wait_estimates(due[k])
+        e.spin(2.5)  # nothing more comes (lockstep), and the diagnostics report the count
     finally:
         codes = e.close()
     assert codes["ekf"] == 0
