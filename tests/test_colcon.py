@@ -65,7 +65,7 @@ def _documented_ros2_run() -> set[tuple[str, str]]:
     found = set()
     for doc in [ROOT / "README.md", *sorted((ROOT / "docs").glob("**/*.md"))]:
         text = doc.read_text()
-        found |= set(re.findall(r"ros2 run (\w+) ([\w-]+)", text))
+        found |= set(re.findall(r"ros2 run ([a-z_]+) ([a-z][\w-]*)", text))
         found |= {(p, e) for p, e in re.findall(r"`(\w+) ([\w-]+)`", text) if p in PACKAGES}
     return found
 
