@@ -186,22 +186,27 @@ def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(t
     import yaml
 
     env = ros_env(140 + os.getpid() % 15)
-    procs = []
-    for i, (exe, node, name, value) in enumerate(STARTUP_CASES):
-        f = tmp_path / f"params_{i}.yaml"
-        f.write_text(yaml.safe_dump({f"/t/{node}": {"ros__parameters": {name: value}}}))
-        procs.append(subprocess.Popen(
-            [str(BIN / exe), "--ros-args", "-r", "__ns:=/t", "--params-file", str(f)],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     rows = []
-    try:
-        for (exe, _, name, value), p in zip(STARTUP_CASES, procs):
-            _, err = p.communicate(timeout=120)
-            rows.append((exe, name, value, p.returncode, err.strip().splitlines()[-1]))
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
+    # two at a time (the machine's cores): thirteen at once beside a busy core took
+    # longer than a node's bounded teardown (SHUTDOWN_GRACE + 3 s) after its refusal,
+    # and the watchdog's exit code 1 hid the code 2 under test
+    for start in range(0, len(STARTUP_CASES), 2):
+        batch = list(enumerate(STARTUP_CASES))[start:start + 2]
+        procs = []
+        try:
+            for i, (exe, node, name, value) in batch:
+                f = tmp_path / f"params_{i}.yaml"
+                f.write_text(yaml.safe_dump({f"/t/{node}": {"ros__parameters": {name: value}}}))
+                procs.append(subprocess.Popen(
+                    [str(BIN / exe), "--ros-args", "-r", "__ns:=/t", "--params-file", str(f)],
+                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+            for (_, (exe, _, name, value)), p in zip(batch, procs):
+                _, err = p.communicate(timeout=120)
+                rows.append((exe, name, value, p.returncode, err.strip().splitlines()[-1]))
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
     print("\nstart-up parameter rejection:")
     for exe, name, value, code, line in rows:
         setting = f"{name}={value!r}"
