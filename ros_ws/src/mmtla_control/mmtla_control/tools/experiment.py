@@ -224,9 +224,16 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         deadline = time.monotonic() + 60.0
         while True:
             if dead():
-                settle = time.monotonic() + 2.0  # the others may be refusing theirs too
-                while time.monotonic() < settle and len(dead()) < len(procs):
-                    time.sleep(0.05)
+                # the others may be refusing theirs too: wait until each has exited or is
+                # up (its first /diagnostics: past its parameter checks), at most 60 s
+                settle = time.monotonic() + 60.0
+
+                def undecided() -> list[str]:
+                    return [n for n, p in procs.items()
+                            if p.poll() is None and f"{ns}/{n}" not in watch.status]
+
+                while time.monotonic() < settle and undecided():
+                    ex.spin_once(timeout_sec=0.05)
                 for f in logs.values():
                     f.flush()
                 why = "; ".join(f"{n}: {_last_line(run_dir / f'{n}.log')}" for n in dead())
