@@ -186,22 +186,27 @@ def test_bad_parameters_in_a_params_file_stop_the_node_at_start_up_naming_them(t
     import yaml
 
     env = ros_env(140 + os.getpid() % 15)
-    procs = []
-    for i, (exe, node, name, value) in enumerate(STARTUP_CASES):
-        f = tmp_path / f"params_{i}.yaml"
-        f.write_text(yaml.safe_dump({f"/t/{node}": {"ros__parameters": {name: value}}}))
-        procs.append(subprocess.Popen(
-            [str(BIN / exe), "--ros-args", "-r", "__ns:=/t", "--params-file", str(f)],
-            env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
     rows = []
-    try:
-        for (exe, _, name, value), p in zip(STARTUP_CASES, procs):
-            _, err = p.communicate(timeout=120)
-            rows.append((exe, name, value, p.returncode, err.strip().splitlines()[-1]))
-    finally:
-        for p in procs:
-            if p.poll() is None:
-                p.kill()
+    # two at a time (the machine's cores): thirteen at once beside a busy core took
+    # longer than a node's bounded teardown (SHUTDOWN_GRACE + 3 s) after its refusal,
+    # and the watchdog's exit code 1 hid the code 2 under test
+    for start in range(0, len(STARTUP_CASES), 2):
+        batch = list(enumerate(STARTUP_CASES))[start:start + 2]
+        procs = []
+        try:
+            for i, (exe, node, name, value) in batch:
+                f = tmp_path / f"params_{i}.yaml"
+                f.write_text(yaml.safe_dump({f"/t/{node}": {"ros__parameters": {name: value}}}))
+                procs.append(subprocess.Popen(
+                    [str(BIN / exe), "--ros-args", "-r", "__ns:=/t", "--params-file", str(f)],
+                    env=env, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True))
+            for (_, (exe, _, name, value)), p in zip(batch, procs):
+                _, err = p.communicate(timeout=120)
+                rows.append((exe, name, value, p.returncode, err.strip().splitlines()[-1]))
+        finally:
+            for p in procs:
+                if p.poll() is None:
+                    p.kill()
     print("\nstart-up parameter rejection:")
     for exe, name, value, code, line in rows:
         setting = f"{name}={value!r}"
@@ -433,11 +438,26 @@ class LoneEKF:
         while time.monotonic() < end:
             self.ex.spin_once(timeout_sec=0.02)
 
-    def wait_matched(self, timeout: float = 30.0) -> None:
+    def wait_matched(self, timeout: float = 60.0) -> None:
+        """Until the EKF and this node have matched both streams in DDS, from both sides
+        (the EKF's own count on its /diagnostics, ``sub:<topic>``, and this node's
+        writers'), not only in the graph: a stream matched later than the other arrives
+        later as a burst (transient-local history), out of step with the other."""
+        def ready() -> bool:
+            return all(pub.get_subscription_count() >= 1
+                       and int(self.diag.get(f"sub:{self.ns}/{topic}", 0)) >= 1
+                       for topic, pub in (("encoders", self.enc), ("cmd", self.cmd)))
+
         deadline = time.monotonic() + timeout
-        while (self.node.count_subscribers(f"{self.ns}/encoders") < 1
-               and time.monotonic() < deadline):
+        while not ready():
+            assert time.monotonic() < deadline, f"EKF not matched in {timeout} s: {self.diag}"
             self.spin(0.1)
+
+    def wait_estimates(self, n: int, timeout: float = 60.0) -> None:
+        """Until ``n`` estimates have come (a bound, not a pace)."""
+        deadline = time.monotonic() + timeout
+        while len(self.est) < n and time.monotonic() < deadline:
+            self.ex.spin_once(timeout_sec=0.02)
 
     def sample(self, t: float, pitch: float = 0.01) -> None:
         from mmtla_control import messages as msgs
@@ -533,14 +553,18 @@ def test_in_real_time_the_ekf_goes_on_without_a_lost_command(max_lag):
     pytest.importorskip("rclpy")
     e = LoneEKF(130 + max_lag + 3 * (os.getpid() % 3), "/lag",
                 {"max_lag_steps": str(max_lag)})
+    # the estimates each sample makes possible (estimate k needs sample k and command
+    # k - 1; command 2 never comes, and with max_lag_steps 2 sample 4 releases step 3)
+    due = {0: {0: 1, 1: 2, 2: 3}, 2: {0: 1, 1: 2, 2: 3, 4: 5, 5: 6}}[max_lag]
     try:
         e.wait_matched()
         for k in range(6):
             e.sample(k * 1e-3, pitch=0.01 * k)
             if k != 2:
                 e.command(k)
-            e.spin(0.05)
-        e.spin(2.5)
+            if k in due:  # the next sample only once this one has been used
+                e.wait_estimates(due[k])
+        e.spin(2.5)  # nothing more comes (lockstep), and the diagnostics report the count
     finally:
         codes = e.close()
     assert codes["ekf"] == 0

@@ -112,7 +112,9 @@ def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
 
 
 def _bin(name: str) -> str:
-    return str(Path(sys.executable).parent / name)
+    from .ament import executable
+
+    return executable(name)  # from the colcon install when started from one, else the venv
 
 
 def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str, Any]],
@@ -249,7 +251,8 @@ def _dump_tunables(node: Any, spin: Any, ns: str) -> str:
 def _last_line(log: Path) -> str:
     """The last non-empty line of a node's log (why it did not start)."""
     try:
-        lines = [ln for ln in log.read_text(errors="replace").splitlines() if ln.strip()]
+        lines = [ln for ln in log.read_text(errors="replace").splitlines()
+                 if ln.strip() and not ln.startswith("# started: ")]
     except OSError:
         return "(no log)"
     return lines[-1].strip() if lines else "(empty log)"
@@ -264,10 +267,11 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
-    either, the rows carry no thesis figures (the settings are no longer the thesis's).
-    The rows list every live change the bag recorded (``extra.live_changes``), and the
-    nodes' tunable parameters at the end of the run are written to
-    ``DIR/<scheme>/params/tuned.yaml`` (a params file for ``--params``).
+    either, or with a ``horizon`` other than the scenario's, the rows carry no thesis
+    figures (the settings are no longer the thesis's). The rows list every live change
+    the bag recorded (``extra.live_changes``), and the nodes' tunable parameters at the
+    end of the run are written to ``DIR/<scheme>/params/tuned.yaml`` (a params file for
+    ``--params``).
     """
     import rclpy
     from rclpy.context import Context
@@ -312,10 +316,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     logs = {}
     for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
         logs[node] = open(run_dir / f"{node}.log", "wb")
-        procs[node] = subprocess.Popen(
-            [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
-             "--params-file", str(files[node])],
-            env=env, stdout=logs[node], stderr=subprocess.STDOUT)
+        cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
+               "--params-file", str(files[node])]
+        logs[node].write(f"# started: {' '.join(cmd)}\n".encode())
+        logs[node].flush()
+        procs[node] = subprocess.Popen(cmd, env=env, stdout=logs[node],
+                                       stderr=subprocess.STDOUT)
     ctx = Context()
     rclpy.init(context=ctx)
     rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
@@ -336,9 +342,16 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         deadline = time.monotonic() + 60.0
         while True:
             if dead():
-                settle = time.monotonic() + 2.0  # the others may be refusing theirs too
-                while time.monotonic() < settle and len(dead()) < len(procs):
-                    time.sleep(0.05)
+                # the others may be refusing theirs too: wait until each has exited or is
+                # up (its first /diagnostics: past its parameter checks), at most 60 s
+                settle = time.monotonic() + 60.0
+
+                def undecided() -> list[str]:
+                    return [n for n, p in procs.items()
+                            if p.poll() is None and f"{ns}/{n}" not in watch.status]
+
+                while time.monotonic() < settle and undecided():
+                    ex.spin_once(timeout_sec=0.05)
                 for f in logs.values():
                     f.flush()
                 why = "; ".join(f"{n}: {_last_line(run_dir / f'{n}.log')}" for n in dead())
@@ -433,8 +446,11 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     _, changes = live_changes(read_bag(bag), dt)
     rows = []
     for o in scn.outputs:
+        # the thesis's figures only for the thesis's settings: fidelity, node parameters
+        # and horizon (its ISE and IAE are sums over its whole run)
         th = ((scn.thesis.get(scheme) or {}).get(o)
-              if fidelity == "thesis" and not overrides and not changes else None)
+              if fidelity == "thesis" and not overrides and not changes
+              and K == round(scn.horizon / dt) else None)
         rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
                      "scheme": scheme, "label": next(s.label for s in scn.schemes
                                                      if s.name == scheme),
