@@ -1,18 +1,27 @@
 #!/usr/bin/env python3
-"""Real-time benchmark of the five-node TRMS loop; prints figures (not a timed test).
+"""Real-time benchmark of the five-node TRMS loop against the machine's own floor.
 
 The plant runs on the wall clock (``mode: realtime``) at ``--rate`` Hz holding the last
-command; the EKF, bank (N = 4), weights and controller nodes follow it. The plant
-measures, for every sample, the time from publishing the encoder angles to the arrival
-of the command computed from them (p50 / p99 / max), and counts the periods whose
-command had not arrived when the next tick came (missed periods). Targets at 200 Hz:
-p99 under 2 ms, misses under 0.1 %. This process follows only the plant's
-``/diagnostics`` unless ``--watch cmd``. The real-time configuration that meets them on
-two cores: ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on
-CPU 1, idle CPUs polling; the README's table has the figures with and without).
+command; the EKF, bank (N = 4), weights and controller nodes follow it, in real-time
+mode too (newest sample wins; ``--mode lockstep``: the nodes keep the lockstep rules,
+every sample in order, as before that mode existed). The plant measures, for every
+sample, the time from publishing the encoder angles to the arrival of the command
+computed from them (p50 / p99 / max), and counts the periods whose command had not
+arrived when the next tick came (missed periods), by cause.
 
-Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200]
-[--executor events|single] [--cpus 0:1] [--cpu-dma-latency 0] [--hops]``
+In the same run a reference process (one Python thread, no ROS) sleeps to the same grid
+(``time.sleep`` to each grid point): its wake-up lateness and its rate of wake-ups more
+than one period late are the machine's floor at that moment; the loop's figures are
+printed beside them and as ratios. Targets: p99 latency <= 4 x the reference's p99
+wake-up, missed periods <= 3 x the reference's rate. ``--busy N``: N more processes
+each keep a core busy for the run (a noisy host). The real-time configuration:
+``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on CPU 1,
+idle CPUs polling; docs/realtime.md has the figures). This process follows only
+``/diagnostics`` unless ``--watch cmd``.
+
+Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
+[--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
+[--cpu-dma-latency 0] [--hops]``
 """
 
 from __future__ import annotations
@@ -20,20 +29,31 @@ from __future__ import annotations
 import argparse
 import os
 import re
+import subprocess
 import sys
 import tempfile
 import time
 from pathlib import Path
 
+import numpy as np
+
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
+from floor import read_reference, start_reference
 from rosproc import add_process_options, process_settings
+
+#: Skip counters of the loop nodes on /diagnostics (real-time mode).
+NODE_COUNTERS = ("skipped", "held", "late", "stale", "theta_behind")
 
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rate", type=float, default=200.0)
+    ap.add_argument("--mode", choices=["realtime", "lockstep"], default="realtime",
+                    help="the loop nodes' mode (the plant is real time either way)")
+    ap.add_argument("--busy", type=int, default=0, metavar="N",
+                    help="N processes each keeping a core busy during the run")
     ap.add_argument("--executor", choices=["single", "events"], default=None)
     ap.add_argument("--rt-priority", type=int, default=0,
                     help="run the node processes under SCHED_FIFO at this priority (root)")
@@ -64,10 +84,13 @@ def main() -> None:
 
     steps = int(round(args.seconds * args.rate))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
-    print(f"{os.cpu_count()} cores; five-node TRMS loop (mmtla, N = 4) in real time at "
-          f"{args.rate:g} Hz for {args.seconds:g} s ({steps} periods, {kind} executor; the first "
+    load = " ".join(f"{v:.2f}" for v in os.getloadavg())
+    print(f"{os.cpu_count()} cores, load average {load} at the start; five-node TRMS loop "
+          f"(mmtla, N = 4) in real time at {args.rate:g} Hz for {args.seconds:g} s ({steps} "
+          f"periods, nodes in {args.mode} mode, {kind} executor; the first "
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
+          + (f"; {args.busy} busy process(es)" if args.busy else "")
           + settings + ")")
     with tempfile.TemporaryDirectory() as tmp:
         if args.hops:
@@ -78,14 +101,29 @@ def main() -> None:
         loop = Loop("mmtla", steps, 90 + os.getpid() % 40, scenario=str(scn),
                     plant_params={"mode": "realtime", "watchdog_timeout": "0.05",
                                   "stats_warmup": str(args.warmup)}, watch=args.watch,
+                    node_params={n: {"mode": args.mode}
+                                 for n in ("ekf", "bank", "weights", "controller")},
                     node_env=node_env)
+        status = watch_diagnostics(loop)
+        busy: list[subprocess.Popen] = []
+        ref = None
         try:
             loop.start()
+            busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
+                    for _ in range(args.busy)]
+            # the floor, measured while the loop runs
+            ref = start_reference(1.0 / args.rate, max(1.0, args.seconds - args.warmup - 1.0))
             deadline = time.monotonic() + args.seconds + 30.0
             while loop.n_cmds < steps - 1 and time.monotonic() < deadline:
                 loop.spin_until(steps, timeout=1.0)
-            time.sleep(0.5)  # the plant's last tick and its summary line
+            settle = time.monotonic() + 2.5  # the nodes' last /diagnostics (every 1 s)
+            while time.monotonic() < settle:
+                loop.ex.spin_once(timeout_sec=0.05)
         finally:
+            for p in busy:
+                p.kill()
+                p.wait()
+            reference = read_reference(ref) if ref else None
             codes = loop.close()
         log = loop.procs.output("plant")
         # a node that did not exit cleanly: its last words, printed at the end
@@ -100,17 +138,86 @@ def main() -> None:
     vals = dict(kv.split("=") for kv in m.group(1).split())
     periods = int(vals["periods"])
     missed = int(vals["missed_periods"])
+    p99 = float(vals["latency_p99_ms"])
+    rate = missed / max(periods, 1)
     print(f"latency sample -> command: p50 {float(vals['latency_p50_ms']):.3f} ms, "
-          f"p99 {float(vals['latency_p99_ms']):.3f} ms, max {float(vals['latency_max_ms']):.3f}"
-          f" ms (target p99 < 2 ms) over {vals['commands_timed']} commands")
-    print(f"missed periods: {missed} of {periods} = {100.0 * missed / max(periods, 1):.3f} % "
-          f"(target < 0.1 %); " + (f"commands received by the observer {len(loop.cmds)}; "
-                                   if args.watch == "cmd" else "")
-          + f"exit codes {codes}")
+          f"p99 {p99:.3f} ms, max {float(vals['latency_max_ms']):.3f}"
+          f" ms over {vals['commands_timed']} commands; the plant's tick late by p99 "
+          f"{float(vals.get('tick_late_p99_ms', 'nan')):.3f} ms")
+    print(f"missed periods: {missed} of {periods} = {100.0 * rate:.3f} %; "
+          + (f"commands received by the observer {len(loop.cmds)}; "
+             if args.watch == "cmd" else "") + f"exit codes {codes}")
+    if "latency_p99_by_window_ms" in vals:
+        print(f"p99 latency by minute (ms): {vals['latency_p99_by_window_ms']}")
+    if reference:
+        r_rate = reference["missed"] / max(reference["periods"], 1)
+        print(f"reference thread (the floor, same grid, same time): wake-up p50 "
+              f"{reference['wake_p50_ms']:.3f} ms, p99 {reference['wake_p99_ms']:.3f} ms, max "
+              f"{reference['wake_max_ms']:.3f} ms; woke a period or more late for "
+              f"{reference['missed']} of {reference['periods']} = {100.0 * r_rate:.3f} %")
+        ratio_p99 = p99 / reference["wake_p99_ms"] if reference["wake_p99_ms"] > 0 else np.inf
+        ratio_miss = rate / r_rate if r_rate > 0 else (0.0 if missed == 0 else np.inf)
+        print(f"ratios loop / floor: p99 {ratio_p99:.2f} (target <= 4), missed periods "
+              f"{ratio_miss:.2f}" + (" (the floor missed none)" if r_rate == 0 else "")
+              + " (target <= 3)")
+    print_accounting(vals, status, loop.ns, float(vals["u_max_abs"]), str(scn_limit(args)))
     if args.hops:
         print_hops(traces, 1.0 / args.rate, int(round(args.warmup * args.rate)), missed)
     for name, text in failed_logs.items():
         print(f"--- {name} exited with {codes[name]}; the end of its log:\n{text}")
+
+
+def watch_diagnostics(loop) -> dict[str, dict[str, str]]:
+    """Every loop node's newest /diagnostics values, by node name (filled while spinning)."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    status: dict[str, dict[str, str]] = {}
+
+    def on_status(msg) -> None:
+        for st in msg.status:
+            if st.name.startswith(loop.ns + "/"):
+                status[st.name[len(loop.ns) + 1:]] = {kv.key: kv.value for kv in st.values}
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_status, 50)
+    return status
+
+
+def scn_limit(args) -> float:
+    """The controller's command limit of the benchmark's scenario (volts)."""
+    from mmtla_control.mimo_runner import build_parts
+    from mmtla_control.scenario import resolve_scenario
+    from mmtla_control.scenario_mimo import load_mimo_scenario
+
+    scn = load_mimo_scenario(resolve_scenario("trms_step"))
+    spec = next(s for s in scn.schemes if s.name == "mmtla")
+    return float(build_parts(scn, spec).controller.u_limit)
+
+
+def print_accounting(vals: dict[str, str], status: dict[str, dict[str, str]], ns: str,
+                     u_max: float, limit: str) -> None:
+    """Every missed period of the run by its cause, from the plant's and the nodes'
+    counters: sample unsent (the plant's tick a period late), command late (came after
+    its period), command never came (the controller never had that step's estimate:
+    the EKF skipped its sample, or the controller superseded it), and what is left
+    unaccounted for (a command lost in delivery)."""
+    tot = {k: int(vals[k]) for k in ("periods_total", "missed_total", "unsent_total",
+                                     "late_total", "cmd_gaps_total")}
+    never = tot["missed_total"] - tot["late_total"]
+    skipped_ctl = int(status.get("controller", {}).get("skipped", 0))
+    skipped_ekf = int(status.get("ekf", {}).get("skipped", 0))
+    print(f"whole run: {tot['missed_total']} missed of {tot['periods_total']} periods: "
+          f"{tot['late_total']} commands late, {never} never came; the plant saw "
+          f"{tot['cmd_gaps_total']} gaps in the command steps: {tot['unsent_total']} "
+          f"samples it never sent (its tick a period late), "
+          f"{skipped_ekf - tot['unsent_total']} samples skipped by the EKF, "
+          f"{skipped_ctl - skipped_ekf} estimates by the controller, "
+          f"{tot['cmd_gaps_total'] - skipped_ctl} commands superseded in the plant's reader"
+          f" or lost; missed periods unaccounted for: {never - tot['cmd_gaps_total']}")
+    for node in ("ekf", "estimator_bank", "second_level_weights", "controller"):
+        got = {k: status.get(node, {}).get(k) for k in NODE_COUNTERS
+               if k in status.get(node, {})}
+        print(f"  {node}: " + ", ".join(f"{k} {v}" for k, v in got.items()))
+    print(f"largest command applied {u_max:.3f} V (the controller's limit {limit} V)")
 
 
 def print_hops(traces: dict, dt: float, first: int, missed_by_plant: int) -> None:

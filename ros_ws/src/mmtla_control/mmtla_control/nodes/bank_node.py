@@ -1,4 +1,4 @@
-"""``estimator_bank`` node: the first level (eq. 5.20-5.22), lockstep.
+"""``estimator_bank`` node: the first level (eq. 5.20-5.22).
 
 Subscribes ``state_estimate`` and ``cmd``; publishes ``bank/models``
 (``step:1, theta:N*p, prev_errors:N*n, prev_valid:1``): the models of step k and the
@@ -13,6 +13,13 @@ controller prepare step k + 1 while the plant and the EKF produce its estimate: 
 serial hops per control step instead of five. One message a step carries both, as the
 second level needs both (errors(k) to advance the weights, theta(k + 1) to combine),
 and every delivery costs both processes CPU.
+
+In real time (``mode: realtime``) the newest estimate wins (:class:`LatestSequencer`): a
+bank that fell behind integrates over the steps it missed with the newest estimate and
+command it has (held, as the plant holds the command) and publishes the models of the
+newest step only, with no errors for a step whose estimate it never had
+(``prev_valid`` 0: the second level holds its weights over it); counted on
+``/diagnostics`` (``skipped`` estimates, ``held`` and ``late`` commands).
 """
 
 from __future__ import annotations
@@ -27,11 +34,20 @@ from .. import messages as msgs
 from ..core.bank import check_gain
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
-from .params import MAX_LAG, Param, add_tunables, checked, declare, require_structure
+from .params import (
+    MAX_LAG,
+    MODE,
+    Param,
+    add_tunables,
+    checked,
+    declare,
+    is_realtime,
+    require_structure,
+)
 from .parts import load_parts
-from .sequencing import StepSequencer
+from .sequencing import LatestSequencer, StepSequencer
 from .spin import run
-from .topics import TOPICS, lockstep_qos, unpack_cmd
+from .topics import TOPICS, lockstep_qos, loop_qos, unpack_cmd
 
 __all__ = ["EstimatorBankNode", "main"]
 
@@ -53,6 +69,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
             Param("p", int(self.bank.p), "parameters per model", read_only=True),
             Param("adaptation_gain", g0, "Gamma = gain * I of the first-level law",
                   low=0.0, high=1e6),
+            MODE,
             MAX_LAG,
             Param("horizon_steps", -1, "steps of the run (-1: the scenario's horizon);"
                   " no models are published past it", read_only=True, low=-1,
@@ -60,8 +77,11 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
             *(Param(name, [float(v) for v in np.ravel(val)], desc, read_only=True)
               for name, val, desc in self._structure())])
         require_structure(vals, N=self.bank.N, p=self.bank.p)
-        self.seq = StepSequencer(self._publish, self._step, first=None,  # rejoins
-                                 max_lag=int(vals["max_lag_steps"]))
+        self.realtime = checked("mode", lambda: is_realtime(vals))
+        self.seq: Any = (LatestSequencer(self._publish, self._step_latest)
+                         if self.realtime else
+                         StepSequencer(self._publish, self._step, first=None,  # rejoins
+                                       max_lag=int(vals["max_lag_steps"])))
         self.last_cmd: Any = None
         for name, val, _ in self._structure():
             if not np.array_equal(np.ravel(vals[name]), np.ravel(val)):
@@ -77,11 +97,13 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         self.dt = self.scn.control_period
         self.xh = None
         self.err: Any = None  # identification errors of the current step
+        self.err_step = -1  # the step of those errors
         self.rejected = 0
         self.started = False
 
-        q = lockstep_qos()
-        self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"], q)
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["bank_models"],
+                                         lockstep_qos())
+        q = loop_qos(self.realtime)
         self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
                                  self.on_estimate, q, raw=True)
         self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
@@ -89,8 +111,9 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         add_diagnostics(self, lambda: (
             level_of(self.rejected + self.seq.stale > 0)[0],
             f"rejected {self.rejected}, projections {self.bank.projection_count}",
-            {"rejected": self.rejected, "stale": self.seq.stale,
+            {"mode": vals["mode"], "rejected": self.rejected, "stale": self.seq.stale,
              "skipped": self.seq.skipped,
+             **({"held": self.seq.held, "late": self.seq.late} if self.realtime else {}),
              "projection_active": self.bank.projection_count, "step": self.seq.k}))
 
     def _structure(self) -> list[tuple[str, Any, str]]:
@@ -142,6 +165,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
             self._models(k, None)
         self.xh = xh
         self.err = self.bank.errors(xh)
+        self.err_step = k
 
     def _step(self, k: int, cmd: Any) -> None:
         if cmd is None:  # real time, command late: hold the last one (as the plant)
@@ -152,6 +176,15 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
         if k + 1 < self.K:
             self._models(k + 1, self.err)
+
+    def _step_latest(self, k: int, cmd: Any, final: bool) -> None:
+        """Real time: integrate over step k with the newest estimate and its command (or
+        the held one, or zero volts before the first); publish the models of k + 1 after
+        the last step of a catch-up, with the errors of k if its estimate came."""
+        u, saturated = (np.zeros(self.m), False) if cmd is None else cmd
+        self.scheme.step_bank(self.xh, u, self.dt, self.freeze and saturated)
+        if final and k + 1 < self.K:
+            self._models(k + 1, self.err if self.err_step == k else None)
 
 
 def main(args: list[str] | None = None) -> int:

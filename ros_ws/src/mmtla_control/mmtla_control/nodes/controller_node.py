@@ -1,4 +1,4 @@
-"""``controller`` node: reference and feedback-linearizing control, lockstep.
+"""``controller`` node: reference and feedback-linearizing control.
 
 Subscribes ``state_estimate`` and ``theta_s``; when both of step k have arrived
 it publishes ``cmd`` (``step:1, u:m, saturated:1``) and ``reference``
@@ -23,6 +23,14 @@ late), and it leaves the mode at the first step whose fresh estimate arrives in 
 The wait is a one-shot timer armed only while an estimate waits for its combined
 estimate (usually the combined estimate is there first), so the controller wakes only
 for messages in normal operation.
+
+Real time (``mode: realtime``): the newest state estimate wins and is never made to wait.
+It is computed at once with the newest combined estimate there is (an older step's when
+that of its own step has not come: counted in ``theta_behind``); an estimate older than
+the last one computed is ``stale``, estimates never seen (superseded while the node was
+late, or lost) are counted in ``skipped``. Degraded mode there means the newest combined
+estimate is older than ``estimate_timeout`` seconds (WARN, as above), and ends when a
+fresh one comes. Only the very first estimate waits, for the first combined estimate.
 """
 
 from __future__ import annotations
@@ -49,10 +57,10 @@ from ..core.reference import (
 from .clock import steady_clock
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
-from .params import Param, add_tunables, checked, declare, positive_float
+from .params import MODE, Param, add_tunables, checked, declare, is_realtime, positive_float
 from .parts import load_parts
 from .spin import run
-from .topics import TOPICS, lockstep_qos
+from .topics import TOPICS, lockstep_qos, loop_qos
 
 __all__ = ["ControllerNode", "main"]
 
@@ -75,6 +83,7 @@ class ControllerNode(WithoutEventHandlers, Node):
         table = [Param(f"gains_{o}", [float(v) for v in c],
                        f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
                  for o, c in zip(self.scn.outputs, self.ctl.c)]
+        table.append(MODE)
         table.append(Param("estimate_timeout", 1.0, "seconds to wait for the "
                            "combined estimate of a step before holding the last one "
                            "(degraded mode)", low=1e-3, high=60.0))
@@ -89,6 +98,7 @@ class ControllerNode(WithoutEventHandlers, Node):
                                f"controller {name.replace('_', ' ')} (> 0)",
                                low=1e-9, high=1e6))
         vals = declare(self, table)
+        self.realtime = checked("mode", lambda: is_realtime(vals))
         for name, attr in self.limits.items():
             setattr(self.ctl, attr, checked(name, lambda n=name: positive_float(
                 vals[n], n)))
@@ -110,13 +120,20 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.pending: dict[int, dict[str, Any]] = {}
         self.rejected = 0
         self.prepared = False
+        # real time: the newest combined estimate (its step and arrival), the first
+        # estimate while no combined estimate has come, and the skips
+        self.theta_k = -1
+        self.theta_at = 0.0
+        self.first: tuple[int, Any] | None = None
+        self.stale = self.skipped = self.theta_behind = 0
         q = lockstep_qos()
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
         self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
+        sub_q = loop_qos(self.realtime)
         self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                 self.on_estimate, q, raw=True)
-        self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta, q,
-                                 raw=True)
+                                 self.on_estimate, sub_q, raw=True)
+        self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta,
+                                 sub_q, raw=True)
         add_diagnostics(self, self.diagnose)
         # one-shot: armed only while the estimate of the next step waits for its
         # combined estimate (no periodic wake-ups on the sample-to-command path)
@@ -136,7 +153,10 @@ class ControllerNode(WithoutEventHandlers, Node):
         if self.degraded:
             why = (f"degraded: no fresh combined estimate, holding the one of step "
                    f"{self.held_from} ({self.degraded_steps} steps so far); " + why)
-        return level, why, {"saturated": info.saturated,
+        rt = ({"stale": self.stale, "skipped": self.skipped,
+               "theta_behind": self.theta_behind} if self.realtime else {})
+        return level, why, {"mode": "realtime" if self.realtime else "lockstep", **rt,
+                            "saturated": info.saturated,
                             "near_singular": info.near_singular,
                             "min_sigma": info.min_sigma, "non_finite": info.non_finite,
                             "rejected": self.rejected, "degraded": self.degraded,
@@ -249,6 +269,9 @@ class ControllerNode(WithoutEventHandlers, Node):
             self.get_logger().warn(f"rejected state estimate: {exc}")
             return
         k = int(f["step"][0])
+        if self.realtime:
+            self._latest_estimate(k, f["xhat"].copy())
+            return
         if k < self.next_k:
             return  # already computed (held estimate); nothing to do
         slot = self._slot(k)
@@ -265,6 +288,9 @@ class ControllerNode(WithoutEventHandlers, Node):
             self.get_logger().warn(f"rejected theta_s: {exc}")
             return
         k = int(f["step"][0])
+        if self.realtime:
+            self._latest_theta(k, f["theta_s"].copy())
+            return
         if k < self.next_k:  # late: that step was computed with the held estimate
             if self.degraded and k >= self.next_k - 2:
                 # the stream is back, one step behind: hold the freshest estimate
@@ -332,9 +358,52 @@ class ControllerNode(WithoutEventHandlers, Node):
         self._compute(self.next_k, s["x"], self.last_theta)
         self._arm()
 
+    def _latest_estimate(self, k: int, x: Any) -> None:
+        """Real time: compute the newest estimate at once (see the module's text)."""
+        if k < self.next_k or (self.first is not None and k <= self.first[0]):
+            self.stale += 1
+            return
+        self.skipped += k - self.next_k  # never seen, or superseded while waiting
+        self.next_k = k
+        if self.last_theta is None:
+            self.first = (k, x)  # waits for the first combined estimate
+            return
+        if self.theta_k < k:
+            self.theta_behind += 1
+        old = time.monotonic() - self.theta_at > self.estimate_timeout
+        if old and not self.degraded:
+            self.degraded = True
+            self.held_from = self.theta_k
+            self.get_logger().warn(
+                f"no combined estimate for {self.estimate_timeout:g} s: holding the one "
+                f"of step {self.held_from} (degraded mode)")
+        elif not old and self.degraded:
+            self.get_logger().info(f"fresh combined estimates again at step {k}: left "
+                                   f"degraded mode after {self.degraded_steps} steps")
+            self.degraded = False
+        self.degraded_steps += int(self.degraded)
+        self._command(k, x, self.last_theta)
+
+    def _latest_theta(self, k: int, theta: Any) -> None:
+        """Real time: keep the newest combined estimate; the first one starts the loop."""
+        if k <= self.theta_k:
+            self.stale += 1
+            return
+        self.theta_k, self.theta_at, self.last_theta = k, time.monotonic(), theta
+        if self.first is not None:
+            (j, x), self.first = self.first, None
+            self.theta_behind += int(k < j)
+            self._command(j, x, theta)
+
     def _compute(self, k: int, x: Any, theta: Any) -> None:
         for j in [j for j in self.pending if j <= k]:
             del self.pending[j]
+        self._command(k, x, theta)
+        if self.next_k in self.pending:  # its estimate may already be here
+            self._try(self.next_k)
+
+    def _command(self, k: int, x: Any, theta: Any) -> None:
+        """The control step k: reference, control law, ``cmd`` and ``reference``."""
         self.next_k = k + 1
         if not self.prepared and hasattr(self.ctl, "prepare"):
             self.ctl.prepare(theta, x)
@@ -345,8 +414,6 @@ class ControllerNode(WithoutEventHandlers, Node):
         sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
         self.pub_cmd.publish(msgs.pack_raw([("step", [k]), ("u", u), ("saturated", [sat])]))
         self.pub_ref.publish(msgs.pack_raw([("step", [k]), ("yd", yd)]))
-        if self.next_k in self.pending:  # its estimate may already be here
-            self._try(self.next_k)
 
 
 def main(args: list[str] | None = None) -> int:

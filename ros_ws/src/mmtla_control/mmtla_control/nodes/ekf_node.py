@@ -1,10 +1,15 @@
-"""``ekf`` node: encoder angles -> state estimate (Appendix A.4), lockstep.
+"""``ekf`` node: encoder angles -> state estimate (Appendix A.4).
 
 Subscribes ``encoders`` (JointState) and ``cmd``; publishes ``state_estimate``
 (``step:1, xhat:n``). On encoders of step k it corrects and publishes; on the
 command of step k it predicts to k + 1 with the nominal model. The two topics
 come from different publishers (or a replayed bag), so their order is not
-guaranteed: a :class:`StepSequencer` applies them as encoders(k), command(k), ...
+guaranteed: in lockstep (``mode``, the default) a :class:`StepSequencer` applies them
+as encoders(k), command(k), ... In real time (``mode: realtime``) a
+:class:`LatestSequencer` lets the newest sample win: encoders newer than the next step
+are corrected at once, after predicting over the samples skipped with the commands of
+those steps where they came, else the newest command (the plant holds it too); counted
+on ``/diagnostics`` (``skipped`` samples, ``held`` and ``late`` commands).
 """
 
 from __future__ import annotations
@@ -19,11 +24,11 @@ from std_msgs.msg import Float64MultiArray
 from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
-from .params import MAX_LAG, Param, add_tunables, checked, declare
+from .params import MAX_LAG, MODE, Param, add_tunables, checked, declare, is_realtime
 from .parts import JOINTS, load_parts
-from .sequencing import StepSequencer
+from .sequencing import LatestSequencer, StepSequencer
 from .spin import run
-from .topics import TOPICS, lockstep_qos, unpack_cmd
+from .topics import TOPICS, lockstep_qos, loop_qos, unpack_cmd
 
 __all__ = ["EkfNode", "main"]
 
@@ -42,21 +47,26 @@ class EkfNode(WithoutEventHandlers, Node):
         self.dt = self.scn.control_period
         self.rejected = 0
         vals = declare(self, [
+            MODE,
             MAX_LAG,
             Param("Q", [float(v) for v in np.diag(self.ekf.Qc)],
                   "process noise (diagonal, continuous-time density), > 0"),
             Param("R", [float(v) for v in np.diag(self.ekf.Rc)],
                   "measurement noise (diagonal), > 0")])
-        self.seq = StepSequencer(self._correct, self._predict,
-                                 max_lag=int(vals["max_lag_steps"]))
+        self.realtime = checked("mode", lambda: is_realtime(vals))
+        self.seq: Any = (LatestSequencer(self._correct, self._predict_latest)
+                         if self.realtime else
+                         StepSequencer(self._correct, self._predict,
+                                       max_lag=int(vals["max_lag_steps"])))
         self.last_u = np.zeros(self.m)
         for name in ("Q", "R"):
             checked(name, lambda: self._cov(name, vals[name]))()
         add_tunables(self, {"Q": lambda v: self._cov("Q", v),
                             "R": lambda v: self._cov("R", v)})
-        q = lockstep_qos()
-        self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"], q)
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"],
+                                         lockstep_qos())
         self.enc = msgs.JointStateCodec(self.joints)
+        q = loop_qos(self.realtime)
         self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
                                  raw=True)
         self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
@@ -64,8 +74,10 @@ class EkfNode(WithoutEventHandlers, Node):
         add_diagnostics(self, lambda: (
             level_of(self.rejected + self.seq.stale > 0)[0],
             f"rejected {self.rejected}, stale {self.seq.stale}, step {self.seq.k}",
-            {"rejected": self.rejected, "stale": self.seq.stale,
-             "skipped": self.seq.skipped, "step": self.seq.k}))
+            {"mode": vals["mode"], "rejected": self.rejected, "stale": self.seq.stale,
+             "skipped": self.seq.skipped, "step": self.seq.k,
+             **({"held": self.seq.held, "late": self.seq.late} if self.realtime
+                else {})}))
 
     def _cov(self, name: str, v: Any) -> Any:
         a = np.asarray(v, dtype=float).reshape(-1)
@@ -109,6 +121,12 @@ class EkfNode(WithoutEventHandlers, Node):
             u = self.last_u
         self.last_u = u
         self.ekf.predict(u, np.asarray(self.nominal), self.dt)
+
+    def _predict_latest(self, k: int, u: Any, final: bool) -> None:
+        """Real time: predict over step k with its command, the held one, or zero volts
+        before the first command (as the plant applies)."""
+        self.ekf.predict(np.zeros(self.m) if u is None else u, np.asarray(self.nominal),
+                         self.dt)
 
 
 def main(args: list[str] | None = None) -> int:

@@ -16,8 +16,8 @@ from rcl_interfaces.msg import (
     SetParametersResult,
 )
 
-__all__ = ["MAX_LAG", "Param", "add_tunables", "checked", "declare", "positive_float",
-           "require_structure"]
+__all__ = ["MAX_LAG", "MODE", "Param", "add_tunables", "checked", "declare", "is_realtime",
+           "positive_float", "require_structure"]
 
 
 @dataclass(frozen=True)
@@ -67,6 +67,21 @@ def require_structure(vals: dict[str, Any], **actual: int) -> None:
 MAX_LAG = Param("max_lag_steps", 0, "real time: go on without the command of a step once "
                 "the sample this many steps later is here, holding the last one (0: lockstep,"
                 " always wait)", read_only=True, low=0, high=1000)
+
+
+#: The loop's mode, on every loop node (read-only): ``lockstep`` processes every sample
+#: in order, losslessly; ``realtime`` lets the newest sample win (``topics.realtime_qos``,
+#: :class:`~.sequencing.LatestSequencer`). The plant's ``mode`` chooses its timing.
+MODE = Param("mode", "lockstep", "lockstep (every sample, in order) | realtime (the "
+             "newest sample wins; give the plant the same)", read_only=True)
+
+
+def is_realtime(vals: dict[str, Any]) -> bool:
+    """The ``mode`` parameter read: True for realtime; ValueError naming it otherwise."""
+    if vals["mode"] not in ("lockstep", "realtime"):
+        raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
+                         f"got {vals['mode']!r}")
+    return vals["mode"] == "realtime"
 
 
 def add_tunables(node: Any, checks: dict[str, Callable[[Any], Callable[[], None]]]) -> None:

@@ -14,7 +14,15 @@ changes no result and saves each sim-time node a delivery per step); subscribes
 * ``mode: realtime``: a wall-clock timer advances the rig every control period,
   holding the latest command (zero-order hold); if no command has arrived for
   longer than ``watchdog_timeout`` seconds it applies zero volts (a watchdog
-  trip, counted and reported on ``/diagnostics``) until commands return.
+  trip, counted and reported on ``/diagnostics``) until commands return. The rig
+  keeps to the wall-clock grid: a tick that comes a period or more late (the plant's
+  own process was stalled) integrates every period due, holding the command, and
+  sends the newest sample only (the others counted ``unsent``). It subscribes to
+  ``cmd`` keep-last 1, best effort (the newest command wins) and counts every missed
+  period by its cause: sample unsent, command late (``late_commands``), command never
+  come. ``publish_timing`` adds ``debug/timing`` (``step, sent, arrived``: the
+  ``CLOCK_MONOTONIC`` seconds of each sample's publication and of its command's
+  arrival, NaN for none by the next tick), one message per period.
 """
 
 from __future__ import annotations
@@ -38,29 +46,55 @@ from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import Param, declare
 from .parts import JOINTS, load_scenario
-from .topics import TOPICS, lockstep_qos, unpack_cmd
+from .topics import TOPICS, lockstep_qos, loop_qos, unpack_cmd
 
 __all__ = ["PlantNode", "RealtimeStats"]
 
 
 class RealtimeStats:
-    """Latency from a sample's publication to its command's arrival, and missed periods."""
+    """Latency from a sample's publication to its command's arrival, and missed periods.
 
-    def __init__(self, keep: int = 200_000) -> None:
+    ``add(seconds, step)`` records a latency; ``tick(seconds)`` how late the plant's
+    own timer fired after its grid point (the loop's share of the machine's wake-up
+    floor). ``window`` steps per row of ``latency_p99_by_window_ms`` (the p99 of each
+    window of that many steps, in step order: a latency that grows over a run shows
+    there); 0: no rows.
+    """
+
+    def __init__(self, keep: int = 200_000, window: int = 0) -> None:
         self.samples: deque[float] = deque(maxlen=keep)
+        self.steps: deque[int] = deque(maxlen=keep)
+        self.ticks: deque[float] = deque(maxlen=keep)
+        self.window = int(window)
         self.periods = 0
         self.missed = 0
 
-    def add(self, seconds: float) -> None:
+    def add(self, seconds: float, step: int = 0) -> None:
         self.samples.append(seconds)
+        self.steps.append(step)
 
-    def summary(self) -> dict[str, float | int]:
+    def tick(self, seconds: float) -> None:
+        self.ticks.append(seconds)
+
+    def summary(self) -> dict[str, float | int | str]:
         lat = np.asarray(self.samples, dtype=float) * 1e3
         p50, p99, mx = (np.percentile(lat, [50, 99]).tolist() + [float(lat.max())]
                         if lat.size else [float("nan")] * 3)
-        return {"latency_p50_ms": round(p50, 4), "latency_p99_ms": round(p99, 4),
-                "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
-                "periods": self.periods, "missed_periods": self.missed}
+        out: dict[str, float | int | str] = {
+            "latency_p50_ms": round(p50, 4), "latency_p99_ms": round(p99, 4),
+            "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
+            "periods": self.periods, "missed_periods": self.missed}
+        if self.ticks:
+            tk = np.asarray(self.ticks, dtype=float) * 1e3
+            out["tick_late_p99_ms"] = round(float(np.percentile(tk, 99)), 4)
+            out["tick_late_max_ms"] = round(float(tk.max()), 4)
+        if self.window > 0 and lat.size:
+            steps = np.asarray(self.steps)
+            rows = [lat[(steps >= w) & (steps < w + self.window)]
+                    for w in range(int(steps.min()), int(steps.max()) + 1, self.window)]
+            out["latency_p99_by_window_ms"] = ",".join(
+                f"{np.percentile(r, 99):.3f}" for r in rows if r.size)
+        return out
 
 
 class PlantNode(WithoutEventHandlers, Node):
@@ -87,6 +121,10 @@ class PlantNode(WithoutEventHandlers, Node):
             Param("stats_warmup", 1.0, "realtime: seconds at the start left out of "
                   "the latency and missed-period statistics", read_only=True,
                   low=0.0, high=3600.0),
+            Param("stats_window", 60.0, "realtime: seconds per row of the p99 latency "
+                  "by window in the summary", read_only=True, low=0.0, high=3600.0),
+            Param("publish_timing", False, "realtime: publish debug/timing (step, sent,"
+                  " arrived) every period", read_only=True),
         ])
         if vals["mode"] not in ("lockstep", "realtime"):
             raise ValueError(f"parameter mode: expected 'lockstep' or 'realtime', "
@@ -100,8 +138,17 @@ class PlantNode(WithoutEventHandlers, Node):
         self.timer = None
         # realtime accounting: sample stamp -> command arrival, missed periods
         self.sent_at: dict[int, float] = {}
-        self.latency = RealtimeStats()
         self.last_cmd_step = -1
+        self.t0 = 0.0  # the wall-clock time of step 0's grid point
+        # whole-run accounting of the missed periods by cause (the statistics leave
+        # out the warm-up): sample unsent (the plant late), command late, never come
+        # (a gap in the steps of the commands received)
+        self.totals = {"periods_total": 0, "missed_total": 0, "unsent_total": 0,
+                       "late_total": 0, "cmd_gaps_total": 0}
+        self.u_max_abs = 0.0
+        self.timing = bool(vals["publish_timing"])
+        self.timing_sent: dict[int, float] = {}
+        self.timing_arrived: dict[int, float] = {}
         # lockstep accounting: wall time from the start service to the horizon
         self.started_at: float | None = None
         self.lockstep_rate = float("nan")
@@ -111,6 +158,7 @@ class PlantNode(WithoutEventHandlers, Node):
         self.joints = JOINTS[self.scn.plant]
         self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
         self.dt = self.scn.control_period
+        self.latency = RealtimeStats(window=int(round(float(vals["stats_window"]) / self.dt)))
         self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
         self.clock_every = max(1, int(round(float(vals["clock_period"]) / self.dt)))
         K = int(vals["horizon_steps"])
@@ -125,8 +173,10 @@ class PlantNode(WithoutEventHandlers, Node):
         # reliable, keep-last 1000 like the step topics, so a recorder that lags
         # loses no tick (rclpy's time sources read it best effort, depth 1)
         self.pub_clock = self.create_publisher(Clock, "/clock", q)
-        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
-                                 raw=True)
+        if self.realtime and self.timing:
+            self.pub_timing = self.create_publisher(Float64MultiArray, "debug/timing", q)
+        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd,
+                                 loop_qos(self.realtime), raw=True)
         self.create_service(Trigger, "start", self.on_start)
         add_diagnostics(self, lambda: (
             level_of(self.rejected > 0 or self.trips > 0)[0],
@@ -134,8 +184,13 @@ class PlantNode(WithoutEventHandlers, Node):
             f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
             {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
              "watchdog_trips": self.trips, "watchdog_active": self.tripped,
-             **(self.latency.summary() if self.realtime
+             **(self.realtime_summary() if self.realtime
                 else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
+
+    def realtime_summary(self) -> dict[str, Any]:
+        """The statistics, the whole-run accounting and the largest command applied."""
+        return {**self.latency.summary(), **self.totals,
+                "u_max_abs": round(self.u_max_abs, 6)}
 
     def publish_step(self) -> None:
         """The sample of step k first (it starts the loop's step), then the
@@ -144,7 +199,10 @@ class PlantNode(WithoutEventHandlers, Node):
         self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
         if self.realtime:
             self.sent_at[self.k] = time.monotonic()
-            self.sent_at.pop(self.k - 1000, None)  # commands that never came
+            while len(self.sent_at) > 1000:  # commands that never came
+                del self.sent_at[next(iter(self.sent_at))]
+            if self.timing:
+                self.timing_sent[self.k] = self.sent_at[self.k]
         self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
                                          ("theta", self.plant.theta)]))
         if self.k % self.clock_every == 0:
@@ -163,41 +221,63 @@ class PlantNode(WithoutEventHandlers, Node):
         self.publish_step()
         if self.realtime:
             self.last_cmd_time = time.monotonic()
+            self.t0 = time.monotonic()
             self.timer = self.create_timer(self.dt, self.on_tick, clock=steady_clock())
         response.success = True
         response.message = f"running {self.K} steps"
         return response
 
     def on_tick(self) -> None:
-        """Realtime: advance one period with the held command or zero volts."""
+        """Realtime: advance to the grid step due now (one period, or every period
+        missed by a late tick) with the held command or zero volts; send the newest
+        sample."""
         if self.k >= self.K:
             if self.timer is not None:
                 self.timer.cancel()
                 self.timer = None
                 self.get_logger().info("realtime summary: " + " ".join(
-                    f"{k}={v}" for k, v in self.latency.summary().items()))
+                    f"{k}={v}" for k, v in self.realtime_summary().items()))
             return
-        # the command for this period had to arrive within it
-        if self.k >= self.warmup_steps:
-            self.latency.periods += 1
-            if self.last_cmd_step < self.k:
-                self.latency.missed += 1
+        now = time.monotonic()
+        # the grid step due now (a tick a little late is still that step's)
+        due = min(max(self.k + 1, int((now - self.t0) / self.dt + 0.1)), self.K)
+        if due - 1 >= self.warmup_steps:
+            self.latency.tick(max(0.0, now - (self.t0 + due * self.dt)))
         # the watchdog: no command for longer than its timeout (counted from the
         # start before the first one); before the first command there is nothing
         # to hold, so zero volts, not yet a trip
-        stale = (self.last_cmd_time is None
-                 or time.monotonic() - self.last_cmd_time > self.watchdog)
+        stale = (self.last_cmd_time is None or now - self.last_cmd_time > self.watchdog)
         if stale and not self.tripped:
             self.trips += 1
             self.get_logger().warn("watchdog: no command for "
                                    f"{self.watchdog:g} s, applying zero volts")
         self.tripped = stale
         u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
-        self.plant.step(u, self.dt)
-        self.k += 1
-        self.publish_step()  # the next sample goes out first
+        first = self.k
+        while self.k < due:
+            self._close_period(self.k, unsent=self.k > first)
+            self.plant.step(u, self.dt)
+            self.k += 1
+            if self.k < due:
+                self.pub_applied.publish(msgs.pack_raw(
+                    [("step", [self.k - 1]), ("u", u), ("watchdog", [1.0 if stale else 0.0])]))
+        self.publish_step()  # the newest sample goes out first
         self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
                                             ("watchdog", [1.0 if stale else 0.0])]))
+
+    def _close_period(self, k: int, unsent: bool) -> None:
+        """Realtime: the period of step k ends; its command had to arrive within it."""
+        missed = self.last_cmd_step < k
+        self.totals["periods_total"] += 1
+        self.totals["missed_total"] += int(missed)
+        self.totals["unsent_total"] += int(unsent)
+        if k >= self.warmup_steps:
+            self.latency.periods += 1
+            self.latency.missed += int(missed)
+        if self.timing:
+            self.pub_timing.publish(msgs.pack_raw([
+                ("step", [k]), ("sent", [self.timing_sent.pop(k, float("nan"))]),
+                ("arrived", [self.timing_arrived.pop(k, float("nan"))])]))
 
     def on_cmd(self, msg: Any) -> None:
         f = unpack_cmd(self, msg, self.m)
@@ -208,10 +288,18 @@ class PlantNode(WithoutEventHandlers, Node):
             step = int(f["step"][0])
             sent = self.sent_at.pop(step, None)
             if sent is not None and step >= self.warmup_steps:
-                self.latency.add(now - sent)
+                self.latency.add(now - sent, step)
+            if sent is not None and step < self.k:
+                self.totals["late_total"] += 1  # its period ended without it
+            elif self.timing:
+                self.timing_arrived[step] = now
             if step < self.last_cmd_step:  # out of order: keep the newer command
                 self.rejected += 1
                 return
+            # commands never received: the controller skipped their step, or they were
+            # superseded in this reader (keep-last 1) or lost on the way
+            self.totals["cmd_gaps_total"] += max(0, step - self.last_cmd_step - 1)
+            self.u_max_abs = max(self.u_max_abs, float(np.max(np.abs(f["u"]))))
             self.last_cmd_step = step
             self.last_u = f["u"].copy()
             self.last_cmd_time = now

@@ -1,5 +1,6 @@
 """Step sequencing: two message streams of different publishers applied in the lockstep
-order A(0), B(0), A(1), B(1), ... whatever their order of arrival. ROS-free.
+order A(0), B(0), A(1), B(1), ... whatever their order of arrival (:class:`StepSequencer`),
+or, in real time, newest sample first (:class:`LatestSequencer`). ROS-free.
 """
 
 from __future__ import annotations
@@ -7,7 +8,7 @@ from __future__ import annotations
 from collections.abc import Callable
 from typing import Any
 
-__all__ = ["RESUME_AFTER", "RESUME_AFTER_B", "StepSequencer"]
+__all__ = ["RESUME_AFTER", "RESUME_AFTER_B", "LatestSequencer", "StepSequencer"]
 
 
 #: Later A messages that show the A stream has resumed past a step it will never send
@@ -108,3 +109,89 @@ class StepSequencer:
                 self.k += 1
             else:
                 return
+
+
+class LatestSequencer:
+    """Real time: the newest A wins; the steps it skipped are advanced over, never waited for.
+
+    The same two streams as :class:`StepSequencer` (A(k): the sample or estimate of step
+    k; B(k): the command of step k, which advances the node from step k to k + 1), but a
+    node that falls behind does not work through a backlog. The state is a step ``k``
+    and a phase: ``"a"`` waiting for A(k), ``"b"`` having applied A(k), waiting for B(k).
+
+    * A(j) newer than the current step: the node first advances over the steps k ..
+      j - 1 with ``on_b(i, payload, final)``, each with its own B(i) if that arrived,
+      else the newest command known (held, as the plant holds it), then applies A(j).
+      Every step whose A never came counts in ``skipped`` (the samples predicted over),
+      every advance with a held command in ``held``; ``final`` is True on the last
+      advance of a catch-up only (a node publishes then, not for every step).
+    * B(k) in phase ``"b"``: applied at once, ``final`` True. B of a step already
+      advanced over comes too late (``late``; it is still the newest command known if
+      none newer came). B of a step ahead of the node waits for its A (bounded:
+      only B of the steps k .. k + ``keep`` - 1 are kept).
+    * A older than the current step, or A(k) again: ``stale``.
+
+    ``on_a(k, payload)`` and ``on_b(k, payload, final)``; ``payload`` of ``on_b`` is
+    None only before any command has come (the node applies its zero command).
+    """
+
+    def __init__(self, on_a: Callable[[int, Any], None],
+                 on_b: Callable[[int, Any, bool], None], keep: int = 8) -> None:
+        self.on_a, self.on_b = on_a, on_b
+        self.k: int | None = None  # joins at the first A
+        self.phase = "a"
+        self.b: dict[int, Any] = {}
+        self.keep = int(keep)
+        self.newest_b: tuple[int, Any] | None = None  # (step, payload): held command
+        self.stale = 0
+        self.skipped = 0
+        self.held = 0
+        self.late = 0
+
+    def _advance_to(self, j: int) -> None:
+        """Advance over the steps k .. j - 1 (without their A where it never came)."""
+        assert self.k is not None
+        while self.k < j:
+            if self.phase == "a":
+                self.skipped += 1  # A(k) never came: advanced over without it
+            u = self.b.pop(self.k, None)
+            if u is None:
+                self.held += 1
+                u = None if self.newest_b is None else self.newest_b[1]
+            self.on_b(self.k, u, self.k == j - 1)
+            self.k += 1
+            self.phase = "a"
+        for i in [i for i in self.b if i < j]:
+            del self.b[i]
+
+    def push_a(self, k: int, payload: Any) -> None:
+        if self.k is None:
+            self.k = k
+        if k < self.k or (k == self.k and self.phase == "b"):
+            self.stale += 1
+            return
+        self._advance_to(k)
+        self.on_a(k, payload)
+        self.phase = "b"
+        if k in self.b:  # its command came first
+            self._apply_b(self.b.pop(k))
+
+    def push_b(self, k: int, payload: Any) -> None:
+        if self.newest_b is None or k > self.newest_b[0]:
+            self.newest_b = (k, payload)
+        if self.k is None or k > self.k or (k == self.k and self.phase == "a"):
+            if self.k is None or k < self.k + self.keep:
+                self.b[k] = payload
+                for i in sorted(self.b)[:-self.keep]:
+                    del self.b[i]
+            return
+        if k < self.k:
+            self.late += 1
+            return
+        self._apply_b(payload)
+
+    def _apply_b(self, payload: Any) -> None:
+        assert self.k is not None
+        self.on_b(self.k, payload, True)
+        self.k += 1
+        self.phase = "a"

@@ -10,7 +10,8 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .. import messages as msgs
 
-__all__ = ["LOOP_NODES", "LOOP_SUBSCRIBERS", "TOPICS", "lockstep_qos", "record_qos", "unpack_cmd"]
+__all__ = ["LOOP_NODES", "LOOP_SUBSCRIBERS", "TOPICS", "lockstep_qos", "loop_qos",
+           "realtime_qos", "record_qos", "unpack_cmd"]
 
 
 #: Relative topic names (under the plant's namespace) of the lockstep loop.
@@ -41,6 +42,25 @@ def lockstep_qos() -> Any:
     return QoSProfile(depth=1000, history=HistoryPolicy.KEEP_LAST,
                       reliability=ReliabilityPolicy.RELIABLE,
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
+
+
+def realtime_qos() -> Any:
+    """The loop's subscriptions in real time: best effort, keep-last 1, volatile.
+
+    The newest message wins: a node that was late finds only the newest sample, estimate
+    or command waiting, never a queue (lockstep's keep-last 1000 made one late period a
+    backlog every later period waited behind), and a lost message is not re-sent, as
+    the next period brings a newer one. The publishers keep :func:`lockstep_qos` in both
+    modes (a best-effort volatile reader matches a reliable transient-local writer), so a
+    recorder or an observer with :func:`record_qos` still matches them."""
+    return QoSProfile(depth=1, history=HistoryPolicy.KEEP_LAST,
+                      reliability=ReliabilityPolicy.BEST_EFFORT,
+                      durability=DurabilityPolicy.VOLATILE)
+
+
+def loop_qos(realtime: bool) -> Any:
+    """The profile of a loop node's subscriptions in its mode."""
+    return realtime_qos() if realtime else lockstep_qos()
 
 
 def record_qos() -> Any:

@@ -1,4 +1,4 @@
-"""``second_level_weights`` node: the second level (eq. 3.57-3.61), lockstep.
+"""``second_level_weights`` node: the second level (eq. 3.57-3.61).
 
 Subscribes ``bank/models`` (the models of step k with the identification errors of
 step k - 1); publishes ``theta_s`` (``step:1, theta_s:p, w:N``). On the message of step
@@ -10,7 +10,9 @@ One publisher's messages arrive in order, so the node needs no sequencing: a mes
 of a step already done (a transient-local history replayed to a late or restarted
 subscriber) is stale and ignored; a gap (the bank restarted) is counted in
 ``skipped``, and the weights hold over it (the errors of the step before a gap, or
-of the step before the bank's first message, are not there).
+of the step before the bank's first message, are not there). In real time (``mode:
+realtime``) it subscribes keep-last 1, best effort: after a stall it combines the newest
+models only, the steps between counted in ``skipped``.
 """
 
 from __future__ import annotations
@@ -25,10 +27,10 @@ from .. import messages as msgs
 from ..core.weights import SecondLevelWeights
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
-from .params import Param, declare, require_structure
+from .params import MODE, Param, checked, declare, is_realtime, require_structure
 from .parts import load_parts
 from .spin import run
-from .topics import TOPICS, lockstep_qos
+from .topics import TOPICS, lockstep_qos, loop_qos
 
 __all__ = ["SecondLevelWeightsNode", "main"]
 
@@ -45,6 +47,7 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         self.lower, self.upper = bank.lower, bank.upper
         self.weights = parts.scheme.weights or SecondLevelWeights(1)
         vals = declare(self, [
+            MODE,
             Param("N", int(self.N), "number of models", read_only=True),
             Param("gamma", float(self.weights.gamma), "weight-law gain gamma_w (1/s)",
                   low=0.0, high=1e6),
@@ -59,14 +62,15 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         self.k: int | None = None  # the last step combined
         self.layout = msgs.layout("bank_models", theta=self.N * self.p,
                                   prev_errors=self.N * self.n)
-        q = lockstep_qos()
-        self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"], q)
+        realtime = checked("mode", lambda: is_realtime(vals))
+        self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"],
+                                         lockstep_qos())
         self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
-                                 self.on_models, q, raw=True)
+                                 self.on_models, loop_qos(realtime), raw=True)
         add_diagnostics(self, lambda: (
             level_of(self.rejected + self.stale > 0)[0],
             f"rejected {self.rejected}, stale {self.stale}",
-            {"rejected": self.rejected, "stale": self.stale,
+            {"mode": vals["mode"], "rejected": self.rejected, "stale": self.stale,
              "skipped": self.skipped, "step": self.k,
              "w": [round(float(v), 6) for v in self.weights.w]}))
 

@@ -1,0 +1,214 @@
+"""Real time, newest sample wins: the sequencing rule (ROS-free) and the loop's recovery
+from a stalled node (SIGSTOP, then SIGCONT), measured by the plant on its grid."""
+
+from __future__ import annotations
+
+import os
+import signal
+import time
+
+import numpy as np
+import pytest
+
+from mmtla_control.nodes.sequencing import LatestSequencer
+
+
+class Recorder:
+    """A LatestSequencer whose callbacks log what the node would do."""
+
+    def __init__(self) -> None:
+        self.log: list[tuple] = []
+        self.seq = LatestSequencer(lambda k, y: self.log.append(("a", k, y)),
+                                   lambda k, u, final: self.log.append(("b", k, u, final)))
+
+
+def test_in_order_streams_are_applied_as_in_lockstep():
+    r = Recorder()
+    for k in range(3):
+        r.seq.push_a(k, f"y{k}")
+        r.seq.push_b(k, f"u{k}")
+    assert r.log == [("a", 0, "y0"), ("b", 0, "u0", True), ("a", 1, "y1"),
+                     ("b", 1, "u1", True), ("a", 2, "y2"), ("b", 2, "u2", True)]
+    assert (r.seq.skipped, r.seq.held, r.seq.late, r.seq.stale) == (0, 0, 0, 0)
+
+
+def test_a_newer_sample_advances_over_the_skipped_ones_with_the_held_command():
+    """After A(0), B(0), the node was late: A(1), A(2) were overwritten and A(3) is the
+    newest. It advances over 1 and 2 (no A: skipped) with the newest command, u0
+    (held), publishing only after the last advance, then applies A(3)."""
+    r = Recorder()
+    r.seq.push_a(0, "y0")
+    r.seq.push_b(0, "u0")
+    r.seq.push_a(3, "y3")
+    assert r.log[2:] == [("b", 1, "u0", False), ("b", 2, "u0", True), ("a", 3, "y3")]
+    assert (r.seq.skipped, r.seq.held) == (2, 2)
+    assert (r.seq.k, r.seq.phase) == (3, "b")
+
+
+def test_a_sample_before_its_predecessors_command_predicts_with_the_held_one():
+    """A(1) comes while B(0) is still missing: newest wins, the step 0 -> 1 uses the held
+    command (none yet: None, the node's zero command); B(0) coming afterwards is late
+    but becomes the held command."""
+    r = Recorder()
+    r.seq.push_a(0, "y0")
+    r.seq.push_a(1, "y1")
+    assert r.log == [("a", 0, "y0"), ("b", 0, None, True), ("a", 1, "y1")]
+    assert (r.seq.skipped, r.seq.held) == (0, 1)
+    r.seq.push_b(0, "u0")
+    assert r.seq.late == 1 and len(r.log) == 3
+    r.seq.push_a(2, "y2")  # B(1) missing: held is the late u0
+    assert r.log[3] == ("b", 1, "u0", True)
+
+
+def test_commands_of_skipped_steps_are_used_when_they_came():
+    """B(1) and B(2) came, A(1), A(2) did not (lost): the advance uses them, not a held one."""
+    r = Recorder()
+    r.seq.push_a(0, "y0")
+    r.seq.push_b(0, "u0")
+    r.seq.push_b(1, "u1")
+    r.seq.push_b(2, "u2")
+    r.seq.push_a(3, "y3")
+    assert r.log[2:] == [("b", 1, "u1", False), ("b", 2, "u2", True), ("a", 3, "y3")]
+    assert (r.seq.skipped, r.seq.held) == (2, 0)
+
+
+def test_a_command_before_its_sample_waits_for_it_and_stale_samples_are_refused():
+    r = Recorder()
+    r.seq.push_b(0, "u0")  # the bank may get the command before the estimate
+    assert r.log == []
+    r.seq.push_a(0, "y0")
+    assert r.log == [("a", 0, "y0"), ("b", 0, "u0", True)]
+    r.seq.push_a(0, "y0 again")
+    r.seq.push_a(1, "y1")
+    r.seq.push_a(1, "y1 again")
+    assert r.seq.stale == 2 and r.log[-1] == ("a", 1, "y1")
+
+
+def test_commands_far_ahead_are_bounded():
+    r = Recorder()
+    r.seq.push_a(0, "y0")
+    for k in range(1, 100):
+        r.seq.push_b(k, f"u{k}")
+    assert len(r.seq.b) <= r.seq.keep
+
+
+def test_realtime_stats_windows_and_tick_lateness():
+    from mmtla_control.nodes.plant_node import RealtimeStats
+
+    st = RealtimeStats(keep=1000, window=100)
+    for k in range(300):  # 1 ms, then 2 ms, then 3 ms
+        st.add((1 + k // 100) * 1e-3, k)
+        st.tick(0.5e-3)
+    s = st.summary()
+    assert s["latency_p99_by_window_ms"] == "1.000,2.000,3.000"
+    assert s["tick_late_p99_ms"] == pytest.approx(0.5)
+
+
+# -- the loop's recovery after a stalled node -----------------------------------------
+
+rclpy = pytest.importorskip("rclpy")
+
+DT = 0.005  # 200 Hz
+STALL = 0.050  # SIGSTOP for 50 ms (10 periods)
+RECOVERY = 3  # periods after SIGCONT by which the loop is back on the grid
+STALLS = 5
+
+
+def _timing_loop(tmp_path, domain: int, node_env=None):
+    from rosproc import scenario_variant
+    from test_nodes_lockstep import Loop
+
+    scn = scenario_variant("trms_step", tmp_path, name="trms_step_200hz", horizon=60.0,
+                           control_period=DT)
+    steps = int(round(60.0 / DT))
+    loop = Loop("mmtla", steps, domain, scenario=str(scn),
+                plant_params={"mode": "realtime", "publish_timing": "true",
+                              "stats_warmup": "1.0"},
+                node_params={n: {"mode": "realtime"}
+                             for n in ("ekf", "bank", "weights", "controller")},
+                watch="diagnostics", node_env=node_env)
+    timing: list[tuple[int, float, float]] = []
+    from std_msgs.msg import Float64MultiArray
+
+    from mmtla_control.nodes.topics import record_qos
+
+    loop.node.create_subscription(
+        Float64MultiArray, "debug/timing",
+        lambda m: timing.append((int(m.data[0]), m.data[1], m.data[2])), record_qos())
+    return loop, timing
+
+
+def recovery_periods(timing: list[tuple[int, float, float]], t_cont: float,
+                     dt: float) -> int:
+    """Whole periods from SIGCONT to the sample of the first period answered within it
+    (``arrived`` finite: the command came before the plant's next tick) among those
+    whose sample went out after SIGCONT: the loop back on its grid."""
+    for _k, sent, arrived in sorted(timing):
+        if np.isfinite(sent) and sent >= t_cont and np.isfinite(arrived):
+            return int(np.floor((sent - t_cont) / dt))
+    return 10**6
+
+
+def extra_for_floor(p: float, stalls: int, alpha: float = 1e-3) -> int:
+    """Periods to allow on top of the recovery for misses at the loop's undisturbed rate
+    ``p``: the first e + 1 periods after a recovery all missed by chance has probability
+    p ** (e + 1), kept under ``alpha`` over all the stalls."""
+    if p <= 0.0:
+        return 0
+    if p >= 1.0:
+        return 10**6
+    return max(0, int(np.ceil(np.log(alpha / stalls) / np.log(p))) - 1)
+
+
+def _wait(loop, timing, until, deadline):
+    while not until():
+        assert time.monotonic() < deadline, "timed out"
+        assert not loop.procs.dead(), loop.procs.dead()
+        loop.ex.spin_once(timeout_sec=0.01)
+
+
+@pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank"])
+def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods(
+        tmp_path, victim):
+    """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, five times:
+    each time the loop answers a sample within its period again at most 3 periods
+    after SIGCONT (newest sample wins: no backlog to work through). Tolerance from the
+    loop's own floor: before the stalls, the share of periods the loop missed
+    undisturbed is measured; a stall whose recovery takes longer counts as bad luck
+    its chance misses allow (:func:`extra_for_floor`: 1 period at 0.1-1 %)."""
+    loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20)
+    pid = loop.procs.procs[victim].pid
+    recoveries = []
+    try:
+        loop.start()
+        deadline = time.monotonic() + 50.0
+        _wait(loop, timing, lambda: len(timing) >= 600, deadline)  # 3 s undisturbed
+        floor = float(np.mean([not np.isfinite(a) for _, _, a in timing[200:]]))
+        for _ in range(STALLS):
+            os.kill(pid, signal.SIGSTOP)
+            time.sleep(STALL)
+            os.kill(pid, signal.SIGCONT)
+            t_cont = time.monotonic()
+            n = len(timing)
+            _wait(loop, timing, lambda n=n: len(timing) >= n + 200, deadline)
+            recoveries.append(recovery_periods(timing, t_cont, DT))
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes
+    allowed = RECOVERY + extra_for_floor(floor, STALLS)
+    print(f"{victim}: recovery after each stall {recoveries} periods; undisturbed misses "
+          f"{floor:.2%}, allowed {allowed}")
+    assert max(recoveries) <= allowed, (victim, recoveries, f"undisturbed misses {floor:.2%}")
+
+
+def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time():
+    nan = float("nan")
+    t = 100.0
+    timing = [(0, t - 0.004, nan), (1, t + 0.001, nan), (2, t + 0.006, nan),
+              (3, t + 0.011, t + 0.012), (4, t + 0.016, t + 0.017)]
+    assert recovery_periods(timing, t, DT) == 2  # the sample of step 3: 2 whole periods on
+    assert recovery_periods(timing[3:], t, DT) == 2
+    assert recovery_periods(timing[:3], t, DT) == 10**6  # never back
+    assert extra_for_floor(0.0, 5) == 0
+    assert extra_for_floor(0.005, 5) == 1  # a chance miss right after: 0.5 % per stall
+    assert extra_for_floor(1e-5, 5) == 0
