@@ -128,10 +128,21 @@ def _threads_when_up(p, at_least: int = 3) -> list[str]:
         assert p.poll() is None, p.stdout.read() if p.stdout else ""
         tasks = os.listdir(f"/proc/{p.pid}/task")
         time.sleep(0.2)
-    time.sleep(1.0)  # node built: every thread it starts is there
-    tasks = os.listdir(f"/proc/{p.pid}/task")
     assert len(tasks) >= at_least, tasks
     return tasks
+
+
+def _until(p, ok, timeout: float = 30.0):
+    """Poll ``ok()`` (the node process ``p`` running) until it holds or the time is up;
+    its last value. A node starts in 1-2 s on an idle machine, far longer on a loaded
+    one, so the tests wait for the condition, not a fixed time."""
+    deadline = time.monotonic() + timeout
+    while True:
+        assert p.poll() is None, p.stdout.read() if p.stdout else ""
+        got = ok()
+        if got or time.monotonic() > deadline:
+            return got
+        time.sleep(0.2)
 
 
 def _stop(p) -> None:
@@ -146,8 +157,20 @@ def test_mmtla_cpus_pins_every_thread_of_a_node():
     cpu = min(os.sched_getaffinity(0))
     p = _start_weights({"MMTLA_CPUS": str(cpu)}, 120 + os.getpid() % 20)
     try:
-        for tid in _threads_when_up(p):
-            assert os.sched_getaffinity(int(tid)) == {cpu}, tid
+        _threads_when_up(p)
+
+        def unpinned() -> dict[str, set[int]]:
+            out = {}
+            for tid in os.listdir(f"/proc/{p.pid}/task"):
+                try:
+                    cpus = os.sched_getaffinity(int(tid))
+                except OSError:  # a thread that ended meanwhile
+                    continue
+                if cpus != {cpu}:
+                    out[tid] = cpus
+            return out
+
+        assert _until(p, lambda: not unpinned()), unpinned()
     finally:
         _stop(p)
 
@@ -170,13 +193,24 @@ def test_mmtla_cpu_dma_latency_holds_the_pm_qos_request_while_the_node_runs():
     p = _start_weights({"MMTLA_CPU_DMA_LATENCY": "0"}, 120 + os.getpid() % 20)
     try:
         _threads_when_up(p)
-        held = [os.readlink(f"/proc/{p.pid}/fd/{fd}") for fd in os.listdir(f"/proc/{p.pid}/fd")]
+
+        def held() -> list[str]:
+            out = []
+            for fd in os.listdir(f"/proc/{p.pid}/fd"):
+                try:
+                    out.append(os.readlink(f"/proc/{p.pid}/fd/{fd}"))
+                except OSError:  # closed meanwhile
+                    pass
+            return out
+
         if os.access(dev, os.W_OK):
-            assert dev in held, held
+            _until(p, lambda: dev in held())
+            fds = held()
+            assert dev in fds, fds
             with open(dev, "rb") as f:
                 assert struct.unpack("i", f.read(4))[0] == 0
         else:
-            assert dev not in held
+            assert dev not in held()
             _stop(p)
             assert "MMTLA_CPU_DMA_LATENCY=0: not available" in p.stdout.read()
     finally:
@@ -191,9 +225,10 @@ def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
 
 def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     """The README's by-hand real-time run: the five nodes started as a user starts them
-    (real-time plant, the process settings of the real-time configuration), the run
-    started with ``mmtla-start``, which waits for the loop to match (called with the plant
-    alone it starts nothing and names what is missing, exit 2): commands come from the
+    (every node in real-time mode, the process settings of the real-time configuration),
+    the run started with ``mmtla-start``, which waits for the loop to match (called with
+    the plant alone it starts nothing and names what is missing, exit 2): commands come
+    from the
     controller at the plant's rate, with no watchdog trip at the start, a second
     ``mmtla-start`` is refused (exit 1, the plant's reason), a wrong service name gives
     exit 2, and every node stops on SIGINT with exit code 0 and no traceback."""
@@ -213,13 +248,14 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     path_cpu, second_cpu = str(cpus[0]), str(cpus[-1])
     scn = scenario_variant("trms_step", tmp_path, name="trms_step_by_hand", horizon=20.0,
                            control_period=0.005)
-    procs = NodeProcesses(domain, "/byhand", {"scenario": str(scn), "scheme": "mmtla"})
-    procs.start("plant", "trms-plant", {"mode": "realtime"},
+    procs = NodeProcesses(domain, "/byhand", {"scenario": str(scn), "scheme": "mmtla",
+                                              "mode": "realtime"})  # every node real time
+    procs.start("plant", "trms-plant", {},
                 env={"MMTLA_CPUS": path_cpu, "MMTLA_CPU_DMA_LATENCY": "0"})
     env = ros_env(domain)
     start = [str(Path(sys.executable).parent / "mmtla-start")]
     # the plant alone: its service is there, the loop is not, so nothing is started
-    early = subprocess.run(start + ["/byhand/start", "--timeout", "5"], env=env,
+    early = subprocess.run(start + ["/byhand/start", "--timeout", "20"], env=env,
                            capture_output=True, text=True, timeout=60)
     assert early.returncode == 2 and "the loop is not ready" in early.stderr, early.stderr
     assert "/byhand/controller" in early.stderr  # what is missing is named

@@ -167,20 +167,32 @@ def _wait(loop, timing, until, deadline):
         loop.ex.spin_once(timeout_sec=0.01)
 
 
+def host_stalled(gaps: list[list[float]], start: float, end: float) -> bool:
+    """Whether the reference thread was kept from running a period or more at some time
+    in ``[start, end]`` (its ``gaps``: wake-up time and lateness)."""
+    return any(woke - lag < end and woke > start for woke, lag in gaps)
+
+
 @pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank"])
 def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods(
         tmp_path, victim):
     """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, five times:
     each time the loop answers a sample within its period again at most 3 periods
-    after SIGCONT (newest sample wins: no backlog to work through). Tolerance from the
-    loop's own floor: before the stalls, the share of periods the loop missed
-    undisturbed is measured; a stall whose recovery takes longer counts as bad luck
-    its chance misses allow (:func:`extra_for_floor`: 1 period at 0.1-1 %)."""
+    after SIGCONT (newest sample wins: no backlog to work through). Tolerances from the
+    measured floor: the share of periods the loop missed undisturbed before the stalls
+    allows the chance misses right after a recovery (:func:`extra_for_floor`: 1 period
+    at 0.1-1 %), and a stall in whose recovery the reference thread (tests/floor.py,
+    sleeping to the same grid meanwhile) was itself kept from running a period or more
+    is the host's, not the loop's: left out, as long as the median of all five holds."""
+    from floor import read_reference, start_reference
+
     loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20)
     pid = loop.procs.procs[victim].pid
-    recoveries = []
+    recoveries: list[tuple[int, float]] = []
+    ref = None
     try:
         loop.start()
+        ref = start_reference(DT, 4.0 + STALLS * 1.5)
         deadline = time.monotonic() + 50.0
         _wait(loop, timing, lambda: len(timing) >= 600, deadline)  # 3 s undisturbed
         floor = float(np.mean([not np.isfinite(a) for _, _, a in timing[200:]]))
@@ -191,14 +203,21 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
             t_cont = time.monotonic()
             n = len(timing)
             _wait(loop, timing, lambda n=n: len(timing) >= n + 200, deadline)
-            recoveries.append(recovery_periods(timing, t_cont, DT))
+            recoveries.append((recovery_periods(timing, t_cont, DT), t_cont))
     finally:
+        if ref is not None:
+            host = read_reference(ref)
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), codes
     allowed = RECOVERY + extra_for_floor(floor, STALLS)
-    print(f"{victim}: recovery after each stall {recoveries} periods; undisturbed misses "
-          f"{floor:.2%}, allowed {allowed}")
-    assert max(recoveries) <= allowed, (victim, recoveries, f"undisturbed misses {floor:.2%}")
+    own = [r for r, t in recoveries
+           if not host_stalled(host["gaps"], t, t + (r + 1) * DT)]
+    print(f"{victim}: recovery after each stall {[r for r, _ in recoveries]} periods "
+          f"({len(recoveries) - len(own)} with the host stalled); undisturbed misses "
+          f"{floor:.2%}, allowed {allowed}; reference thread p99 wake-up "
+          f"{host['wake_p99_ms']:.2f} ms, {host['missed']} of {host['periods']} late")
+    assert np.median([r for r, _ in recoveries]) <= allowed, (victim, recoveries)
+    assert all(r <= allowed for r in own), (victim, recoveries, host["gaps"][:20])
 
 
 def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time():
@@ -212,3 +231,6 @@ def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time()
     assert extra_for_floor(0.0, 5) == 0
     assert extra_for_floor(0.005, 5) == 1  # a chance miss right after: 0.5 % per stall
     assert extra_for_floor(1e-5, 5) == 0
+    gaps = [[10.0, 0.006]]  # the reference woke at 10 s, 6 ms late
+    assert host_stalled(gaps, 9.99, 10.02) and host_stalled(gaps, 9.9, 9.995)
+    assert not host_stalled(gaps, 10.001, 10.1) and not host_stalled(gaps, 9.9, 9.99)
