@@ -196,23 +196,23 @@ def scn_limit(args) -> float:
 def print_accounting(vals: dict[str, str], status: dict[str, dict[str, str]], ns: str,
                      u_max: float, limit: str) -> None:
     """Every missed period of the run by its cause, from the plant's and the nodes'
-    counters: sample unsent (the plant's tick a period late), command late (came after
-    its period), command never came (the controller never had that step's estimate:
-    the EKF skipped its sample, or the controller superseded it), and what is left
-    unaccounted for (a command lost in delivery)."""
-    tot = {k: int(vals[k]) for k in ("periods_total", "missed_total", "unsent_total",
+    counters: a command that came after its period, or one that never came (a gap in
+    the command steps the plant received: a sample the EKF skipped, an estimate the
+    controller skipped, or a command superseded in the plant's reader or lost); and
+    what is left unaccounted for. Apart: the samples the plant itself sent a period or
+    more late (its tick late)."""
+    tot = {k: int(vals[k]) for k in ("periods_total", "missed_total", "late_samples_total",
                                      "late_total", "cmd_gaps_total")}
-    never = tot["missed_total"] - tot["late_total"]
     skipped_ctl = int(status.get("controller", {}).get("skipped", 0))
     skipped_ekf = int(status.get("ekf", {}).get("skipped", 0))
     print(f"whole run: {tot['missed_total']} missed of {tot['periods_total']} periods: "
-          f"{tot['late_total']} commands late, {never} never came; the plant saw "
-          f"{tot['cmd_gaps_total']} gaps in the command steps: {tot['unsent_total']} "
-          f"samples it never sent (its tick a period late), "
-          f"{skipped_ekf - tot['unsent_total']} samples skipped by the EKF, "
-          f"{skipped_ctl - skipped_ekf} estimates by the controller, "
-          f"{tot['cmd_gaps_total'] - skipped_ctl} commands superseded in the plant's reader"
-          f" or lost; missed periods unaccounted for: {never - tot['cmd_gaps_total']}")
+          f"{tot['late_total']} commands came late, {tot['cmd_gaps_total']} never came "
+          f"({skipped_ekf} samples skipped by the EKF, {skipped_ctl - skipped_ekf} "
+          f"estimates by the controller, {tot['cmd_gaps_total'] - skipped_ctl} commands "
+          f"superseded in the plant's reader or lost); missed periods unaccounted for: "
+          f"{tot['missed_total'] - tot['late_total'] - tot['cmd_gaps_total']}; samples the"
+          f" plant sent a period or more late (its own tick late): "
+          f"{tot['late_samples_total']}")
     for node in ("ekf", "estimator_bank", "second_level_weights", "controller"):
         got = {k: status.get(node, {}).get(k) for k in NODE_COUNTERS
                if k in status.get(node, {})}

@@ -255,8 +255,15 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     env = ros_env(domain)
     start = [str(Path(sys.executable).parent / "mmtla-start")]
     # the plant alone: its service is there, the loop is not, so nothing is started
-    early = subprocess.run(start + ["/byhand/start", "--timeout", "20"], env=env,
-                           capture_output=True, text=True, timeout=60)
+    try:
+        early = subprocess.run(start + ["/byhand/start", "--timeout", "20"], env=env,
+                               capture_output=True, text=True, timeout=60)
+    except BaseException:
+        procs.stop()  # the plant is not left running
+        raise
+    if not (early.returncode == 2 and "the loop is not ready" in early.stderr
+            and "/byhand/controller" in early.stderr):
+        procs.stop()  # about to fail: the plant is not left running
     assert early.returncode == 2 and "the loop is not ready" in early.stderr, early.stderr
     assert "/byhand/controller" in early.stderr  # what is missing is named
     for name, exe, cpu in (("ekf", "mmtla-ekf", path_cpu), ("bank", "mmtla-bank", second_cpu),

@@ -17,12 +17,14 @@ changes no result and saves each sim-time node a delivery per step); subscribes
   trip, counted and reported on ``/diagnostics``) until commands return. The rig
   keeps to the wall-clock grid: a tick that comes a period or more late (the plant's
   own process was stalled) integrates every period due, holding the command, and
-  sends the newest sample only (the others counted ``unsent``). It subscribes to
-  ``cmd`` keep-last 1, best effort (the newest command wins) and counts every missed
-  period by its cause: sample unsent, command late (``late_commands``), command never
-  come. ``publish_timing`` adds ``debug/timing`` (``step, sent, arrived``: the
-  ``CLOCK_MONOTONIC`` seconds of each sample's publication and of its command's
-  arrival, NaN for none by the next tick), one message per period.
+  sends their samples at once, in order, the newest last (counted
+  ``late_samples_total``; nodes in real-time mode read the newest, those in lockstep
+  every one). It subscribes to ``cmd`` keep-last 1, best effort (the newest command
+  wins) and counts every missed period by its cause: command late (``late_total``),
+  command never come (``cmd_gaps_total``). ``publish_timing`` adds ``debug/timing``
+  (``step, sent, arrived``: the ``CLOCK_MONOTONIC`` seconds of each sample's
+  publication and of its command's arrival, NaN for none by the next tick), one
+  message per period.
 """
 
 from __future__ import annotations
@@ -30,6 +32,7 @@ from __future__ import annotations
 import time
 from collections import deque
 from collections.abc import Callable
+from itertools import islice
 from typing import Any
 
 import numpy as np
@@ -58,7 +61,9 @@ class RealtimeStats:
     own timer fired after its grid point (the loop's share of the machine's wake-up
     floor). ``window`` steps per row of ``latency_p99_by_window_ms`` (the p99 of each
     window of that many steps, in step order: a latency that grows over a run shows
-    there); 0: no rows.
+    there); 0: no rows. ``summary(last)`` over the last ``last`` entries only, without
+    the rows (cheap enough for a periodic status: the full one over 60000 latencies costs
+    the plant milliseconds).
     """
 
     def __init__(self, keep: int = 200_000, window: int = 0) -> None:
@@ -76,8 +81,9 @@ class RealtimeStats:
     def tick(self, seconds: float) -> None:
         self.ticks.append(seconds)
 
-    def summary(self) -> dict[str, float | int | str]:
-        lat = np.asarray(self.samples, dtype=float) * 1e3
+    def summary(self, last: int | None = None) -> dict[str, float | int | str]:
+        pick = (lambda d: list(islice(reversed(d), last))) if last else list
+        lat = np.asarray(pick(self.samples), dtype=float) * 1e3
         p50, p99, mx = (np.percentile(lat, [50, 99]).tolist() + [float(lat.max())]
                         if lat.size else [float("nan")] * 3)
         out: dict[str, float | int | str] = {
@@ -85,10 +91,10 @@ class RealtimeStats:
             "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
             "periods": self.periods, "missed_periods": self.missed}
         if self.ticks:
-            tk = np.asarray(self.ticks, dtype=float) * 1e3
+            tk = np.asarray(pick(self.ticks), dtype=float) * 1e3
             out["tick_late_p99_ms"] = round(float(np.percentile(tk, 99)), 4)
             out["tick_late_max_ms"] = round(float(tk.max()), 4)
-        if self.window > 0 and lat.size:
+        if self.window > 0 and lat.size and not last:
             steps = np.asarray(self.steps)
             rows = [lat[(steps >= w) & (steps < w + self.window)]
                     for w in range(int(steps.min()), int(steps.max()) + 1, self.window)]
@@ -141,9 +147,9 @@ class PlantNode(WithoutEventHandlers, Node):
         self.last_cmd_step = -1
         self.t0 = 0.0  # the wall-clock time of step 0's grid point
         # whole-run accounting of the missed periods by cause (the statistics leave
-        # out the warm-up): sample unsent (the plant late), command late, never come
+        # out the warm-up): sample late (the plant's tick), command late, never come
         # (a gap in the steps of the commands received)
-        self.totals = {"periods_total": 0, "missed_total": 0, "unsent_total": 0,
+        self.totals = {"periods_total": 0, "missed_total": 0, "late_samples_total": 0,
                        "late_total": 0, "cmd_gaps_total": 0}
         self.u_max_abs = 0.0
         self.timing = bool(vals["publish_timing"])
@@ -184,17 +190,19 @@ class PlantNode(WithoutEventHandlers, Node):
             f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
             {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
              "watchdog_trips": self.trips, "watchdog_active": self.tripped,
-             **(self.realtime_summary() if self.realtime
+             **(self.realtime_summary(last=1000) if self.realtime
                 else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}))
 
-    def realtime_summary(self) -> dict[str, Any]:
-        """The statistics, the whole-run accounting and the largest command applied."""
-        return {**self.latency.summary(), **self.totals,
+    def realtime_summary(self, last: int | None = None) -> dict[str, Any]:
+        """The statistics (over the ``last`` latencies only, if given), the whole-run
+        accounting and the largest command applied."""
+        return {**self.latency.summary(last), **self.totals,
                 "u_max_abs": round(self.u_max_abs, 6)}
 
-    def publish_step(self) -> None:
+    def publish_step(self, debug: bool = True) -> None:
         """The sample of step k first (it starts the loop's step), then the
-        debug topics and the clock, which no loop node waits for."""
+        debug topics and the clock, which no loop node waits for (``debug`` False:
+        the sample only, for one a late tick sends behind the newest)."""
         t = self.k * self.dt
         self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
         if self.realtime:
@@ -203,6 +211,8 @@ class PlantNode(WithoutEventHandlers, Node):
                 del self.sent_at[next(iter(self.sent_at))]
             if self.timing:
                 self.timing_sent[self.k] = self.sent_at[self.k]
+        if not debug:
+            return
         self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
                                          ("theta", self.plant.theta)]))
         if self.k % self.clock_every == 0:
@@ -255,22 +265,24 @@ class PlantNode(WithoutEventHandlers, Node):
         u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
         first = self.k
         while self.k < due:
-            self._close_period(self.k, unsent=self.k > first)
+            self._close_period(self.k, late_sample=self.k > first)
             self.plant.step(u, self.dt)
             self.k += 1
-            if self.k < due:
+            if self.k < due:  # a sample already due a period ago: out at once, in order
+                self.publish_step(debug=False)
                 self.pub_applied.publish(msgs.pack_raw(
                     [("step", [self.k - 1]), ("u", u), ("watchdog", [1.0 if stale else 0.0])]))
         self.publish_step()  # the newest sample goes out first
         self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
                                             ("watchdog", [1.0 if stale else 0.0])]))
 
-    def _close_period(self, k: int, unsent: bool) -> None:
-        """Realtime: the period of step k ends; its command had to arrive within it."""
+    def _close_period(self, k: int, late_sample: bool) -> None:
+        """Realtime: the period of step k ends; its command had to arrive within it
+        (``late_sample``: its sample went out only at the end of it, with a late tick)."""
         missed = self.last_cmd_step < k
         self.totals["periods_total"] += 1
         self.totals["missed_total"] += int(missed)
-        self.totals["unsent_total"] += int(unsent)
+        self.totals["late_samples_total"] += int(late_sample)
         if k >= self.warmup_steps:
             self.latency.periods += 1
             self.latency.missed += int(missed)
