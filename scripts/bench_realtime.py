@@ -184,11 +184,10 @@ def watch_diagnostics(loop) -> dict[str, dict[str, str]]:
 
 def scn_limit(args) -> float:
     """The controller's command limit of the benchmark's scenario (volts)."""
-    from mmtla_control.mimo_runner import build_parts
-    from mmtla_control.scenario import resolve_scenario
-    from mmtla_control.scenario_mimo import load_mimo_scenario
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
 
-    scn = load_mimo_scenario(resolve_scenario("trms_step"))
+    scn = load_scenario(resolve_scenario("trms_step"))
     spec = next(s for s in scn.schemes if s.name == "mmtla")
     return float(build_parts(scn, spec).controller.u_limit)
 

@@ -31,7 +31,6 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from ..core.bank import check_gain
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import (
@@ -50,7 +49,6 @@ from .spin import run
 from .topics import TOPICS, lockstep_qos, loop_qos, unpack_cmd
 
 __all__ = ["EstimatorBankNode", "main"]
-
 
 
 class EstimatorBankNode(WithoutEventHandlers, Node):
@@ -125,6 +123,9 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
                 ("observer_A", b.A, "observer matrix A, n*n row-major (Hurwitz)")]
 
     def _gain(self, v: Any) -> Any:
+        # imported here, as the runner's parts are (``parts``): core.bank brings SciPy
+        from ..core.bank import check_gain
+
         if isinstance(v, bool) or not isinstance(v, (int, float)) or v < 0:
             raise ValueError(f"must be a number >= 0, got {v!r}")
         G = check_gain(float(v), self.bank.p)
@@ -188,4 +189,5 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(EstimatorBankNode, args)

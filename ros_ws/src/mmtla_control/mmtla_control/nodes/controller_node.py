@@ -65,7 +65,6 @@ from .topics import TOPICS, lockstep_qos, loop_qos
 __all__ = ["ControllerNode", "main"]
 
 
-
 class ControllerNode(WithoutEventHandlers, Node):
     """Reference and feedback-linearizing control of the loop, with degraded mode."""
 
@@ -417,4 +416,5 @@ class ControllerNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(ControllerNode, args)

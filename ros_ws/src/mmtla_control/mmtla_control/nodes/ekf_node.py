@@ -25,7 +25,7 @@ from .. import messages as msgs
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import MAX_LAG, MODE, Param, add_tunables, checked, declare, is_realtime
-from .parts import JOINTS, load_parts
+from .parts import load_parts
 from .sequencing import LatestSequencer, StepSequencer
 from .spin import run
 from .topics import TOPICS, lockstep_qos, loop_qos, unpack_cmd
@@ -43,7 +43,7 @@ class EkfNode(WithoutEventHandlers, Node):
         self.nominal = parts.nominal
         self.n = parts.model.n
         self.m = parts.model.m
-        self.joints = JOINTS[self.scn.plant]
+        self.joints = self.scn.spec.joints
         self.dt = self.scn.control_period
         self.rejected = 0
         vals = declare(self, [
@@ -130,4 +130,5 @@ class EkfNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(EkfNode, args)

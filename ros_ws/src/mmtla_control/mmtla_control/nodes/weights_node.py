@@ -24,7 +24,6 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from ..core.weights import SecondLevelWeights
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
 from .params import MODE, Param, checked, declare, is_realtime, require_structure
@@ -33,7 +32,6 @@ from .spin import run
 from .topics import TOPICS, lockstep_qos, loop_qos
 
 __all__ = ["SecondLevelWeightsNode", "main"]
-
 
 
 class SecondLevelWeightsNode(WithoutEventHandlers, Node):
@@ -45,6 +43,9 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         bank = parts.scheme.bank
         self.N, self.p, self.n = bank.N, bank.p, bank.n
         self.lower, self.upper = bank.lower, bank.upper
+        # imported here, as the runner's parts are (``parts``): the core brings SciPy
+        from ..core.weights import SecondLevelWeights
+
         self.weights = parts.scheme.weights or SecondLevelWeights(1)
         vals = declare(self, [
             MODE,
@@ -110,4 +111,5 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
 
 
 def main(args: list[str] | None = None) -> int:
+    """Run the node until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
     return run(SecondLevelWeightsNode, args)
