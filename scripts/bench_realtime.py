@@ -202,7 +202,8 @@ def print_accounting(vals: dict[str, str], status: dict[str, dict[str, str]], ns
     what is left unaccounted for. Apart: the samples the plant itself sent a period or
     more late (its tick late)."""
     tot = {k: int(vals[k]) for k in ("periods_total", "missed_total", "late_samples_total",
-                                     "late_total", "cmd_gaps_total")}
+                                     "late_total", "cmd_gaps_total", "cmd_pending")}
+    tot["cmd_gaps_total"] += tot["cmd_pending"]  # after the last command: never came
     skipped_ctl = int(status.get("controller", {}).get("skipped", 0))
     skipped_ekf = int(status.get("ekf", {}).get("skipped", 0))
     print(f"whole run: {tot['missed_total']} missed of {tot['periods_total']} periods: "

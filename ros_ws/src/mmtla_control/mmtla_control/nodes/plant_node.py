@@ -196,7 +196,9 @@ class PlantNode(WithoutEventHandlers, Node):
     def realtime_summary(self, last: int | None = None) -> dict[str, Any]:
         """The statistics (over the ``last`` latencies only, if given), the whole-run
         accounting and the largest command applied."""
-        return {**self.latency.summary(last), **self.totals,
+        # missed periods after the newest command received: not (yet) a gap
+        pending = max(0, self.k - 1 - self.last_cmd_step) if self.k > 0 else 0
+        return {**self.latency.summary(last), **self.totals, "cmd_pending": pending,
                 "u_max_abs": round(self.u_max_abs, 6)}
 
     def publish_step(self, debug: bool = True) -> None:
