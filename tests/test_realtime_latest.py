@@ -167,6 +167,21 @@ def _wait(loop, timing, until, deadline):
         loop.ex.spin_once(timeout_sec=0.01)
 
 
+def longest_miss_run(timing: list[tuple[int, float, float]],
+                     away: list[tuple[float, float]]) -> int:
+    """The longest run of consecutive missed periods (no command by the next tick) among
+    the periods whose sample went out outside the time windows ``away``: the loop's own
+    bursts of misses when nothing is stalled on purpose."""
+    run = longest = 0
+    for _k, sent, arrived in sorted(timing):
+        if not np.isfinite(sent) or any(a <= sent <= b for a, b in away):
+            run = 0
+            continue
+        run = 0 if np.isfinite(arrived) else run + 1
+        longest = max(longest, run)
+    return longest
+
+
 def host_stalled(gaps: list[list[float]], start: float, end: float) -> bool:
     """Whether the reference thread was kept from running a period or more at some time
     in ``[start, end]`` (its ``gaps``: wake-up time and lateness)."""
@@ -181,9 +196,11 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
     after SIGCONT (newest sample wins: no backlog to work through). Tolerances from the
     measured floor: the share of periods the loop missed undisturbed before the stalls
     allows the chance misses right after a recovery (:func:`extra_for_floor`: 1 period
-    at 0.1-1 %), and a stall in whose recovery the reference thread (tests/floor.py,
-    sleeping to the same grid meanwhile) was itself kept from running a period or more
-    is the host's, not the loop's: left out, as long as the median of all five holds."""
+    at 0.1-1 %); on a loaded host misses come in bursts, so a recovery no longer than the
+    longest burst the loop showed undisturbed in the same run (outside the stalls and
+    their first 0.5 s) is the host's, as is a stall in whose recovery the reference
+    thread (tests/floor.py, sleeping to the same grid meanwhile) was itself kept from
+    running a period or more; the median of all five must hold the 3 periods either way."""
     from floor import read_reference, start_reference
 
     loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20)
@@ -210,14 +227,15 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), codes
     allowed = RECOVERY + extra_for_floor(floor, STALLS)
+    burst = longest_miss_run(timing, [(t - 2 * STALL, t + 0.5) for _, t in recoveries])
     own = [r for r, t in recoveries
            if not host_stalled(host["gaps"], t, t + (r + 1) * DT)]
     print(f"{victim}: recovery after each stall {[r for r, _ in recoveries]} periods "
           f"({len(recoveries) - len(own)} with the host stalled); undisturbed misses "
-          f"{floor:.2%}, allowed {allowed}; reference thread p99 wake-up "
-          f"{host['wake_p99_ms']:.2f} ms, {host['missed']} of {host['periods']} late")
+          f"{floor:.2%}, longest burst {burst}, allowed {allowed}; reference thread p99 "
+          f"wake-up {host['wake_p99_ms']:.2f} ms, {host['missed']} of {host['periods']} late")
     assert np.median([r for r, _ in recoveries]) <= allowed, (victim, recoveries)
-    assert all(r <= allowed for r in own), (victim, recoveries, host["gaps"][:20])
+    assert all(r <= max(allowed, burst) for r in own), (victim, recoveries, burst)
 
 
 def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time():
@@ -231,6 +249,11 @@ def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time()
     assert extra_for_floor(0.0, 5) == 0
     assert extra_for_floor(0.005, 5) == 1  # a chance miss right after: 0.5 % per stall
     assert extra_for_floor(1e-5, 5) == 0
+    nan = float("nan")
+    runs = [(0, 1.0, nan), (1, 1.005, nan), (2, 1.01, 1.011), (3, 1.015, nan),
+            (4, 1.02, nan), (5, 1.025, nan), (6, 1.03, 1.031)]
+    assert longest_miss_run(runs, []) == 3
+    assert longest_miss_run(runs, [(1.014, 1.021)]) == 2  # the burst of 3 partly away
     gaps = [[10.0, 0.006]]  # the reference woke at 10 s, 6 ms late
     assert host_stalled(gaps, 9.99, 10.02) and host_stalled(gaps, 9.9, 9.995)
     assert not host_stalled(gaps, 10.001, 10.1) and not host_stalled(gaps, 9.9, 9.99)
