@@ -30,7 +30,9 @@ that of its own step has not come: counted in ``theta_behind``); an estimate old
 the last one computed is ``stale``, estimates never seen (superseded while the node was
 late, or lost) are counted in ``skipped``. Degraded mode there means the newest combined
 estimate is older than ``estimate_timeout`` seconds (WARN, as above), and ends when a
-fresh one comes. Only the very first estimate waits, for the first combined estimate.
+fresh one comes. Not even the first estimate waits: until a combined estimate comes the
+controller uses that of step 0, the scheme's initial models combined with its initial
+weights, as the second level publishes it (a switching scheme's first estimate waits).
 """
 
 from __future__ import annotations
@@ -124,6 +126,11 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.theta_k = -1
         self.theta_at = 0.0
         self.first: tuple[int, Any] | None = None
+        # ... and the combined estimate of step 0 the second level will publish (the
+        # initial models combined with the initial weights), so that not even the first
+        # step waits for two more hops (a switching scheme has none: it waits)
+        self.initial_theta = (parts.scheme.theta_control() if self.realtime
+                              and parts.scheme.selector is None else None)
         self.stale = self.skipped = self.theta_behind = 0
         q = lockstep_qos()
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
@@ -364,6 +371,9 @@ class ControllerNode(WithoutEventHandlers, Node):
             return
         self.skipped += k - self.next_k  # never seen, or superseded while waiting
         self.next_k = k
+        if self.last_theta is None and self.initial_theta is not None:
+            self.theta_k, self.theta_at, self.last_theta = 0, time.monotonic(), \
+                self.initial_theta
         if self.last_theta is None:
             self.first = (k, x)  # waits for the first combined estimate
             return
