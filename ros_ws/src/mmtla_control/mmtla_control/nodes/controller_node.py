@@ -59,6 +59,7 @@ from ..core.reference import (
 from .clock import steady_clock
 from .diagnostics import add_diagnostics, level_of
 from .event_handlers import WithoutEventHandlers
+from .parameter_trace import ParameterTrace
 from .params import MODE, Param, add_tunables, checked, declare, is_realtime, positive_float
 from .parts import load_parts
 from .spin import run
@@ -118,6 +119,7 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.ctl.c = [self._gains(f"gains_{o}", vals[f"gains_{o}"], c.size)
                       for o, c in zip(self.scn.outputs, self.ctl.c)]
         self.add_on_set_parameters_callback(self.on_set)
+        self.trace = ParameterTrace(self, self.dt)
         self.pending: dict[int, dict[str, Any]] = {}
         self.rejected = 0
         self.prepared = False
@@ -413,6 +415,7 @@ class ControllerNode(WithoutEventHandlers, Node):
 
     def _command(self, k: int, x: Any, theta: Any) -> None:
         """The control step k: reference, control law, ``cmd`` and ``reference``."""
+        self.trace.step(k)
         self.next_k = k + 1
         if not self.prepared and hasattr(self.ctl, "prepare"):
             self.ctl.prepare(theta, x)
