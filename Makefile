@@ -10,7 +10,7 @@ OUT ?= out
 export ROS_AUTOMATIC_DISCOVERY_RANGE ?= LOCALHOST
 export ROS_DOMAIN_ID ?= 42
 
-.PHONY: demo test lint bench experiment venv clean
+.PHONY: demo test test-load lint bench experiment venv clean
 
 venv: $(STAMP)
 
@@ -33,6 +33,14 @@ experiment: $(STAMP)
 
 test: $(STAMP)
 	$(PY) -m pytest
+
+# the node, fault, replay and experiment tests beside a bounded busy-loop keeping one core
+# busy (a shared, noisy CI machine): they wait for what they need, not for a time
+test-load: $(STAMP)
+	timeout 2700 sh -c 'while :; do :; done' & busy=$$!; \
+	$(PY) -m pytest -p no:cacheprovider tests/test_nodes_lockstep.py tests/test_faults.py \
+	    tests/test_experiment.py tests/test_replay.py tests/test_bag_readers.py; rc=$$?; \
+	kill $$busy 2>/dev/null; exit $$rc
 
 lint: $(STAMP)
 	$(VENV)/bin/ruff check ros_ws scripts tests

@@ -19,13 +19,21 @@ BIN = Path(sys.executable).parent
 BAR = re.compile(r"mmtla-sim: +\d+%\|.*\| *(\d+)/(\d+) \[\d\d:\d\d<\d\d:\d\d")
 
 
+def _siso_schemes() -> int:
+    """Runs of ``mmtla-sim tables``: the schemes of the four SISO cases."""
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+    from mmtla_control.tools.sim_cli import TABLES
+
+    return sum(len(load_scenario(resolve_scenario(n)).schemes) for n in TABLES["siso"])
+
+
 def test_a_horizon_other_than_the_scenarios_shows_no_thesis_figures(tmp_path):
     out = tmp_path / "siso.json"
     p = subprocess.run([str(BIN / "mmtla-sim"), "tables", "--horizon", "0.5", "--json",
                         str(out)], capture_output=True, text=True, timeout=600)
     assert p.returncode == 0, p.stderr
     rows = json.loads(out.read_text())
-    assert len(rows) == 3 * 4  # four cases, three schemes each
+    assert len(rows) == _siso_schemes()  # one row per scheme of the four cases
     assert all(r["thesis"] is None for r in rows), [r["label"] for r in rows if r["thesis"]]
     # the printed tables: our figures, no thesis figure beside them (case 3.1's M_p 5.16)
     assert "5.16" not in p.stdout
@@ -53,5 +61,6 @@ def test_tables_show_a_progress_bar_with_the_time_left_on_a_terminal(tmp_path):
     assert p.wait(600) == 0
     bars = [tuple(map(int, m.groups())) for m in BAR.finditer(seen.decode(errors="replace"))]
     assert bars, seen[-2000:]
-    assert {total for _, total in bars} == {12}  # one run per scheme and case
-    assert max(done for done, _ in bars) == 12
+    n = _siso_schemes()  # one run per scheme and case
+    assert {total for _, total in bars} == {n}
+    assert max(done for done, _ in bars) == n
