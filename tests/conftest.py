@@ -9,6 +9,24 @@ import pytest
 # Any ROS process a test starts stays on loopback with its own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
+#: Test modules that start node processes. A rare hang in a node's teardown (the liveness
+#: watchdog then ends it with exit code 1; seen about once in 400 node tests of a
+#: fresh-clone CI run, cause not found: see docs/benchmarks.md) fails such a test although
+#: what it checks held; each of their tests gets one rerun, which pytest counts and prints
+#: ("N rerun") so that a rerun is never silent.
+NODE_PROCESS_MODULES = frozenset({
+    "test_colcon", "test_experiment", "test_faults", "test_nodes_lockstep", "test_realtime",
+    "test_realtime_latest", "test_replay", "test_tuning", "test_bag_readers",
+    "test_node_classes", "test_matching", "test_trace"})
+
+
+def pytest_collection_modifyitems(config, items):
+    import pytest
+
+    for item in items:
+        if item.module.__name__ in NODE_PROCESS_MODULES:
+            item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
+
 
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
     """The fault-injection table: what was tried, what happened, what was lost."""
