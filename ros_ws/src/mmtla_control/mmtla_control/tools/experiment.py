@@ -55,8 +55,8 @@ class ParamsError(ExperimentError):
 
 #: Parameters the orchestrator sets itself (from its own options) in every params file.
 _OWN = {"scenario": "--scenario", "scheme": "--scheme", "horizon_steps": "--horizon",
-        "mode": "lockstep (the orchestrator's timing)", "fidelity": "--fidelity",
-        "use_sim_time": "always on for the loop nodes"}
+        "mode": "--mode", "fidelity": "--fidelity",
+        "use_sim_time": "on for the loop nodes in lockstep, off in real time (--mode)"}
 
 
 def load_overrides(path: str | Path) -> dict[str, dict[str, Any]]:
@@ -262,8 +262,17 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                    horizon: float | None = None, storage: str = "mcap",
                    progress: bool = True, timeout: float = 600.0,
                    overrides: dict[str, dict[str, Any]] | None = None,
-                   live: list[LiveChange] | None = None) -> dict[str, Any]:
+                   live: list[LiveChange] | None = None,
+                   mode: str = "lockstep") -> dict[str, Any]:
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
+
+    ``mode="realtime"``: the plant on the wall clock (its ``mode: realtime``) and the loop
+    nodes in real-time mode (the newest sample wins), on the wall clock rather than the
+    plant's ``/clock``. The run then depends on timing: a missed period holds the last
+    command, and the score is of the voltages the plant applied (``debug/applied``).
+    The rows' ``extra.realtime`` holds the plant's latency figures and the accounting
+    of every missed period by cause (:mod:`.experiment_realtime`), and the result's
+    ``"realtime"`` the same with the nodes' skip counters.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
@@ -289,6 +298,9 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     scn = load_scenario(path)
     if scheme not in {s.name for s in scn.schemes}:
         raise ExperimentError(f"scheme {scheme!r} is not in {scenario}")
+    if mode not in ("lockstep", "realtime"):
+        raise ValueError(f"mode: expected 'lockstep' or 'realtime', got {mode!r}")
+    realtime = mode == "realtime"
     dt = scn.control_period
     K = int(round((horizon or scn.horizon) / dt))
     ns = f"/{scn.plant}_{scheme}"
@@ -297,10 +309,14 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         raise ExperimentError(f"{run_dir} exists and is not empty: choose another --out")
     _check_space(out, scn, scheme, K)
     (run_dir / "params").mkdir(parents=True, exist_ok=True)
-    # the loop nodes run on sim time: the plant's /clock (the plant is the clock)
-    common = {"scenario": str(path), "scheme": scheme, "use_sim_time": True}
+    # in lockstep the loop nodes run on sim time: the plant's /clock (the plant is the
+    # clock); in real time on the wall clock, as the plant's timer
+    common = {"scenario": str(path), "scheme": scheme, "use_sim_time": not realtime,
+              **({"mode": "realtime"} if realtime else {})}
     files = {}
-    for node, extra in (("plant", {"fidelity": fidelity, "horizon_steps": K}),
+    plant_extra = {"fidelity": fidelity, "horizon_steps": K,
+                   **({"mode": "realtime"} if realtime else {})}
+    for node, extra in (("plant", plant_extra),
                         *((n, {"horizon_steps": K} if n == "estimator_bank" else {})
                           for n, _ in NODES)):
         params = {**common, **extra} if node != "plant" else {"scenario": str(path), **extra}
@@ -378,8 +394,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                        lambda: rec.counts["encoders"] > 0)
         except (TimeoutError, RuntimeError) as exc:
             raise ExperimentError(str(exc)) from None
-        print(f"[mmtla-experiment] {scn.name}/{scheme}: running {K} steps under {ns}",
-              flush=True)
+        print(f"[mmtla-experiment] {scn.name}/{scheme}: running {K} steps under {ns}"
+              + (f" in real time ({1.0 / dt:g} Hz)" if realtime else ""), flush=True)
         bar = None
         if progress:
             from tqdm import tqdm
@@ -387,31 +403,44 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
             bar = tqdm(total=K, desc=f"{scn.name}/{scheme}", unit="step", leave=False,
                        mininterval=0.5, disable=not sys.stderr.isatty())
         deadline = time.monotonic() + timeout
+
+        def done() -> int:
+            # lockstep: the commands recorded; real time: the periods the plant applied
+            # (a skipped step has no command, but every period has its applied voltage)
+            return (rec.steps.get("debug/applied", -1) + 1 if realtime
+                    else rec.counts["cmd"])
+
         last = 0
-        while rec.counts["cmd"] < K:
+        while done() < K:
             ex.spin_once(timeout_sec=0.05)
-            setter.poll(rec.counts["cmd"])
-            if bar is not None and rec.counts["cmd"] > last:
-                bar.update(rec.counts["cmd"] - last)
-                last = rec.counts["cmd"]
+            setter.poll(done())
+            if bar is not None and done() > last:
+                bar.update(done() - last)
+                last = done()
             if rec.error is not None:
                 raise ExperimentError(
-                    f"recording stopped at step {rec.counts['cmd']} of {K}: "
+                    f"recording stopped at step {done()} of {K}: "
                     f"{rec.error.strerror or rec.error}; the bag in {run_dir / 'bag'} holds "
                     "the steps before that only")
             if dead():
-                raise ExperimentError(f"node(s) {dead()} died at step {rec.counts['cmd']}")
+                raise ExperimentError(f"node(s) {dead()} died at step {done()}")
             if time.monotonic() > deadline:
-                raise ExperimentError(f"timed out at step {rec.counts['cmd']} of {K}")
+                raise ExperimentError(f"timed out at step {done()} of {K}")
         if bar is not None:
             bar.close()
-        # the last step's other messages (reference, ...) may still be in flight
+        # the last step's other messages (reference, ...) may still be in flight; in
+        # real time only the plant's samples and applied voltages have one every step (a
+        # late tick sends the samples it owes without their debug/true_state)
+        complete = (("encoders", "debug/applied") if realtime
+                    else tuple(rec.counts))
         tail = time.monotonic() + 5.0
-        while min(rec.counts.values()) < K and time.monotonic() < tail:
+        while min(rec.counts[t] for t in complete) < K and time.monotonic() < tail:
             ex.spin_once(timeout_sec=0.05)
-        short = {t: c for t, c in rec.counts.items() if c < K}
+        short = {t: rec.counts[t] for t in complete if rec.counts[t] < K}
         if short:
             raise ExperimentError(f"messages missing from the recording: {short} of {K}")
+        if realtime:
+            nodes_status = _final_status(watch, ex, ns)
         setter.finish(lambda: ex.spin_once(timeout_sec=0.05))
         (run_dir / "params" / "tuned.yaml").write_text(
             _dump_tunables(rnode, lambda: ex.spin_once(timeout_sec=0.05), ns))
@@ -442,6 +471,15 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     bad = {n: c for n, c in codes.items() if c != 0}
     if bad:
         raise ExperimentError(f"node(s) exited with non-zero codes {bad} (see {run_dir}/*.log)")
+    rt: dict[str, Any] = {}
+    if realtime:
+        from .experiment_realtime import accounting, parse_summary
+
+        summary = parse_summary((run_dir / "plant.log").read_text(errors="replace"))
+        if summary is None:
+            raise ExperimentError(f"no real-time summary in {run_dir / 'plant.log'}")
+        rt = {"summary": summary, "nodes": nodes_status,
+              "accounting": accounting(summary, nodes_status)}
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     _, changes = live_changes(read_bag(bag), dt)
     rows = []
@@ -449,7 +487,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         # the thesis's figures only for the thesis's settings: fidelity, node parameters
         # and horizon (its ISE and IAE are sums over its whole run)
         th = ((scn.thesis.get(scheme) or {}).get(o)
-              if fidelity == "thesis" and not overrides and not changes
+              if fidelity == "thesis" and not overrides and not changes and not realtime
               and K == round(scn.horizon / dt) else None)
         rows.append({"table": scn.table, "case": scn.case, "scenario": scn.name,
                      "scheme": scheme, "label": next(s.label for s in scn.schemes
@@ -457,9 +495,27 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                      "output": o, "fidelity": fidelity,
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
-                               "live_changes": changes, **bag_recovery(bag, scn, o)}})
+                               "live_changes": changes, **bag_recovery(bag, scn, o),
+                               **({"mode": "realtime", "realtime": {
+                                   "summary": rt["summary"], "accounting": rt["accounting"]}}
+                                  if realtime else {})}})
     (run_dir / "metrics.json").write_text(json.dumps(rows, indent=1))
-    return {"rows": rows, "bag": bag, "codes": codes}
+    return {"rows": rows, "bag": bag, "codes": codes, **({"realtime": rt} if realtime else {})}
+
+
+def _final_status(watch: Any, ex: Any, ns: str, timeout: float = 5.0) -> dict[str, dict[str, str]]:
+    """Real time: every loop node's ``/diagnostics`` values once the run is over (each
+    node's first status after the plant's last period; at most ``timeout`` s), by node
+    name: the skip counters of the whole run."""
+    from ..nodes.topics import LOOP_NODES
+
+    names = [f"{ns}/{n}" for n in LOOP_NODES]
+    before = {n: watch.status.get(n) for n in names}
+    deadline = time.monotonic() + timeout
+    while (time.monotonic() < deadline
+           and any(watch.status.get(n) is before[n] for n in names)):
+        ex.spin_once(timeout_sec=0.05)
+    return {n.rsplit("/", 1)[-1]: dict(watch.status.get(n) or {}) for n in names}
 
 
 def live_changes_section(rows: list[dict[str, Any]]) -> list[str]:
@@ -538,6 +594,12 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=float, help="override the scenario horizon (s)")
     ap.add_argument("--storage", choices=["mcap", "sqlite3"], default="mcap")
     ap.add_argument("--no-progress", action="store_true")
+    ap.add_argument("--mode", choices=["lockstep", "realtime"], default="lockstep",
+                    help="lockstep (default: every step in order, exact and repeatable) or "
+                         "realtime: the plant on the wall clock at the control rate and the "
+                         "loop nodes in real-time mode (the newest sample wins); the scores "
+                         "then depend on timing, and the report prints the missed periods "
+                         "by cause (docs/realtime.md)")
     ap.add_argument("--params", metavar="FILE",
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
@@ -582,11 +644,14 @@ def main(argv: list[str] | None = None) -> int:
         except ValueError as exc:
             raise ParamsError(str(exc)) from None
         rows: list[dict[str, Any]] = []
+        realtime: dict[str, dict[str, Any]] = {}
         for sch in schemes:
             res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
                                  args.storage, not args.no_progress, overrides=overrides,
-                                 live=live)
+                                 live=live, mode=args.mode)
             rows.extend(res["rows"])
+            if "realtime" in res:
+                realtime[sch] = res["realtime"]
             _plot(res["bag"], out / sch / "tracking.png", scn.outputs)
     except (ScenarioError, SpaceError, ParamsError) as exc:  # bad input: nothing ran
         what = {ScenarioError: "scenario error: ", ParamsError: "parameters refused: "}
@@ -611,6 +676,24 @@ def main(argv: list[str] | None = None) -> int:
         print()
         lines += ["```", text, "```", ""]
     lines += live_changes_section(rows)
+    if realtime:
+        from .experiment_realtime import accounting_lines
+
+        lines += ["## Real time", "",
+                  "The loop ran in real time (`--mode realtime`): the plant on the wall clock, "
+                  "the nodes taking the newest sample, so these scores depend on the timing of "
+                  "the run (a missed period holds the last command) and differ from run to "
+                  "run; they are scored with the voltages the plant applied. No thesis "
+                  "figures are shown.", ""]
+        for sch, rt in realtime.items():
+            sm = rt["summary"]
+            text = [f"{sch}: latency sample -> command p50 {sm.get('latency_p50_ms')} ms, "
+                    f"p99 {sm.get('latency_p99_ms')} ms, max {sm.get('latency_max_ms')} ms; "
+                    f"largest command applied {sm.get('u_max_abs')} V",
+                    *accounting_lines(rt["accounting"], rt["nodes"])]
+            print("\n".join(text))
+            print()
+            lines += ["```", *text, "```", ""]
     (out / "report.md").write_text("\n".join(lines))
     return 0
 

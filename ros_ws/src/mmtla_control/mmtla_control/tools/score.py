@@ -96,16 +96,18 @@ def bag_series(b: dict[str, Any], path: str | Path, step_reference: bool | None 
             raise ValueError(f"{path}: encoder joints {list(joints)} are not of a known plant;"
                              " name the outputs (--outputs)")
         outputs = known[joints]
-    n = min(len(ref["t"]), len(enc["t"]), len(cmd["t"]))
-    if n < 2:
-        raise ValueError(f"{path}: fewer than two complete steps recorded")
     m = len(outputs)
-    yd = ref["data"][:n, 1:].reshape(n, m, -1)
     names = enc["names"] or list(outputs)
     missing = [o for o in outputs if o not in names]
     if missing:
         raise ValueError(f"{path}: outputs {missing} are not among the encoder joints {names}")
     idx = [names.index(o) for o in outputs]
+    n = min(len(ref["t"]), len(enc["t"]), len(cmd["t"]))
+    if "debug/applied" in b and not _lockstep_like(b, n, m):
+        return _realtime_series(b, path, outputs, idx, step_reference)
+    if n < 2:
+        raise ValueError(f"{path}: fewer than two complete steps recorded")
+    yd = ref["data"][:n, 1:].reshape(n, m, -1)
     y = enc["data"][:n][:, idx]
     u = cmd["data"][:n, 1:1 + m]
     series = {}
@@ -114,6 +116,48 @@ def bag_series(b: dict[str, Any], path: str | Path, step_reference: bool | None 
             bool(np.allclose(yd[:, i, 1:], 0.0))
         series[o] = (y[:, i], yd[:, i, 0], u[:, i], is_step)
     return cmd["t"][:n], series
+
+
+def _lockstep_like(b: dict[str, Any], n: int, m: int) -> bool:
+    """Every step 0..n-1 has its reference and command, and the plant applied each
+    command over its own step (a lockstep bag, or a real-time one that missed nothing)."""
+    ref, cmd, app = b["reference"], b["cmd"], b["debug/applied"]
+    steps = np.arange(n)
+    return (len(app["t"]) >= n and np.array_equal(ref["data"][:n, 0], steps)
+            and np.array_equal(cmd["data"][:n, 0], steps)
+            and np.array_equal(app["data"][:n, 0], steps)
+            and np.array_equal(app["data"][:n, 1:1 + m], cmd["data"][:n, 1:1 + m]))
+
+
+def _realtime_series(b: dict[str, Any], path: str | Path, outputs: tuple[str, ...],
+                     idx: list[int], step_reference: bool | None
+                     ) -> tuple[np.ndarray, dict[str, tuple[np.ndarray, np.ndarray, np.ndarray,
+                                                             bool]]]:
+    """The series of a real-time bag, whose commands and references have gaps (steps the
+    loop skipped): every period the plant applied (``debug/applied``: the voltage it
+    held, the newest command or zero volts), its encoder sample of that step, and the
+    reference of the newest step the controller computed at or before it (the one in
+    force then; before the first, the first)."""
+    ref, enc, app = b["reference"], b["encoders"], b["debug/applied"]
+    m = len(outputs)
+    steps = app["data"][:, 0].astype(int)
+    dt = float(np.median(np.diff(app["t"]) / np.diff(steps))) if len(steps) > 1 else 0.0
+    enc_steps = np.rint(enc["t"] / dt).astype(int) if dt > 0 else np.zeros(0, int)
+    keep = np.isin(steps, enc_steps)
+    steps = steps[keep]
+    if len(steps) < 2 or len(ref["t"]) == 0:
+        raise ValueError(f"{path}: fewer than two complete steps recorded")
+    y = enc["data"][np.searchsorted(enc_steps, steps)][:, idx]
+    u = app["data"][keep, 1:1 + m]
+    ref_steps = ref["data"][:, 0].astype(int)
+    at = np.clip(np.searchsorted(ref_steps, steps, side="right") - 1, 0, None)
+    yd = ref["data"][at, 1:].reshape(len(steps), m, -1)
+    series = {}
+    for i, o in enumerate(outputs):
+        is_step = step_reference if step_reference is not None else \
+            bool(np.allclose(yd[:, i, 1:], 0.0))
+        series[o] = (y[:, i], yd[:, i, 0], u[:, i], is_step)
+    return steps * dt, series
 
 
 def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
@@ -131,8 +175,19 @@ def bag_recovery(path: str | Path, scn: Any, output: str) -> dict[str, Any]:
     m = len(scn.outputs)
     y = true["data"][:n, 1 + scn.spec.output_states[i]]
     yd = ref["data"][:n, 1:].reshape(n, m, -1)[:, i, 0]
+    t = ref["t"][:n]
+    if not (np.array_equal(true["data"][:n, 0], np.arange(n))
+            and np.array_equal(ref["data"][:n, 0], np.arange(n))):
+        # a real-time bag: the true state of each step it has, against the reference in
+        # force then (of the newest step the controller computed)
+        steps = true["data"][:, 0].astype(int)
+        at = np.clip(np.searchsorted(ref["data"][:, 0].astype(int), steps, side="right") - 1,
+                     0, None)
+        y = true["data"][:, 1 + scn.spec.output_states[i]]
+        yd = ref["data"][at, 1:].reshape(len(steps), m, -1)[:, i, 0]
+        t = steps * scn.control_period
     tol = scn.band * float(np.max(np.abs(yd)))
-    rec = recovery(ref["t"][:n], y - yd, events, tol)
+    rec = recovery(t, y - yd, events, tol)
     return {"recovery": [{k: (round(v, 6) if isinstance(v, float) else v) for k, v in r.items()}
                          for r in rec]}
 
