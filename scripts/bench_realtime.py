@@ -42,9 +42,6 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 from floor import read_reference, start_reference
 from rosproc import add_process_options, process_settings
 
-#: Skip counters of the loop nodes on /diagnostics (real-time mode).
-NODE_COUNTERS = ("skipped", "held", "late", "stale", "theta_behind")
-
 
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
@@ -161,6 +158,14 @@ def main() -> None:
               f"{ratio_miss:.2f}" + (" (the floor missed none)" if r_rate == 0 else "")
               + " (target <= 3)")
     print_accounting(vals, status, loop.ns, float(vals["u_max_abs"]), str(scn_limit(args)))
+    if reference:
+        # one row of the docs' table (docs/realtime.md), the command's options first
+        opts = " ".join(a for a in sys.argv[1:] if a not in ("--hops",)) or "(defaults)"
+        print(f"table row: | `{opts}` | {load.split()[0]} | "
+              f"{float(vals['latency_p50_ms']):.2f} / {p99:.2f} / "
+              f"{float(vals['latency_max_ms']):.1f} | {100.0 * rate:.3g} % | "
+              f"{reference['wake_p99_ms']:.2f} | {100.0 * r_rate:.3g} % | {ratio_p99:.2f} | "
+              f"{ratio_miss:.2f} |")
     if args.hops:
         print_hops(traces, 1.0 / args.rate, int(round(args.warmup * args.rate)), missed)
     for name, text in failed_logs.items():
@@ -195,35 +200,22 @@ def scn_limit(args) -> float:
 def print_accounting(vals: dict[str, str], status: dict[str, dict[str, str]], ns: str,
                      u_max: float, limit: str) -> None:
     """Every missed period of the run by its cause, from the plant's and the nodes'
-    counters: a command that came after its period, or one that never came (a gap in
+    counters (``tools/experiment_realtime.py``, as ``mmtla-experiment --mode realtime``
+    prints it): a command that came after its period, or one that never came (a gap in
     the command steps the plant received: a sample the EKF skipped, an estimate the
     controller skipped, or a command superseded in the plant's reader or lost); and
     what is left unaccounted for. Apart: the samples the plant itself sent a period or
     more late (its tick late)."""
-    tot = {k: int(vals[k]) for k in ("periods_total", "missed_total", "late_samples_total",
-                                     "late_total", "cmd_gaps_total", "cmd_pending")}
-    tot["cmd_gaps_total"] += tot["cmd_pending"]  # after the last command: never came
-    skipped_ctl = int(status.get("controller", {}).get("skipped", 0))
-    skipped_ekf = int(status.get("ekf", {}).get("skipped", 0))
-    print(f"whole run: {tot['missed_total']} missed of {tot['periods_total']} periods: "
-          f"{tot['late_total']} commands came late, {tot['cmd_gaps_total']} never came "
-          f"({skipped_ekf} samples skipped by the EKF, {skipped_ctl - skipped_ekf} "
-          f"estimates by the controller, {tot['cmd_gaps_total'] - skipped_ctl} commands "
-          f"superseded in the plant's reader or lost); missed periods unaccounted for: "
-          f"{tot['missed_total'] - tot['late_total'] - tot['cmd_gaps_total']}; samples the"
-          f" plant sent a period or more late (its own tick late): "
-          f"{tot['late_samples_total']}")
-    for node in ("ekf", "estimator_bank", "second_level_weights", "controller"):
-        got = {k: status.get(node, {}).get(k) for k in NODE_COUNTERS
-               if k in status.get(node, {})}
-        print(f"  {node}: " + ", ".join(f"{k} {v}" for k, v in got.items()))
+    from mmtla_control.tools.experiment_realtime import accounting, accounting_lines
+
+    print("\n".join(accounting_lines(accounting(vals, status), status)))
     print(f"largest command applied {u_max:.3f} V (the controller's limit {limit} V)")
 
 
 def print_hops(traces: dict, dt: float, first: int, missed_by_plant: int) -> None:
     from mmtla_control.nodes import trace
 
-    path = trace.critical_path(traces)
+    path = trace.critical_path(traces, dt)  # paired by step (real time skips steps)
     print("where the latency goes (ms, from the nodes' traces):")
     print(f"  {'hop':30s} {'p50':>7s} {'p99':>7s} {'max':>8s}")
     for hop, p50, p99, mx in trace.hop_table(path, first):
@@ -233,7 +225,27 @@ def print_hops(traces: dict, dt: float, first: int, missed_by_plant: int) -> Non
     print(f"missed periods from the traces: {m['missed']} (the plant counted "
           f"{missed_by_plant}): {m['slow_loop']} with a latency over one period"
           + (f" (longest hop: {hops})" if hops else "")
-          + f", {m['late_sample']} answered within a period of a sample that went out late")
+          + f", {m['late_sample']} answered within a period of a sample that went out late"
+          + (f", {m['never']} never answered (" + ", ".join(
+              f"{w}: {n}" for w, n in m["lost_at"].items() if n) + ")" if "never" in m else ""))
+    if m["missed"]:
+        # the bursts: missed periods in a row, with the sample's own lateness
+        steps = np.asarray(m.get("step_of_index", m["steps"]))
+        runs = np.split(steps, np.flatnonzero(np.diff(steps) > 1) + 1)
+        print("missed periods in runs of 1, 2, 3+: "
+              f"{sum(len(r) == 1 for r in runs)}, {sum(len(r) == 2 for r in runs)}, "
+              f"{sum(len(r) >= 3 for r in runs)}; the longest hop of each slow one (step: hop ms)")
+        hops = np.stack([path[h] for h in trace.HOPS])
+        for j in m["steps"][:40]:
+            lat = path["latency"][j]
+            step = int(path["step"][j]) if "step" in path else j
+            if np.isfinite(lat):
+                i = int(np.nanargmax(hops[:, j]))
+                print(f"  step {step}: latency {lat * 1e3:.2f} ms, {trace.HOPS[i]} "
+                      f"{hops[i, j] * 1e3:.2f} ms")
+            else:
+                print(f"  step {step}: never answered, "
+                      f"{trace.LOST_AT[int(path['lost_at'][j])]}")
 
 
 if __name__ == "__main__":

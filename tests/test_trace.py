@@ -141,3 +141,57 @@ def test_traced_node_processes_write_one_time_per_message(tmp_path, monkeypatch)
     # (before it, the EKF's first estimate reached the controller 0.5-1.2 s late)
     for hop in ("sample -> EKF", "EKF -> controller", "controller -> plant"):
         assert path[hop][:3].max() < 0.3, (hop, path[hop][:3])
+
+
+def test_real_time_traces_are_paired_by_step_and_each_lost_command_named():
+    """Real time: nodes skip steps and keep-last-1 readers drop superseded messages, so
+    the i-th message is not step i; with the step keys and ``dt`` the path pairs the
+    messages by step and names the hop where each command that never came was lost."""
+    K = 12
+    hops = np.tile([0.2, 0.15, 0.3, 0.0, 0.2, 0.3], (K, 1))
+    tr = synthetic(hops, np.zeros(K))
+    keys = {"plant": {}, "ekf": {}, "controller": {}}
+    steps = np.arange(K, dtype=float)
+    drop = {("ekf", "in:/trms/encoders"): 3, ("controller", "in:/trms/state_estimate"): 5,
+            ("plant", "in:/trms/cmd"): 7}
+    for node, series in tr.items():
+        for key in list(series):
+            if key.startswith("out:/diagnostics"):
+                continue
+            st = steps.copy()
+            gone = [k for (n, s), k in drop.items() if n == node and s == key]
+            # downstream of a drop the step is gone too (no estimate, no command)
+            down = {"ekf": [3], "controller": [3, 5], "plant": [3, 5]}.get(node, [])
+            if key in ("out:/trms/encoders", "in:/trms/theta_s"):
+                down = []
+            lost = sorted(set(gone) | set(down) | ({7} if key == "in:/trms/cmd" else set()))
+            keep = ~np.isin(np.arange(K), lost)
+            series[key] = series[key][keep]
+            keyed = st[keep] * (DT if key.endswith("encoders") else 1.0)
+            keys[node]["step@" + key] = keyed
+        series.update(keys[node])
+    unpaired = trace.critical_path(tr)  # by position: step 4's times mixed with step 3's
+    path = trace.critical_path(tr, DT)
+    assert not np.allclose(unpaired["latency"][:4], 1.15e-3)
+    np.testing.assert_array_equal(path["step"], np.arange(K))
+    done = np.isfinite(path["latency"])
+    np.testing.assert_allclose(path["latency"][done], 1.15e-3, atol=1e-12)
+    assert np.flatnonzero(~done).tolist() == [3, 5, 7]
+    m = trace.attribute_misses(path, DT)
+    assert m["never"] == 3 and m["missed"] == 3
+    assert m["lost_at"]["sample never reached the EKF"] == 1
+    assert m["lost_at"]["estimate never reached the controller"] == 1
+    assert m["lost_at"]["command never reached the plant"] == 1
+    rows = {r[0]: r[1:] for r in trace.hop_table(path)}
+    assert rows["latency"][2] == pytest.approx(1.15)  # the complete steps only
+
+
+def test_step_keys_are_read_from_serialized_messages():
+    from mmtla_control import messages as msgs
+
+    raw = msgs.pack_raw([("step", [17]), ("u", [1.0, -2.0]), ("saturated", [0.0])])
+    assert trace.step_key(raw) == 17.0
+    enc = msgs.JointStateCodec(["pitch", "yaw"]).encode([0.1, 0.2], 17 * DT)
+    assert round(trace.step_key(enc, stamped=True) / DT) == 17
+    assert trace.step_key(msgs.pack([("step", [5]), ("x", [1.0, 2.0])])) == 5.0
+    assert np.isnan(trace.step_key(b"\x00\x01"))
