@@ -17,7 +17,10 @@ wake-up, missed periods <= 3 x the reference's rate. ``--busy N``: N more proces
 each keep a core busy for the run (a noisy host). The real-time configuration:
 ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on CPU 1,
 idle CPUs polling; docs/realtime.md has the figures). This process follows only
-``/diagnostics`` unless ``--watch cmd``.
+``/diagnostics`` unless ``--watch cmd``. It prints every missed period by cause (the
+accounting of ``mmtla-experiment --mode realtime``), the p99 latency by minute, with
+``--hops`` where the latency goes and where each lost command was lost (the traces
+paired by step), and last the run's row of the table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
