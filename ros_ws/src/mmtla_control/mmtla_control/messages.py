@@ -53,6 +53,9 @@ FIELDS: dict[str, list[tuple[str, int | None]]] = {
     "reference": [("step", 1), ("yd", None)],
     "true_state": [("step", 1), ("x", None), ("theta", None)],
     "applied": [("step", 1), ("u", None), ("watchdog", 1)],
+    # jump-aware MMTLA only (docs/jump_aware.md, "Over the nodes")
+    "bank_errors": [("step", 1), ("errors", None)],
+    "jump_verdict": [("step", 1), ("action", 1), ("mask", None), ("theta", None)],
 }
 
 

@@ -78,9 +78,36 @@ from .bank import EstimatorBank, NonlinearEstimatorBank
 from .loop import Scheme
 from .weights import SecondLevelWeights
 
-__all__ = ["JumpAwareScheme", "JumpDetector", "JumpSettings"]
+__all__ = ["PRUNE", "RESEED", "JumpAwareScheme", "JumpDetector", "JumpSettings",
+           "JumpVerdict"]
 
 FloatArray = NDArray[np.float64]
+
+#: :attr:`JumpVerdict.action`: every model re-seeded at the placement, weights at w0.
+RESEED = 1
+#: :attr:`JumpVerdict.action`: the masked models dropped and re-added at ``theta``.
+PRUNE = 2
+
+
+@dataclass(frozen=True)
+class JumpVerdict:
+    """What jump-aware MMTLA re-seeds in one period (:meth:`JumpAwareScheme.decide`).
+
+    Attributes
+    ----------
+    action : int
+        :data:`RESEED` (an alarm: every model back at the initial placement, zero state
+        error, weights at ``w0``) or :data:`PRUNE` (the masked models get weight zero and
+        restart at their rows of ``theta`` with zero state error).
+    mask : (N,) bool
+        The models restarted.
+    theta : (N, p)
+        Their new parameters (rows outside the mask are the models as they are).
+    """
+
+    action: int
+    mask: NDArray[np.bool_]
+    theta: FloatArray
 
 
 @dataclass(frozen=True)
@@ -295,16 +322,51 @@ class JumpAwareScheme(Scheme):
         """Errors at the new measurement, after detection, re-seeding and pruning."""
         bank = self.bank
         E = bank.errors(x)
+        verdict = self.decide(E, self._w.w, bank.theta, dt)
+        if verdict is None:
+            return E
+        self.apply_weights(verdict)
+        self.apply_bank(verdict, x)
+        return bank.errors(x)
+
+    def decide(self, E: FloatArray, w: FloatArray, theta: FloatArray,
+               dt: float) -> JumpVerdict | None:
+        """The detector's and the pruning's decision for one period, without applying it.
+
+        ``E`` (N, n) are the identification errors of this period, ``w`` (N,) the
+        weights and ``theta`` (N, p) the models before they see them. Updates the
+        detector, the dwell times and the counters; returns what to re-seed (None:
+        nothing). :meth:`apply_weights` and :meth:`apply_bank` carry it out, on the
+        second level and on the bank, which may live in different processes (the
+        ``second_level_weights`` node decides, the ``estimator_bank`` node applies it
+        to its models at the same step).
+        """
         t = self.t
         self.t = t + dt
-        if self.detector.update(self._w.w @ E, dt):
+        if self.detector.update(w @ E, dt):
             self.detections += 1
             self.detection_times.append(round(t, 9))
-            self.reseed(x)
-            return bank.errors(x)
-        if self.settings.prune and not self.detector.holding and self._prune(x, dt):
-            return bank.errors(x)
-        return E
+            self.detector.rearm()
+            self.low_time[:] = 0.0
+            self.reseedings += 1
+            return JumpVerdict(RESEED, np.ones(self.bank.N, dtype=bool), self.bank.theta0)
+        if self.settings.prune and not self.detector.holding:
+            return self._prune(w, theta, dt)
+        return None
+
+    def apply_weights(self, verdict: JumpVerdict) -> None:
+        """Carry out a verdict on the second level: restart at ``w0`` or drop models."""
+        if verdict.action == RESEED:
+            self._w.reseed()
+        else:
+            self._w.drop(verdict.mask)
+
+    def apply_bank(self, verdict: JumpVerdict, x: ArrayLike) -> None:
+        """Carry out a verdict on the bank at the measurement ``x`` of its period."""
+        if verdict.action == RESEED:
+            self.bank.reseed(x)
+        else:
+            self.bank.reseed(x, verdict.theta, verdict.mask)
 
     def reseed(self, x: ArrayLike) -> None:
         """Restart every model at the initial placement with zero state error, ``w = w0``."""
@@ -314,15 +376,15 @@ class JumpAwareScheme(Scheme):
         self.low_time[:] = 0.0
         self.reseedings += 1
 
-    def _prune(self, x: ArrayLike, dt: float) -> bool:
+    def _prune(self, w: FloatArray, models: FloatArray, dt: float) -> JumpVerdict | None:
         st = self.settings
-        low = self._w.w < st.prune_weight
+        low = w < st.prune_weight
         self.low_time = np.where(low, self.low_time + dt, 0.0)
         out = self.low_time >= st.prune_dwell
         if not out.any():
-            return False
+            return None
         keep = ~out
-        theta = self.bank.theta.copy()
+        theta = models.copy()
         cand = self.bank.theta0
         width = self.bank.upper - self.bank.lower
         for j in np.nonzero(out)[0]:
@@ -335,13 +397,11 @@ class JumpAwareScheme(Scheme):
             keep[j] = True
         self.low_time[self.low_time >= st.prune_dwell] = 0.0
         if not out.any():
-            return False
-        self._w.drop(out)
-        self.bank.reseed(x, theta, out)
+            return None
         k = int(out.sum())
         self.pruned += k
         self.added += k
-        return True
+        return JumpVerdict(PRUNE, out, theta)
 
     @staticmethod
     def _hull_need(kept: FloatArray, cand: FloatArray) -> int | None:

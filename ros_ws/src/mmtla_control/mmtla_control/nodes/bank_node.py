@@ -20,6 +20,13 @@ command it has (held, as the plant holds the command) and publishes the models o
 newest step only, with no errors for a step whose estimate it never had
 (``prev_valid`` 0: the second level holds its weights over it); counted on
 ``/diagnostics`` (``skipped`` estimates, ``held`` and ``late`` commands).
+
+Jump-aware MMTLA (``jump_aware`` settings; lockstep only): the second level decides
+(``weights_node``). The bank publishes the errors of step k on ``bank/errors`` as soon
+as the estimate of step k is in, and integrates over step k only once the verdict of
+step k (``bank/reseed``) has been applied to its models at that estimate: a command
+that comes first waits for it. The errors of step k then go out with the models of
+step k + 1 as re-seeded (zero for a restarted model), as in process.
 """
 
 from __future__ import annotations
@@ -77,6 +84,15 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
               for name, val, desc in self._structure())])
         require_structure(vals, N=self.bank.N, p=self.bank.p)
         self.realtime = checked("mode", lambda: is_realtime(vals))
+        #: jump-aware: the scheme that applies the second level's verdicts, or None
+        self.jump: Any = self.scheme if getattr(self.scheme, "settings", None) else None
+        if self.jump is not None and self.realtime:
+            raise ValueError(f"parameter mode: scheme {self.scheme.name!r} is jump-aware "
+                             "(jump_aware), which runs in lockstep only")
+        self.verdict_step = -1  # the last step whose verdict is applied
+        self.held_cmds: dict[int, Any] = {}  # commands waiting for their step's verdict
+        self.reseeds = 0  # verdicts that restarted models
+        self.restarted = 0  # models restarted by them
         self.seq: Any = (LatestSequencer(self._publish, self._step_latest)
                          if self.realtime else
                          StepSequencer(self._publish, self._step, first=None,  # rejoins
@@ -108,13 +124,22 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
                                  self.on_estimate, q, raw=True)
         self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
                                  raw=True)
+        if self.jump is not None:
+            self.pub_errors = self.create_publisher(Float64MultiArray, TOPICS["bank_errors"],
+                                                    lockstep_qos())
+            self.verdict_layout = msgs.layout("jump_verdict", mask=self.bank.N,
+                                              theta=self.bank.N * self.bank.p)
+            self.create_subscription(Float64MultiArray, TOPICS["jump_verdict"],
+                                     self.on_verdict, lockstep_qos(), raw=True)
         add_diagnostics(self, lambda: (
             level_of(self.rejected + self.seq.stale > 0)[0],
             f"rejected {self.rejected}, projections {self.bank.projection_count}",
             {"mode": vals["mode"], "rejected": self.rejected, "stale": self.seq.stale,
              "skipped": self.seq.skipped,
              **({"held": self.seq.held, "late": self.seq.late} if self.realtime else {}),
-             "projection_active": self.bank.projection_count, "step": self.seq.k}))
+             "projection_active": self.bank.projection_count, "step": self.seq.k,
+             **({"reseeds_applied": self.reseeds, "models_restarted": self.restarted}
+                if self.jump is not None else {})}))
 
     def _structure(self) -> list[tuple[str, Any, str]]:
         """Read-only parameters that mirror the scenario's bank (shown, checked)."""
@@ -150,7 +175,42 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         f = unpack_cmd(self, msg, self.m)
         if f is None:
             return
-        self.seq.push_b(int(f["step"][0]), (f["u"], f["saturated"][0] > 0.5))
+        k = int(f["step"][0])
+        cmd = (f["u"], f["saturated"][0] > 0.5)
+        if self.jump is not None and k > self.verdict_step:
+            self.held_cmds[k] = cmd  # integrate once the verdict of step k is applied
+            return
+        self.seq.push_b(k, cmd)
+
+    def on_verdict(self, msg: Any) -> None:
+        """Jump-aware: apply the second level's verdict on step k to the models, at the
+        estimate of step k (whose errors it was made on); then its command may go."""
+        from ..core.jump import JumpVerdict
+
+        try:
+            f = msgs.unpack_raw(msg, self.verdict_layout)
+        except msgs.MessageError as exc:
+            self.rejected += 1
+            self.get_logger().warn(f"rejected verdict: {exc}")
+            return
+        k = int(f["step"][0])
+        if k <= self.verdict_step:
+            return  # a replayed history
+        if k != self.err_step:
+            raise RuntimeError(f"verdict of step {k} without the estimate of that step "
+                               f"(the bank is at step {self.err_step})")
+        action = int(f["action"][0])
+        if action:
+            mask = f["mask"] > 0.5
+            self.jump.apply_bank(JumpVerdict(action, mask, f["theta"].reshape(
+                self.bank.N, self.bank.p)), self.xh)
+            self.err = self.bank.errors(self.xh)
+            self.reseeds += 1
+            self.restarted += int(mask.sum())
+        self.verdict_step = k
+        cmd = self.held_cmds.pop(k, None)
+        if cmd is not None:
+            self.seq.push_b(k, cmd)
 
     def _models(self, k: int, prev_errors: Any) -> None:
         """Publish the models of step k with the errors of step k - 1 (or none)."""
@@ -170,6 +230,8 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         self.xh = xh
         self.err = self.bank.errors(xh)
         self.err_step = k
+        if self.jump is not None:
+            self.pub_errors.publish(msgs.pack_raw([("step", [k]), ("errors", self.err)]))
 
     def _step(self, k: int, cmd: Any) -> None:
         if cmd is None:  # real time, command late: hold the last one (as the plant)

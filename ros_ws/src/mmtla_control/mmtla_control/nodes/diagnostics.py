@@ -5,6 +5,7 @@ at once when the matching changes during start-up.
 from __future__ import annotations
 
 import time
+import weakref
 from collections.abc import Callable
 from typing import Any
 
@@ -13,11 +14,14 @@ from diagnostic_msgs.msg import DiagnosticArray, DiagnosticStatus, KeyValue
 from .clock import steady_clock
 from .matching import matching
 
-__all__ = ["MATCH_WATCH", "add_diagnostics", "level_of"]
+__all__ = ["MATCH_WATCH", "add_diagnostics", "level_of", "publish_diagnostics"]
 
 
 #: Seconds after a node's start during which it publishes a change of its matching at once.
 MATCH_WATCH = 10.0
+
+#: Each node's report publisher (:func:`publish_diagnostics`).
+_TICKS: weakref.WeakKeyDictionary[Any, Callable[[], None]] = weakref.WeakKeyDictionary()
 
 
 def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, Any]]],
@@ -61,7 +65,15 @@ def add_diagnostics(node: Any, report: Callable[[], tuple[int, str, dict[str, An
             watcher.cancel()
 
     watcher = node.create_timer(0.1, watch, clock=steady_clock())
+    _TICKS[node] = tick
     return node.create_timer(period, tick, clock=steady_clock())
+
+
+def publish_diagnostics(node: Any) -> None:
+    """Publish ``node``'s report now, besides the periodic one (:func:`add_diagnostics`):
+    for a counter whose every change a subscriber (a recorder) must see, such as the
+    jump-aware counters of the second level, however short the run."""
+    _TICKS[node]()
 
 
 def level_of(warn: bool, error: bool = False) -> tuple[int, str]:

@@ -23,6 +23,10 @@ TOPICS = {
     "theta_s": "theta_s",
     "cmd": "cmd",
     "reference": "reference",
+    # jump-aware MMTLA only: the bank's errors of step k as soon as its estimate is in,
+    # and the second level's verdict on them (re-seed, prune or nothing) for the bank
+    "bank_errors": "bank/errors",
+    "jump_verdict": "bank/reseed",
 }
 
 

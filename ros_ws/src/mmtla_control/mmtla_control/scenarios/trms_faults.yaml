@@ -220,3 +220,23 @@ schemes:
     w0: [0.25, 0.25, 0.25, 0.25]
   offset_free:
     disturbance: {q: 1000.0}
+- name: mmtla_jump
+  label: MMTLA jump-aware (detector, re-seeding, pruning)
+  kind: mmtla
+  models:
+    type: list
+    values:
+    - [-1, -1, 3, -1, -1, -1, -1, -1, 3, 3, -2, -2, -1, -1, -1, -1]
+    - [1, 1, 4, 0, 1, 0, 0, 1, 4, 4, -1, -1, 1, 1, 1, 1]
+    - [2, 2, 7, 1, 2, 1, 1, 2, 7, 7, 0, 0, 2, 2, 2, 2]
+    - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, 1, 1, 3, 3, 3, 3]
+  weights:
+    method: gradient
+    gamma: 1000.0
+    normalized: true
+    eps: 1.0e-06
+    w0: [0.25, 0.25, 0.25, 0.25]
+  # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
+  jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, noise_tau: 1.0,
+               noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
+               prune_band: 0.02}

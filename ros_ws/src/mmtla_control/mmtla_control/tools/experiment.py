@@ -444,6 +444,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         raise ExperimentError(f"node(s) exited with non-zero codes {bad} (see {run_dir}/*.log)")
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     _, changes = live_changes(read_bag(bag), dt)
+    # jump-aware rows: the second level's counters, as in process (extra.counters)
+    spec = next(s for s in scn.schemes if s.name == scheme)
+    jump = ({} if spec.jump_aware is None else
+            {"counters": jump_counters(bag, f"{ns}/second_level_weights")})
     rows = []
     for o in scn.outputs:
         # the thesis's figures only for the thesis's settings: fidelity, node parameters
@@ -457,9 +461,38 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                      "output": o, "fidelity": fidelity,
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
-                               "live_changes": changes, **bag_recovery(bag, scn, o)}})
+                               "live_changes": changes, **bag_recovery(bag, scn, o),
+                               **jump}})
     (run_dir / "metrics.json").write_text(json.dumps(rows, indent=1))
     return {"rows": rows, "bag": bag, "codes": codes}
+
+
+#: The jump-aware counters of the second level's ``/diagnostics`` (``weights_node``).
+JUMP_COUNTERS = ("detections", "reseedings", "pruned", "added")
+
+
+def jump_counters(bag: Path, node: str) -> dict[str, Any]:
+    """The jump-aware counters at the end of a run, from the last ``/diagnostics`` of the
+    second level (``node``, fully qualified) in the bag: ``detections``, ``reseedings``,
+    ``pruned``, ``added`` and ``detection_times`` (s). The node publishes its report
+    whenever they change, so the last one recorded holds the run's final counts; the
+    counters only grow, so the largest report is the last one."""
+    from rosbags.highlevel import AnyReader
+    from rosbags.typesys import Stores, get_typestore
+
+    best: dict[str, Any] = {**dict.fromkeys(JUMP_COUNTERS, 0), "detection_times": []}
+    with AnyReader([Path(bag)], default_typestore=get_typestore(Stores.ROS2_JAZZY)) as rd:
+        for conn, _, raw in rd.messages([c for c in rd.connections
+                                         if c.topic == "/diagnostics"]):
+            for st in rd.deserialize(raw, conn.msgtype).status:
+                kv = {v.key: v.value for v in st.values}
+                if st.name != node or "detections" not in kv:
+                    continue
+                got = {k: int(kv[k]) for k in JUMP_COUNTERS}
+                got["detection_times"] = json.loads(kv["detection_times"])
+                if sum(got[k] for k in JUMP_COUNTERS) >= sum(best[k] for k in JUMP_COUNTERS):
+                    best = got
+    return best
 
 
 def live_changes_section(rows: list[dict[str, Any]]) -> list[str]:
