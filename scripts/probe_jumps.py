@@ -7,6 +7,7 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
     python scripts/probe_jumps.py case_3_1 case_3_2
     python scripts/probe_jumps.py case_3_1 --variants
     python scripts/probe_jumps.py case_3_1 --no-jump --noise 0.01 --horizon 100
+    python scripts/probe_jumps.py case_3_1 --more --from 1   # around the variant it loses
 """
 
 from __future__ import annotations
@@ -41,6 +42,21 @@ VARIANTS: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]
     ],
 }
 
+#: More schedules of case 3.1 around 5 -> 2 at 5 s, the variant the switching baseline
+#: wins on RMSE: other times, other values, the reverse jump, two jumps.
+MORE: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]]]] = {
+    "case_3_1": [
+        ("5->2@3", [5.0], [(3.0, [2.0])]),
+        ("5->2@8", [5.0], [(8.0, [2.0])]),
+        ("5->3.5@5", [5.0], [(5.0, [3.5])]),
+        ("5->0.5@5", [5.0], [(5.0, [0.5])]),
+        ("2->5@5", [2.0], [(5.0, [5.0])]),
+        ("-1->2@5", [-1.0], [(5.0, [2.0])]),
+        ("5->2@5,->5@10", [5.0], [(5.0, [2.0]), (10.0, [5.0])]),
+        ("5->2@5,->-4@12", [5.0], [(5.0, [2.0]), (12.0, [-4.0])]),
+    ],
+}
+
 
 def run(scn: Scenario, name: str, jump: JumpSettings | None = None) -> dict[str, Any]:
     spec = next(s for s in scn.schemes if s.name == name)
@@ -48,13 +64,23 @@ def run(scn: Scenario, name: str, jump: JumpSettings | None = None) -> dict[str,
         spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
     r = run_scheme(scn, spec)
     met = r.metrics[scn.outputs[0]]
-    return {"rmse": met["rmse"], "mp": met["mp"], "counters": r.result.counters}
+    res = r.result
+    e = res.x[:, 0] - res.yd[:, 0]
+    return {"rmse": met["rmse"], "mp": met["mp"], "counters": res.counters,
+            "rms_from": float(np.sqrt(np.mean(e[res.t >= FROM[0]] ** 2)))}
+
+
+#: ``--from``: start of the window of the extra tracking-error RMS column (s).
+FROM = [0.0]
 
 
 def main(argv: list[str] | None = None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("scenarios", nargs="+")
     ap.add_argument("--variants", action="store_true", help="run the VARIANTS schedules")
+    ap.add_argument("--more", action="store_true", help="run the MORE schedules")
+    ap.add_argument("--from", dest="t_from", type=float, default=None,
+                    help="also print the tracking-error RMS over t >= this (s)")
     ap.add_argument("--no-jump", action="store_true", help="drop the parameter changes")
     ap.add_argument("--noise", type=float, default=None, help="measurement noise std")
     ap.add_argument("--horizon", type=float, default=None)
@@ -69,11 +95,15 @@ def main(argv: list[str] | None = None) -> int:
         k, v = kv.split("=", 1)
         js[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
     jump = JumpSettings.from_mapping(js)
+    if a.t_from is not None:
+        FROM[0] = a.t_from
     for name in a.scenarios:
         base = load_scenario(resolve_scenario(name))
         cases = [("thesis", list(base.theta0), [(t, list(v)) for t, v in base.theta_changes])]
         if a.variants:
             cases = VARIANTS.get(base.name, [])
+        if a.more:
+            cases = MORE.get(base.name, [])
         for label, th0, changes in cases:
             scn = dataclasses.replace(
                 base, theta0=np.asarray(th0, dtype=float),
@@ -92,7 +122,9 @@ def main(argv: list[str] | None = None) -> int:
             out["jump"] = run(scn, "mmtla", jump)
             c = out["jump"]["counters"]
             print(f"{base.name} {label}: " + "  ".join(
-                f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}" for k, v in out.items())
+                f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}"
+                + (f" rms(t>={a.t_from:g}) {v['rms_from']:.4f}" if a.t_from is not None else "")
+                for k, v in out.items())
                 + f"  | det {c['detections']} at {c['detection_times']} "
                   f"pruned {c['pruned']} added {c['added']}", flush=True)
     return 0

@@ -5,6 +5,11 @@ it at the given fidelity, printing the counters (a noise-only run should re-seed
 times) and the yaw/pitch RMSE beside thesis-exact MMTLA::
 
     python scripts/probe_jumps_trms.py trms_step --fidelity lab --horizon 100
+    python scripts/probe_jumps_trms.py trms_faults --fidelity thesis --horizon 60 \
+        --set drift=2 --set threshold=0.01 --set noise_tau=0.05 --set noise_floor=1e-4
+
+With a scenario that has plant changes (``trms_faults``) it also prints the yaw's error
+at the end and the detections around them.
 """
 
 from __future__ import annotations
@@ -25,11 +30,17 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--fidelity", default="lab")
     ap.add_argument("--horizon", type=float, default=100.0)
     ap.add_argument("--plain", action="store_true", help="also run thesis-exact MMTLA")
+    ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
+                    help="a jump_aware setting")
     a = ap.parse_args(argv)
+    js: dict[str, object] = {}
+    for kv in a.set:
+        k, v = kv.split("=", 1)
+        js[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
     scn = dataclasses.replace(load_scenario(resolve_scenario(a.scenario)), horizon=a.horizon)
     base = next(s for s in scn.schemes if s.name == "mmtla")
     specs = ([base] if a.plain else []) + [
-        dataclasses.replace(base, name="mmtla_jump", jump_aware={})]
+        dataclasses.replace(base, name="mmtla_jump", jump_aware=js)]
     for spec in specs:
         run = run_scheme(scn, spec, a.fidelity)
         res = run.result
@@ -38,6 +49,8 @@ def main(argv: list[str] | None = None) -> int:
         c = res.counters
         print(f"{a.scenario} [{a.fidelity}] {spec.name}: rmse "
               + " ".join(f"{o} {v:.4f}" for o, v in rm.items())
+              + " | final error " + " ".join(
+                  f"{o} {res.yd[-1, i, 0] - res.y[-1, i]:+.4f}" for i, o in enumerate(scn.outputs))
               + (f" | det {c['detections']} at {c['detection_times']} pruned {c['pruned']}"
                  if "detections" in c else ""), flush=True)
     return 0
