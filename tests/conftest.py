@@ -15,9 +15,9 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 #: what it checks held; each of their tests gets one rerun, which pytest counts and prints
 #: ("N rerun") so that a rerun is never silent.
 NODE_PROCESS_MODULES = frozenset({
-    "test_colcon", "test_experiment", "test_faults", "test_nodes_lockstep", "test_realtime",
-    "test_realtime_latest", "test_replay", "test_tuning", "test_bag_readers",
-    "test_node_classes", "test_matching", "test_trace"})
+    "test_colcon", "test_experiment", "test_experiment_realtime", "test_faults",
+    "test_nodes_lockstep", "test_realtime", "test_realtime_latest", "test_replay",
+    "test_tuning", "test_bag_readers", "test_node_classes", "test_matching", "test_trace"})
 
 
 def pytest_collection_modifyitems(config, items):
