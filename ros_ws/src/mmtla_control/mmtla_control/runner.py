@@ -87,6 +87,9 @@ def build_scheme(scn: Scenario, spec: SchemeSpec, model: Any) -> Scheme:
     if spec.models["type"] == "simplex":
         lo, hi = models0.min(axis=0), models0.max(axis=0)
     common = scn.common
+    if spec.offset_free is not None and spec.offset_free.adaptation_gain is not None:
+        # the new scheme's own first-level gain (core.offset_free.OffsetFreeSettings)
+        common = {**common, "adaptation_gain": spec.offset_free.adaptation_gain}
     obs = common.get("observer", {}) or {}
     adapt = spec.kind != "switching"
     project = bool(spec.project_models)
@@ -182,7 +185,7 @@ def _offset_free(scn: Scenario, spec: SchemeSpec, model: Any, observer: Any,
                  controller: Any) -> tuple[Any, Any]:
     """The offset-free option of a scheme (``core.offset_free``): the EKF with disturbance
     states in place of the plant's, and/or the controller with output integrators."""
-    from .core.offset_free import OffsetFreeController, disturbance_observer
+    from .core.offset_free import OffsetFreeController, disturbance_observer, start_at
 
     off, where = spec.offset_free, f"{scn.source}: scheme {spec.name!r}: offset_free"
     try:
@@ -193,6 +196,10 @@ def _offset_free(scn: Scenario, spec: SchemeSpec, model: Any, observer: Any,
             observer = disturbance_observer(
                 model, scn.spec.measured_states, off.disturbance, ek.get("Q", 1.0 / 3.0),
                 ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0), ek.get("noise_time", "continuous"))
+        if off.start == "nominal":
+            if scn.spec.nominal_theta is None:
+                raise ValueError("start: nominal needs the plant's nominal theta")
+            controller = start_at(controller, scn.spec.nominal_theta)
         if off.integral is not None:
             # the pivot-directional anti-windup needs the per-input limit of a static law
             controller = OffsetFreeController(controller, off.integral, scn.control_period,

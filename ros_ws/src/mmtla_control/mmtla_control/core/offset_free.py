@@ -90,6 +90,7 @@ __all__ = [
     "OffsetFreeError",
     "OffsetFreeSettings",
     "disturbance_observer",
+    "start_at",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -525,28 +526,49 @@ def disturbance_observer(model: Any, measured: Sequence[int], settings: Disturba
 
 @dataclass(frozen=True)
 class OffsetFreeSettings:
-    """The offset-free option of a scheme: disturbance states, integral action, or both.
+    """The option of the new scheme: disturbance states, integral action, start-up settings.
 
     From a scenario's ``offset_free`` mapping::
 
         offset_free:
           disturbance: {q: 100.0}                 # EKF disturbance states (P0 optional)
           integral: {ki: {pitch: 20, yaw: 3}, separation: {...}, limit: {...}}
+          start: nominal                          # dynamic extension (heli) starts at the
+                                                  # nominal model's hover thrust
+          adaptation_gain: 10.0                   # this scheme's first-level Gamma = g I
+
+    ``start`` and ``adaptation_gain`` address the helicopter's transients, not an
+    offset (``docs/control.md``: its elevation overshoot is the start of the extension at
+    the initial estimate's hover thrust, 4.79 V against the rig's 3.82 V, and the lag of
+    the first level, Gamma = I, on the rising edge):
+
+    * ``start: nominal``: :meth:`DynamicExtensionController.prepare` receives the nominal
+      theta (the one the EKF of A.4 runs at) instead of the initial combined estimate,
+      so ``z1(0)`` is the nominal hover thrust. The thesis's argument (6.10-6.13) holds
+      for any initial state of the extension; this only changes the initial error.
+    * ``adaptation_gain``: the first-level law (3.9)/(6.16) with ``Gamma = g I``; its
+      Lyapunov argument (``V = e'e/2 + (theta - theta_i)' Gamma^-1 (theta - theta_i)/2``)
+      holds for every ``g > 0``; a larger ``g`` shrinks the parameter transient that
+      drives the tracking error through certainty equivalence (5.15).
     """
 
     disturbance: DisturbanceSettings | None = None
     integral: IntegralSettings | None = None
+    start: str = "estimate"
+    adaptation_gain: float | None = None
 
     @classmethod
     def from_mapping(cls, raw: Mapping[str, Any], outputs: Sequence[str],
                      channels: Sequence[int]) -> OffsetFreeSettings:
         """Validated settings; errors name the key (``disturbance.q``, ``integral.ki.yaw``)."""
+        keys = {"disturbance", "integral", "start", "adaptation_gain"}
         if not isinstance(raw, Mapping) or not raw:
-            raise OffsetFreeError("expected a mapping with 'disturbance' and/or 'integral'")
-        unknown = sorted(set(raw) - {"disturbance", "integral"})
+            raise OffsetFreeError("expected a mapping with 'disturbance', 'integral', "
+                                  "'start' and/or 'adaptation_gain'")
+        unknown = sorted(set(raw) - keys)
         if unknown:
-            raise OffsetFreeError(f"unknown key {unknown[0]!r}; expected 'disturbance', "
-                                  "'integral'")
+            raise OffsetFreeError(f"unknown key {unknown[0]!r}; expected one of "
+                                  f"{sorted(keys)}")
         dist = integ = None
         if raw.get("disturbance") is not None:
             if not channels:
@@ -557,6 +579,37 @@ class OffsetFreeSettings:
                 integ = IntegralSettings.from_mapping(raw["integral"], outputs)
             except OffsetFreeError as exc:
                 raise OffsetFreeError(f"integral.{exc}") from None
-        if dist is None and integ is None:
-            raise OffsetFreeError("expected 'disturbance' and/or 'integral'")
-        return cls(dist, integ)
+        start = raw.get("start", "estimate")
+        if start not in ("estimate", "nominal"):
+            raise OffsetFreeError(f"start: expected 'estimate' or 'nominal', got {start!r}")
+        gain = raw.get("adaptation_gain")
+        if gain is not None:
+            if isinstance(gain, bool) or not isinstance(gain, (int, float)) \
+                    or not (gain > 0 and math.isfinite(gain)):
+                raise OffsetFreeError(f"adaptation_gain: expected a positive finite number, "
+                                      f"got {gain!r}")
+            gain = float(gain)
+        if dist is None and integ is None and start == "estimate" and gain is None:
+            raise OffsetFreeError("expected 'disturbance', 'integral', 'start: nominal' "
+                                  "and/or 'adaptation_gain'")
+        return cls(dist, integ, start, gain)
+
+
+def start_at(controller: Any, theta: ArrayLike) -> Any:
+    """Make ``controller.prepare`` start at parameter ``theta`` whatever estimate it gets.
+
+    For a controller with state (the helicopter's dynamic extension, whose ``prepare``
+    sets ``z1(0)`` to the hover thrust of the theta it is handed): ``start: nominal`` of
+    :class:`OffsetFreeSettings`. The controller keeps its type (the compiled loop and
+    the nodes take it as it is); a controller without ``prepare`` is returned unchanged.
+    """
+    base = getattr(controller, "prepare", None)
+    if base is None:
+        return controller
+    th = np.array(theta, dtype=float)
+
+    def prepare(_theta: FloatArray, x: FloatArray) -> None:
+        base(th.copy(), x)
+
+    controller.prepare = prepare
+    return controller

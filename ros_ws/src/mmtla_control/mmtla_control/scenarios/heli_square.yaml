@@ -61,7 +61,7 @@ schemes:
     values:
     - [-2.5, -3.0, -0.5, 0.1, -0.8, -8.0, -0.8, 1.5, -0.8, -0.8]
 - name: mmtla_offset_free
-  label: MMTLA offset-free (integral action)
+  label: MMTLA offset-free (nominal-hover start, Gamma = 10 I)
   kind: mmtla
   models:
     type: list
@@ -76,8 +76,12 @@ schemes:
     normalized: true
     eps: 1.0e-06
     w0: [0.25, 0.25, 0.25, 0.25]
+  # the elevation overshoot is two transients, not an offset (docs/control.md): the
+  # extension starts at the nominal model's hover thrust (3.82 V) instead of the initial
+  # estimate's (4.79 V), and the first level adapts with Gamma = 10 I instead of I
   offset_free:
-    integral: {ki: 2.0, separation: {elevation: 0.05, travel: 0.1}, limit: 0.5}
+    start: nominal
+    adaptation_gain: 10.0
 thesis:
   single:
     elevation: {mp: 25.56, mu: 13.4, ts: 9.84, ess: 0.0, tv: 104.31, ce: 1424.7, rmse: 0.0195}
