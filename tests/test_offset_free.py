@@ -264,3 +264,53 @@ def test_lockstep_nodes_run_the_offset_free_scheme_equal_to_in_process():
         codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
     np.testing.assert_allclose(loop.u(), _in_process("mmtla_offset_free", STEPS),
                                rtol=0, atol=1e-9)
+
+
+def test_start_and_adaptation_gain_settings():
+    """``start: nominal`` hands the nominal theta to the extension's ``prepare`` (z1(0) is
+    the nominal hover thrust, 3.82 V at rest level); ``adaptation_gain`` is the bank's
+    Gamma; errors name the key."""
+    from mmtla_control.core.offset_free import OffsetFreeSettings
+    from mmtla_control.plants.heli import NOMINAL_THETA, HeliModel
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario("heli_square"))
+    by = {s.name: s for s in scn.schemes}
+    new, base = build_parts(scn, by["mmtla_offset_free"]), build_parts(scn, by["mmtla"])
+    x0 = np.zeros(6)
+    th0 = new.scheme.theta_control()
+    new.controller.prepare(th0, x0)
+    base.controller.prepare(base.scheme.theta_control(), x0)
+    hover_nom = HeliModel.hover_thrust(x0, NOMINAL_THETA)
+    assert new.controller.z[0] == pytest.approx(hover_nom, abs=1e-12)
+    assert hover_nom == pytest.approx(3.82, abs=0.01)
+    # the thesis-exact row starts at the initial estimate's hover thrust, 1 V above
+    assert base.controller.z[0] == pytest.approx(HeliModel.hover_thrust(x0, th0), abs=1e-12)
+    assert base.controller.z[0] - hover_nom > 0.9
+    assert new.scheme.bank.Gamma[0, 0] == 10.0 and base.scheme.bank.Gamma[0, 0] == 1.0
+    for bad, key in (({"start": "rig"}, "start"), ({"adaptation_gain": -1.0}, "adaptation_gain"),
+                     ({"adaptation_gain": True}, "adaptation_gain")):
+        with pytest.raises(OffsetFreeError, match=key):
+            OffsetFreeSettings.from_mapping(bad, ("elevation", "travel"), (1, 3, 5))
+
+
+@pytest.mark.parametrize("fidelity", ["thesis", "lab"])
+def test_heli_elevation_overshoot_within_target(fidelity):
+    """Issue 14's helicopter target: elevation M_p <= 10 % of the 0.3 rad amplitude at both
+    fidelities (the thesis-exact MMTLA: 29 % / 19 %, the start-up thrust 1 V above the
+    rig's hover, docs/control.md), and no regression where the row has a thesis figure:
+    RMSE of both outputs within 10 % of the thesis-exact MMTLA's or better."""
+    from mmtla_control.runner import run_scheme
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario("heli_square"))
+    by = {s.name: s for s in scn.schemes}
+    base = run_scheme(scn, by["mmtla"], fidelity)
+    new = run_scheme(scn, by["mmtla_offset_free"], fidelity)
+    assert base.metrics["elevation"]["mp"] > 15.0, "the baseline's overshoot vanished"
+    assert new.metrics["elevation"]["mp"] <= 10.0
+    for out in scn.outputs:
+        assert new.metrics[out]["rmse"] <= 1.1 * base.metrics[out]["rmse"], out
+        te = new.metrics[out]["ts_edge"]
+        assert te["settled"] == te["edges"] == 4, (out, te)
