@@ -8,6 +8,7 @@ rig and in the controller's model. The evidence of ``docs/control.md``.
     python scripts/probe_offsets.py                          # trms_step at lab fidelity
     python scripts/probe_offsets.py --scenario trms_faults --fidelity thesis --at 29 59
     python scripts/probe_offsets.py --scheme single
+    python scripts/probe_offsets.py --scenario trms_square --scheme mmtla_offset_free --at 40 54 58
 """
 
 from __future__ import annotations
@@ -51,8 +52,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {'state':<11}{'true':>10}{'EKF':>10}{'EKF-true':>10}")
         for i, name in enumerate(STATES):
             print(f"  {name:<11}{x[i]:>10.4f}{xh[i]:>10.4f}{xh[i] - x[i]:>10.4f}")
-        _, _, yh = model.control_terms(xh, th)
-        _, _, yh_true = model.control_terms(x, res.theta_true[k])
+        B, A, yh = model.control_terms(xh, th)
+        Bt, At, yh_true = model.control_terms(x, res.theta_true[k])
+        # the linearizing law u = A^-1 (v - B) at the estimate against the rig's terms
+        # (square pitch: the pivot A_11 and the restoring term B_1 after an unreachable half)
+        print(f"  law terms: pitch pivot A11 {A[0, 0]:.4f} (rig {At[0, 0]:.4f}), B1 "
+              f"{B[0]:.4f} (rig {Bt[0]:.4f}); yaw pivot A22 {A[1, 1]:.4f} "
+              f"(rig {At[1, 1]:.4f}), B2 {B[1]:.4f} (rig {Bt[1]:.4f})")
         for i, out in enumerate(scn.outputs):
             c = ctrl.c[i]
             v = virtual_input(c, yd[i], yh[i])
