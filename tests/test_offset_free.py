@@ -290,7 +290,8 @@ def test_start_and_adaptation_gain_settings():
     assert base.controller.z[0] - hover_nom > 0.9
     assert new.scheme.bank.Gamma[0, 0] == 10.0 and base.scheme.bank.Gamma[0, 0] == 1.0
     for bad, key in (({"start": "rig"}, "start"), ({"adaptation_gain": -1.0}, "adaptation_gain"),
-                     ({"adaptation_gain": True}, "adaptation_gain")):
+                     ({"adaptation_gain": True}, "adaptation_gain"),
+                     ({"sigma_min": 0.0}, "sigma_min"), ({"sigma_min": "x"}, "sigma_min")):
         with pytest.raises(OffsetFreeError, match=key):
             OffsetFreeSettings.from_mapping(bad, ("elevation", "travel"), (1, 3, 5))
 
@@ -314,3 +315,79 @@ def test_heli_elevation_overshoot_within_target(fidelity):
         assert new.metrics[out]["rmse"] <= 1.1 * base.metrics[out]["rmse"], out
         te = new.metrics[out]["ts_edge"]
         assert te["settled"] == te["edges"] == 4, (out, te)
+
+
+def test_damped_pivot_is_continuous_through_the_thrust_vertex():
+    """The TRMS pitch pivot A11 = th14 (2 th1 x5 + th2 - ...) changes sign at the main
+    rotor's thrust vertex. With the thesis's sigma_min = 1e-3 the law's u_v jumps between
+    the voltage limits across it (the chatter of the square's negative half); with the
+    new row's 0.3 it is continuous, of the exact law's sign,
+    and the exact law (5.14) wherever |A11| >= sigma."""
+    from mmtla_control.plants.trms import NOMINAL_THETA, TRMSModel, decoupling_matrix
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario("trms_square"))
+    by = {s.name: s for s in scn.schemes}
+    new = build_parts(scn, by["mmtla_offset_free"]).controller
+    base = build_parts(scn, by["mmtla"]).controller
+    assert new.sigma_min == 0.3 and base.sigma_min == 1e-3
+    th = NOMINAL_THETA
+    vertex = -th[1] / (2 * th[0])  # x5 where A11 = 0 at x4 = 0
+    yd = np.zeros((2, 4))
+    yd[0, 0], yd[1, 0] = -0.3, 0.0  # the square's unreachable pitch half
+    x5s = vertex + np.linspace(-0.05, 0.05, 201)
+    us = {}
+    for name, ctl in (("base", base), ("new", new)):
+        out = []
+        for x5 in x5s:
+            x = np.array([-0.06, 0.0, 0.0, 0.0, x5, 0.0])
+            out.append(ctl(x, th, yd)[0])
+        us[name] = np.array(out)
+    a11 = np.array([decoupling_matrix(np.array([0, 0, 0, 0, x5, 0.0]), th)[0, 0]
+                    for x5 in x5s])
+    assert a11.min() < 0 < a11.max()
+    # thesis setting: both limits are reached next to the vertex
+    assert us["base"].max() == pytest.approx(2.5) and us["base"].min() == pytest.approx(-2.5)
+    assert np.max(np.abs(np.diff(us["base"]))) > 2.0
+    # the damped pivot: no jump between neighbouring momenta (step 5e-4, a11 moves by
+    # 2 th14 th1 5e-4 = 2e-4 per step), one sign change, the exact law's sign
+    B, _, _ = TRMSModel().control_terms(np.array([-0.06, 0, 0, 0, vertex, 0.0]), th)
+    assert np.max(np.abs(np.diff(us["new"]))) < 0.05
+    assert np.sum(np.diff(np.sign(us["new"])) != 0) == 1
+    assert np.all(np.sign(us["new"]) == np.sign(a11) * np.sign(us["new"][0] * a11[0]))
+    # and exact where the pivot is large: the two settings agree there
+    x = np.array([0.3, 0.0, 0.0, 0.0, 1.8, 0.2])
+    assert abs(decoupling_matrix(x, th)[0, 0]) > 0.3
+    yd[0, 0] = 0.3
+    np.testing.assert_allclose(new(x, th, yd), base(x, th, yd), rtol=0, atol=1e-12)
+    assert abs(B[0]) > 0  # the vertex state has a restoring term to cancel
+
+
+def test_trms_square_targets():
+    """Issue 14's square-wave targets (the full scenario, in process): lab yaw RMSE of the
+    new row <= the single model's and <= 1.25 x its own thesis-fidelity RMSE; thesis pitch
+    RMSE within 10 % of the thesis-exact MMTLA's or better. The mechanism: no chatter of
+    u_v in the unreachable negative half (30-50 s), where MMTLA flips it at most samples."""
+    from mmtla_control.runner import run_scheme
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario("trms_square"))
+    by = {s.name: s for s in scn.schemes}
+    new_lab = run_scheme(scn, by["mmtla_offset_free"], "lab")
+    new_th = run_scheme(scn, by["mmtla_offset_free"], "thesis")
+    single_lab = run_scheme(scn, by["single"], "lab")
+    base_th = run_scheme(scn, by["mmtla"], "thesis")
+    yaw_lab = new_lab.metrics["yaw"]["rmse"]
+    assert yaw_lab <= single_lab.metrics["yaw"]["rmse"]
+    assert yaw_lab <= 1.25 * new_th.metrics["yaw"]["rmse"]
+    assert new_th.metrics["pitch"]["rmse"] <= 1.1 * base_th.metrics["pitch"]["rmse"]
+    assert new_th.metrics["yaw"]["rmse"] <= 1.1 * base_th.metrics["yaw"]["rmse"]
+
+    def flips(run):
+        t, u = run.result.t, run.result.u[:, 0]
+        w = (t >= 30.0) & (t < 50.0)
+        return float(np.mean(np.diff(np.sign(u[w])) != 0))
+
+    assert flips(base_th) > 0.1, "the baseline's chatter vanished: the test lost its point"
+    assert flips(new_th) < 0.01 and flips(new_lab) < 0.01

@@ -196,6 +196,8 @@ def _offset_free(scn: Scenario, spec: SchemeSpec, model: Any, observer: Any,
             observer = disturbance_observer(
                 model, scn.spec.measured_states, off.disturbance, ek.get("Q", 1.0 / 3.0),
                 ek.get("R", 0.1 / 3.0), ek.get("P0", 1.0), ek.get("noise_time", "continuous"))
+        if off.sigma_min is not None:
+            controller.sigma_min = off.sigma_min  # the nodes declare it from here
         if off.start == "nominal":
             if scn.spec.nominal_theta is None:
                 raise ValueError("start: nominal needs the plant's nominal theta")

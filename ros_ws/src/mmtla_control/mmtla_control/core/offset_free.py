@@ -536,6 +536,7 @@ class OffsetFreeSettings:
           start: nominal                          # dynamic extension (heli) starts at the
                                                   # nominal model's hover thrust
           adaptation_gain: 10.0                   # this scheme's first-level Gamma = g I
+          sigma_min: 0.3                          # this scheme's damping of a singular pivot
 
     ``start`` and ``adaptation_gain`` address the helicopter's transients, not an
     offset (``docs/control.md``: its elevation overshoot is the start of the extension at
@@ -550,18 +551,30 @@ class OffsetFreeSettings:
       Lyapunov argument (``V = e'e/2 + (theta - theta_i)' Gamma^-1 (theta - theta_i)/2``)
       holds for every ``g > 0``; a larger ``g`` shrinks the parameter transient that
       drives the tracking error through certainty equivalence (5.15).
+    * ``sigma_min``: the controller's ``sigma_min``, below which a pivot of the decoupling
+      matrix (5.8) is inverted damped, ``u = a r / (a^2 + sigma^2)`` instead of ``r / a``
+      (the TRMS's square and sine pitch, whose negative half drives the main rotor to
+      the thrust vertex where ``A11 = th14 (2 th1 x5 + th2 - ...)`` vanishes; with the
+      thesis's 1e-3 the law there is ``r / a`` with ``|a| -> 0`` and its sign flipping,
+      a bang-bang chatter between the voltage limits that the cross reaction carries
+      into the yaw, ``docs/control.md``). The damped inverse is bounded,
+      ``|u| <= |r| / (2 sigma)``, continuous through ``a = 0`` and of the sign of the exact
+      one; where ``|a| >= sigma`` the law is (5.14) unchanged. The thesis's stability
+      argument presumes a nonsingular ``A`` and does not cover the singular set with
+      either value; there the input is a bounded, continuous feedback.
     """
 
     disturbance: DisturbanceSettings | None = None
     integral: IntegralSettings | None = None
     start: str = "estimate"
     adaptation_gain: float | None = None
+    sigma_min: float | None = None
 
     @classmethod
     def from_mapping(cls, raw: Mapping[str, Any], outputs: Sequence[str],
                      channels: Sequence[int]) -> OffsetFreeSettings:
         """Validated settings; errors name the key (``disturbance.q``, ``integral.ki.yaw``)."""
-        keys = {"disturbance", "integral", "start", "adaptation_gain"}
+        keys = {"disturbance", "integral", "start", "adaptation_gain", "sigma_min"}
         if not isinstance(raw, Mapping) or not raw:
             raise OffsetFreeError("expected a mapping with 'disturbance', 'integral', "
                                   "'start' and/or 'adaptation_gain'")
@@ -582,17 +595,21 @@ class OffsetFreeSettings:
         start = raw.get("start", "estimate")
         if start not in ("estimate", "nominal"):
             raise OffsetFreeError(f"start: expected 'estimate' or 'nominal', got {start!r}")
-        gain = raw.get("adaptation_gain")
-        if gain is not None:
-            if isinstance(gain, bool) or not isinstance(gain, (int, float)) \
-                    or not (gain > 0 and math.isfinite(gain)):
-                raise OffsetFreeError(f"adaptation_gain: expected a positive finite number, "
-                                      f"got {gain!r}")
-            gain = float(gain)
-        if dist is None and integ is None and start == "estimate" and gain is None:
-            raise OffsetFreeError("expected 'disturbance', 'integral', 'start: nominal' "
-                                  "and/or 'adaptation_gain'")
-        return cls(dist, integ, start, gain)
+        pos = {}
+        for key in ("adaptation_gain", "sigma_min"):
+            v = raw.get(key)
+            if v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not (v > 0 and math.isfinite(v)):
+                    raise OffsetFreeError(f"{key}: expected a positive finite number, "
+                                          f"got {v!r}")
+                v = float(v)
+            pos[key] = v
+        if dist is None and integ is None and start == "estimate" \
+                and all(v is None for v in pos.values()):
+            raise OffsetFreeError("expected 'disturbance', 'integral', 'start: nominal', "
+                                  "'adaptation_gain' and/or 'sigma_min'")
+        return cls(dist, integ, start, pos["adaptation_gain"], pos["sigma_min"])
 
 
 def start_at(controller: Any, theta: ArrayLike) -> Any:

@@ -203,7 +203,7 @@ schemes:
       - 3
       - 3
 - name: mmtla_offset_free
-  label: MMTLA offset-free (EKF disturbance states)
+  label: MMTLA offset-free (EKF disturbance states, damped pivot)
   kind: mmtla
   models:
     type: list
@@ -220,3 +220,6 @@ schemes:
     w0: [0.25, 0.25, 0.25, 0.25]
   offset_free:
     disturbance: {q: 1000.0}
+    # the pitch pivot A11 vanishes at the main rotor's thrust vertex: damp its inverse
+    # below 0.3 (the thesis's 1e-3 chatters between the voltage limits there)
+    sigma_min: 0.3

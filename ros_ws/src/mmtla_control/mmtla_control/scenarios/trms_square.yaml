@@ -61,7 +61,7 @@ schemes:
     values:
     - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, -2, -2, 3, 3, 3, 3]
 - name: mmtla_offset_free
-  label: MMTLA offset-free (EKF disturbance states)
+  label: MMTLA offset-free (EKF disturbance states, damped pivot)
   kind: mmtla
   models:
     type: list
@@ -78,6 +78,9 @@ schemes:
     w0: [0.25, 0.25, 0.25, 0.25]
   offset_free:
     disturbance: {q: 1000.0}
+    # the pitch pivot A11 vanishes at the main rotor's thrust vertex: damp its inverse
+    # below 0.3 (the thesis's 1e-3 chatters between the voltage limits there)
+    sigma_min: 0.3
 thesis:
   single:
     pitch: {tv: 225.49, ce: 327.94, rmse: 0.127, ise: 1610.0, iae: 5100.0}

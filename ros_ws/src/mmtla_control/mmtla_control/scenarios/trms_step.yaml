@@ -60,7 +60,7 @@ schemes:
     values:
     - [3, 3, 8, 2, 3, 2, 2, 3, 8, 8, -2, -2, 3, 3, 3, 3]
 - name: mmtla_offset_free
-  label: MMTLA offset-free (EKF disturbance states)
+  label: MMTLA offset-free (EKF disturbance states, damped pivot)
   kind: mmtla
   models:
     type: list
@@ -77,6 +77,9 @@ schemes:
     w0: [0.25, 0.25, 0.25, 0.25]
   offset_free:
     disturbance: {q: 1000.0}
+    # the pitch pivot A11 vanishes at the main rotor's thrust vertex: damp its inverse
+    # below 0.3 (the thesis's 1e-3 chatters between the voltage limits there)
+    sigma_min: 0.3
 thesis:
   single:
     pitch: {mp: 12.02, mu: 0.0, ts: 3.33, ess: 0.0, tv: 3130.0, ce: 455.15, ise: 149.03, iae: 724.718}
