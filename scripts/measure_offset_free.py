@@ -5,7 +5,9 @@ given on the command line (``core.offset_free``; the shipped ``mmtla_offset_free
 rows use ``--qd 1000`` on the TRMS, ``--ki 2 2 --separation 0.05 0.1 --limit 0.5 0.5``
 on the helicopter) and prints per output RMSE, M_p, t_s, e_ss, ts_edge and the fault
 recovery, as the rows of ``mmtla-sim`` give them, and for a square reference the largest
-overshoot ``sgn(r) (y - r)`` of each half period (the edge that sets ``M_p``).
+overshoot ``sgn(r) (y - r)`` of each half period (the edge that sets ``M_p``) and how
+often the first input changes sign in the first negative half (60-100 % of the period:
+the TRMS pitch's chatter at the thrust vertex).
 
     python scripts/measure_offset_free.py trms_step --fidelity lab --qd 1000
     python scripts/measure_offset_free.py trms_faults --fidelity thesis --qd 1000
@@ -63,6 +65,11 @@ def measure(name: str, scheme: str, fidelity: str, option: dict[str, Any] | str 
         m = row["metrics"]
         fig = {k: m[k] for k in ("rmse", "mp", "ts", "ess", "ts_edge")}
         ref = scn.references[row["output"]]
+        if row["output"] == scn.outputs[0] and ref.get("type") == "square":
+            # how often the first input changes sign in the first negative half period
+            per = float(ref["period"])
+            w = (res.t >= 0.6 * per) & (res.t < per)
+            fig["u_sign_changes"] = round(float(np.mean(np.diff(np.sign(res.u[w, 0])) != 0)), 4)
         if ref.get("type") == "square":
             fig["mp_per_edge"] = edge_overshoots(res.t, res.y[:, i], res.yd[:, i, 0],
                                                  0.5 * float(ref["period"]), scn.horizon)
@@ -87,12 +94,15 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--start", choices=("estimate", "nominal"),
                     help="where the dynamic extension starts (heli)")
     ap.add_argument("--gain", type=float, help="this scheme's first-level adaptation gain")
+    ap.add_argument("--sigma-min", type=float, help="the controller's damped-pivot threshold")
     args = ap.parse_args(argv)
     option: dict[str, Any] = {}
     if args.start:
         option["start"] = args.start
     if args.gain:
         option["adaptation_gain"] = args.gain
+    if args.sigma_min:
+        option["sigma_min"] = args.sigma_min
     if args.qd:
         option["disturbance"] = {"q": args.qd}
     if args.ki:

@@ -14,6 +14,7 @@ rig and in the controller's model. The evidence of ``docs/control.md``.
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
@@ -33,11 +34,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheme", default="mmtla")
     ap.add_argument("--at", type=float, nargs="*", default=[20.0, 29.9],
                     help="instants (s) to print")
+    ap.add_argument("--sigma-min", type=float,
+                    help="override the scheme's offset_free.sigma_min (damped pivot)")
     args = ap.parse_args(argv)
     scn = load_scenario(resolve_scenario(args.scenario))
     spec = next((s for s in scn.schemes if s.name == args.scheme), None)
     if spec is None:
         ap.error(f"no scheme {args.scheme!r} in {args.scenario}")
+    if args.sigma_min is not None:
+        if spec.offset_free is None:
+            ap.error(f"scheme {args.scheme!r} has no offset_free option")
+        spec = dataclasses.replace(spec, offset_free=dataclasses.replace(
+            spec.offset_free, sigma_min=args.sigma_min))
     run = run_scheme(scn, spec, args.fidelity)
     res = run.result
     parts = build_parts(scn, spec)  # the controller's model and gains, unchanged

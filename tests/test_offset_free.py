@@ -391,3 +391,29 @@ def test_trms_square_targets():
 
     assert flips(base_th) > 0.1, "the baseline's chatter vanished: the test lost its point"
     assert flips(new_th) < 0.01 and flips(new_lab) < 0.01
+
+
+def test_lockstep_nodes_run_the_heli_row_equal_to_in_process():
+    """The helicopter's new row in the node suite: the controller node's ``prepare`` starts
+    the extension at the nominal hover thrust and the bank node adapts with Gamma = 10 I
+    (both from runner.build_parts), so its commands equal the in-process run to 1e-9; the
+    first thrust is the nominal hover thrust, not the initial estimate's."""
+    pytest.importorskip("rclpy")
+    from test_nodes_lockstep import STEPS, Loop, _domain, _in_process
+
+    from mmtla_control.plants.heli import NOMINAL_THETA, HeliModel
+
+    loop = Loop("mmtla_offset_free", STEPS, _domain(9) + 66, scenario="heli_square",
+                plant="heli-plant")
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), (
+        codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
+    u = loop.u()
+    np.testing.assert_allclose(u, _in_process("mmtla_offset_free", STEPS, "heli_square"),
+                               rtol=0, atol=1e-9)
+    assert u[0, 0] == pytest.approx(HeliModel.hover_thrust(np.zeros(6), NOMINAL_THETA),
+                                    abs=1e-12)
