@@ -1,5 +1,9 @@
 """Offset-free tracking for the MIMO plants: disturbance states in the EKF, integral action.
 
+The option also carries the new scheme's own loop settings (:class:`OffsetFreeSettings`:
+where the helicopter's extension starts, the first-level gain, the damped-pivot
+threshold), which address transients rather than offsets.
+
 Why the thesis's loop rests off its set point on a rig that differs from its model
 (measured, ``docs/control.md``, ``scripts/probe_offsets.py``): the EKF of A.4 runs at
 the nominal theta; where the rig differs (the TRMS's cross-reaction lead-lag at lab
