@@ -8,11 +8,13 @@ rig and in the controller's model. The evidence of ``docs/control.md``.
     python scripts/probe_offsets.py                          # trms_step at lab fidelity
     python scripts/probe_offsets.py --scenario trms_faults --fidelity thesis --at 29 59
     python scripts/probe_offsets.py --scheme single
+    python scripts/probe_offsets.py --scenario trms_square --scheme mmtla_offset_free --at 40 54 58
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
 import sys
 
 import numpy as np
@@ -32,11 +34,18 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--scheme", default="mmtla")
     ap.add_argument("--at", type=float, nargs="*", default=[20.0, 29.9],
                     help="instants (s) to print")
+    ap.add_argument("--sigma-min", type=float,
+                    help="override the scheme's offset_free.sigma_min (damped pivot)")
     args = ap.parse_args(argv)
     scn = load_scenario(resolve_scenario(args.scenario))
     spec = next((s for s in scn.schemes if s.name == args.scheme), None)
     if spec is None:
         ap.error(f"no scheme {args.scheme!r} in {args.scenario}")
+    if args.sigma_min is not None:
+        if spec.offset_free is None:
+            ap.error(f"scheme {args.scheme!r} has no offset_free option")
+        spec = dataclasses.replace(spec, offset_free=dataclasses.replace(
+            spec.offset_free, sigma_min=args.sigma_min))
     run = run_scheme(scn, spec, args.fidelity)
     res = run.result
     parts = build_parts(scn, spec)  # the controller's model and gains, unchanged
@@ -51,8 +60,13 @@ def main(argv: list[str] | None = None) -> int:
         print(f"  {'state':<11}{'true':>10}{'EKF':>10}{'EKF-true':>10}")
         for i, name in enumerate(STATES):
             print(f"  {name:<11}{x[i]:>10.4f}{xh[i]:>10.4f}{xh[i] - x[i]:>10.4f}")
-        _, _, yh = model.control_terms(xh, th)
-        _, _, yh_true = model.control_terms(x, res.theta_true[k])
+        B, A, yh = model.control_terms(xh, th)
+        Bt, At, yh_true = model.control_terms(x, res.theta_true[k])
+        # the linearizing law u = A^-1 (v - B) at the estimate against the rig's terms
+        # (square pitch: the pivot A_11 and the restoring term B_1 after an unreachable half)
+        print(f"  law terms: pitch pivot A11 {A[0, 0]:.4f} (rig {At[0, 0]:.4f}), B1 "
+              f"{B[0]:.4f} (rig {Bt[0]:.4f}); yaw pivot A22 {A[1, 1]:.4f} "
+              f"(rig {At[1, 1]:.4f}), B2 {B[1]:.4f} (rig {Bt[1]:.4f})")
         for i, out in enumerate(scn.outputs):
             c = ctrl.c[i]
             v = virtual_input(c, yd[i], yh[i])

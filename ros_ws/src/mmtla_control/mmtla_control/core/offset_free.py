@@ -1,5 +1,9 @@
 """Offset-free tracking for the MIMO plants: disturbance states in the EKF, integral action.
 
+The option also carries the new scheme's own loop settings (:class:`OffsetFreeSettings`:
+where the helicopter's extension starts, the first-level gain, the damped-pivot
+threshold), which address transients rather than offsets.
+
 Why the thesis's loop rests off its set point on a rig that differs from its model
 (measured, ``docs/control.md``, ``scripts/probe_offsets.py``): the EKF of A.4 runs at
 the nominal theta; where the rig differs (the TRMS's cross-reaction lead-lag at lab
@@ -90,6 +94,7 @@ __all__ = [
     "OffsetFreeError",
     "OffsetFreeSettings",
     "disturbance_observer",
+    "start_at",
 ]
 
 FloatArray = NDArray[np.float64]
@@ -525,28 +530,62 @@ def disturbance_observer(model: Any, measured: Sequence[int], settings: Disturba
 
 @dataclass(frozen=True)
 class OffsetFreeSettings:
-    """The offset-free option of a scheme: disturbance states, integral action, or both.
+    """The option of the new scheme: disturbance states, integral action, start-up settings.
 
     From a scenario's ``offset_free`` mapping::
 
         offset_free:
           disturbance: {q: 100.0}                 # EKF disturbance states (P0 optional)
           integral: {ki: {pitch: 20, yaw: 3}, separation: {...}, limit: {...}}
+          start: nominal                          # dynamic extension (heli) starts at the
+                                                  # nominal model's hover thrust
+          adaptation_gain: 10.0                   # this scheme's first-level Gamma = g I
+          sigma_min: 0.3                          # this scheme's damping of a singular pivot
+
+    ``start`` and ``adaptation_gain`` address the helicopter's transients, not an
+    offset (``docs/control.md``: its elevation overshoot is the start of the extension at
+    the initial estimate's hover thrust, 4.79 V against the rig's 3.82 V, and the lag of
+    the first level, Gamma = I, on the rising edge):
+
+    * ``start: nominal``: :meth:`DynamicExtensionController.prepare` receives the nominal
+      theta (the one the EKF of A.4 runs at) instead of the initial combined estimate,
+      so ``z1(0)`` is the nominal hover thrust. The thesis's argument (6.10-6.13) holds
+      for any initial state of the extension; this only changes the initial error.
+    * ``adaptation_gain``: the first-level law (3.9)/(6.16) with ``Gamma = g I``; its
+      Lyapunov argument (``V = e'e/2 + (theta - theta_i)' Gamma^-1 (theta - theta_i)/2``)
+      holds for every ``g > 0``; a larger ``g`` shrinks the parameter transient that
+      drives the tracking error through certainty equivalence (5.15).
+    * ``sigma_min``: the controller's ``sigma_min``, below which a pivot of the decoupling
+      matrix (5.8) is inverted damped, ``u = a r / (a^2 + sigma^2)`` instead of ``r / a``
+      (the TRMS's square and sine pitch, whose negative half drives the main rotor to
+      the thrust vertex where ``A11 = th14 (2 th1 x5 + th2 - ...)`` vanishes; with the
+      thesis's 1e-3 the law there is ``r / a`` with ``|a| -> 0`` and its sign flipping,
+      a bang-bang chatter between the voltage limits that the cross reaction carries
+      into the yaw, ``docs/control.md``). The damped inverse is bounded,
+      ``|u| <= |r| / (2 sigma)``, continuous through ``a = 0`` and of the sign of the exact
+      one; where ``|a| >= sigma`` the law is (5.14) unchanged. The thesis's stability
+      argument presumes a nonsingular ``A`` and does not cover the singular set with
+      either value; there the input is a bounded, continuous feedback.
     """
 
     disturbance: DisturbanceSettings | None = None
     integral: IntegralSettings | None = None
+    start: str = "estimate"
+    adaptation_gain: float | None = None
+    sigma_min: float | None = None
 
     @classmethod
     def from_mapping(cls, raw: Mapping[str, Any], outputs: Sequence[str],
                      channels: Sequence[int]) -> OffsetFreeSettings:
         """Validated settings; errors name the key (``disturbance.q``, ``integral.ki.yaw``)."""
+        keys = {"disturbance", "integral", "start", "adaptation_gain", "sigma_min"}
         if not isinstance(raw, Mapping) or not raw:
-            raise OffsetFreeError("expected a mapping with 'disturbance' and/or 'integral'")
-        unknown = sorted(set(raw) - {"disturbance", "integral"})
+            raise OffsetFreeError("expected a mapping with 'disturbance', 'integral', "
+                                  "'start' and/or 'adaptation_gain'")
+        unknown = sorted(set(raw) - keys)
         if unknown:
-            raise OffsetFreeError(f"unknown key {unknown[0]!r}; expected 'disturbance', "
-                                  "'integral'")
+            raise OffsetFreeError(f"unknown key {unknown[0]!r}; expected one of "
+                                  f"{sorted(keys)}")
         dist = integ = None
         if raw.get("disturbance") is not None:
             if not channels:
@@ -557,6 +596,41 @@ class OffsetFreeSettings:
                 integ = IntegralSettings.from_mapping(raw["integral"], outputs)
             except OffsetFreeError as exc:
                 raise OffsetFreeError(f"integral.{exc}") from None
-        if dist is None and integ is None:
-            raise OffsetFreeError("expected 'disturbance' and/or 'integral'")
-        return cls(dist, integ)
+        start = raw.get("start", "estimate")
+        if start not in ("estimate", "nominal"):
+            raise OffsetFreeError(f"start: expected 'estimate' or 'nominal', got {start!r}")
+        pos = {}
+        for key in ("adaptation_gain", "sigma_min"):
+            v = raw.get(key)
+            if v is not None:
+                if isinstance(v, bool) or not isinstance(v, (int, float)) \
+                        or not (v > 0 and math.isfinite(v)):
+                    raise OffsetFreeError(f"{key}: expected a positive finite number, "
+                                          f"got {v!r}")
+                v = float(v)
+            pos[key] = v
+        if dist is None and integ is None and start == "estimate" \
+                and all(v is None for v in pos.values()):
+            raise OffsetFreeError("expected 'disturbance', 'integral', 'start: nominal', "
+                                  "'adaptation_gain' and/or 'sigma_min'")
+        return cls(dist, integ, start, pos["adaptation_gain"], pos["sigma_min"])
+
+
+def start_at(controller: Any, theta: ArrayLike) -> Any:
+    """Make ``controller.prepare`` start at parameter ``theta`` whatever estimate it gets.
+
+    For a controller with state (the helicopter's dynamic extension, whose ``prepare``
+    sets ``z1(0)`` to the hover thrust of the theta it is handed): ``start: nominal`` of
+    :class:`OffsetFreeSettings`. The controller keeps its type (the compiled loop and
+    the nodes take it as it is); a controller without ``prepare`` is returned unchanged.
+    """
+    base = getattr(controller, "prepare", None)
+    if base is None:
+        return controller
+    th = np.array(theta, dtype=float)
+
+    def prepare(_theta: FloatArray, x: FloatArray) -> None:
+        base(th.copy(), x)
+
+    controller.prepare = prepare
+    return controller
