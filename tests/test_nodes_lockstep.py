@@ -336,6 +336,10 @@ def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig, executor):
     _wait_for_diagnostics(env, "/controller", p)
     p.send_signal(getattr(signal, sig))
     assert p.wait(60) == 0
+    # stopped at once, not ended by the shutdown guard after SHUTDOWN_GRACE (exit code 0
+    # as well, which once hid a teardown that hung: spin._exit_now)
+    out = p.stdout.read().decode(errors="replace")
+    assert "did not shut down" not in out, out[-2000:]
 
 
 def _wait_for_diagnostics(env: dict[str, str], name: str, p, timeout: float = 120.0) -> None:

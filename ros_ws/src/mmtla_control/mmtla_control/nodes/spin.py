@@ -1,10 +1,11 @@
 """The node main loop: process settings, ``rclpy.init`` with the node's own SIGINT /
-SIGTERM handling, the spin loop with its liveness watchdog, and a bounded, ordered
-shutdown with the exit code the orchestrator reads (0 stopped, 2 not started, 1 hung).
+SIGTERM handling, the spin loop with its liveness watchdog, and the exit code the
+orchestrator reads (0 stopped, 2 not started, 1 hung or failed).
 """
 
 from __future__ import annotations
 
+import ctypes
 import faulthandler
 import gc
 import os
@@ -36,21 +37,55 @@ SHUTDOWN_GRACE = 5.0
 LIVENESS = 30.0
 
 
-def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE) -> None:
-    """From now on, end the process after ``grace`` seconds whatever rclpy is doing.
+def _bounded_shutdown(prog: str, grace: float = SHUTDOWN_GRACE, code: int = 1) -> None:
+    """From now on, end the process with ``code`` after ``grace`` seconds whatever rclpy
+    is doing.
 
-    Called when the node stops (signal, shutdown, error): if tearing down the node and
-    the rclpy context has not finished ``grace`` seconds later, a watcher thread says
-    so and exits (code 0: the stop was asked for). Guards against a rare hang of the
-    experimental EventsExecutor's teardown seen under heavy load.
+    Only the teardown after an error still destroys the node and the rclpy context (a
+    stop that was asked for ends with :func:`_exit_now`): if that has not finished
+    ``grace`` seconds later, a watcher thread says so and exits.
     """
     def watch() -> None:
         time.sleep(grace)
         # os.write, not print: no lock of sys.stderr that a stuck main thread may hold
         os.write(2, f"{prog}: did not shut down within {grace:g} s; exiting\n".encode())
-        os._exit(0)
+        os._exit(code)
 
     threading.Thread(target=watch, name="shutdown-guard", daemon=True).start()
+
+
+def _exit_now(code: int) -> None:
+    """End the process with ``code`` now: flush Python's and C's output streams, then
+    ``os._exit`` without tearing down the node, the executor or the DDS participant.
+
+    Why not the ordered teardown (``remove_node``, ``destroy_node``, ``try_shutdown``):
+    with the EventsExecutor, ``remove_node`` only queues an update for a next spin that
+    never comes, so the executor keeps every subscription, service and timer registered
+    (their handles held "in use"); ``destroy_node`` then defers their destruction, and
+    the executor's destructor, run when :func:`run` returns, unregisters the middleware
+    callbacks and finally destroys the DDS readers, all in C++ with the GIL held, after
+    the context was shut down and while the peers' DDS threads are still talking to this
+    participant. A block anywhere in that sequence held the GIL, so the Python guard
+    thread could not run, and faulthandler's watchdog ended the node with code 1 (CI: the
+    colcon experiment's EKF, a fault test's restarted weights node; ``scripts/
+    stress_nodes.py`` catches such hangs with gdb). Nothing in that teardown is needed
+    once a stop was asked for: the loop's messages are delivered before the orchestrator
+    or a test sends SIGINT (it waits until it has recorded every step), the trace and
+    profile dumps are written before this call, and the kernel frees the sockets; the
+    peers drop this participant's endpoints at once when the node was torn down and after
+    the DDS lease otherwise, as for a node that was killed, which the loop already
+    handles (``test_faults``).
+    """
+    for stream in (sys.stdout, sys.stderr):
+        try:
+            stream.flush()
+        except (OSError, ValueError):  # a closed or broken pipe: nothing more to say
+            pass
+    try:
+        ctypes.CDLL(None).fflush(None)  # C stdio too (rcutils' console logging)
+    except (OSError, AttributeError):
+        pass
+    os._exit(code)
 
 
 def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
@@ -62,7 +97,10 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     exit code. A node whose parameters (command line or params file) or scenario are
     invalid is not started: one line on stderr names the parameter and the reason,
     exit code 2. Any other exception propagates, so the process exits non-zero and the
-    orchestrator sees the failure.
+    orchestrator sees the failure. A node stopped by SIGINT / SIGTERM (exit code 0) or
+    not started (2) ends the process from here without tearing anything down
+    (:func:`_exit_now` says why); ``MMTLA_TEARDOWN=destroy`` restores the ordered
+    teardown, to measure the hang it can meet (``scripts/stress_nodes.py --teardown``).
     """
     args = sys.argv if args is None else args
     apply_settings()  # before rclpy.init: the DDS threads inherit them
@@ -77,6 +115,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     # shell does that to a command started with & without job control, and Python then
     # keeps it ignored).
     stop = {"spinning": False, "asked": False}
+    outcome: int | None = None  # the exit code once decided (None: an error propagates)
 
     def on_stop(signum: int, frame: Any) -> None:
         if not stop["spinning"]:
@@ -97,7 +136,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
             node = make_node()
         except (ParameterException, ValueError, OSError) as exc:
             print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
-            return 2
+            outcome = 2
+            return outcome
         if tracer is not None:
             tracer.install(node)
         executor.add_node(node)
@@ -140,8 +180,9 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 if rclpy.ok():
                     raise
                 break
+        outcome = 0
     except (KeyboardInterrupt, ExternalShutdownException):
-        pass
+        outcome = 0
     finally:
         # stopping: no further SIGINT / SIGTERM (one SIGINT both shuts the rclpy context
         # down and leaves Python a KeyboardInterrupt to raise at some later bytecode:
@@ -153,19 +194,20 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 break
             except KeyboardInterrupt:  # the one pending, raised inside signal.signal (CI)
                 pass
-        # the Python guard exits cleanly after SHUTDOWN_GRACE; the C watchdog ends the
-        # process (code 1, tracebacks) if even that cannot run
+        # the C watchdog ends the process (code 1, tracebacks) if what follows blocks
         faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
-        _bounded_shutdown(prog)
         if profiler is not None and node is not None:
             profiler.disable()
             profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
         if node is not None:
             trace.dump_from_env(tracer, node.get_name())
-            # the executor lets go of the node's entities first, so that no DDS listener
-            # thread of the EventsExecutor calls into one while it is destroyed (a demo
-            # run's controller hung 8 s in that teardown, the GIL held, and was ended
-            # with code 1 by the watchdog)
+        if outcome is not None and os.environ.get("MMTLA_TEARDOWN", "") != "destroy":
+            _exit_now(outcome)  # stopped as asked, or not started: no teardown (above)
+        # an error (or MMTLA_TEARDOWN=destroy, kept to measure the hang this avoids with
+        # scripts/stress_nodes.py): tear down in order, the traceback printed after it,
+        # the Python guard ending the process after SHUTDOWN_GRACE if that hangs
+        _bounded_shutdown(prog, code=1 if outcome is None else outcome)
+        if node is not None:
             try:
                 executor.remove_node(node)
             except Exception as exc:  # teardown goes on regardless
@@ -173,4 +215,4 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                       file=sys.stderr, flush=True)
             node.destroy_node()
         rclpy.try_shutdown()
-    return 0
+    return 0  # not reached: the finally clause exits or an error propagates
