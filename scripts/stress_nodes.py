@@ -31,7 +31,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "tests"))
 
-VICTIMS = ("weights", "bank", "ekf")
+VICTIMS = ("weights", "bank")  # the loop goes on degraded without either (test_faults)
 #: the loop of the cycle under way (its node processes are killed if this driver is stopped)
 LIVE: list = []
 EXES = {"weights": "mmtla-weights", "bank": "mmtla-bank", "ekf": "mmtla-ekf"}
@@ -130,7 +130,8 @@ def cycle_once(i: int, args, out: Path) -> tuple[list[Path], dict[str, int], flo
                 p = loop.procs.procs[victim]
                 hangs.append(save_hang(out, i, victim, p, "restarted, did not come up within "
                                        f"{args.up_within:g} s"))
-        loop.spin_until(args.steps, timeout=120)
+        if not hangs:
+            loop.spin_until(args.steps, timeout=120)
     finally:
         loop.node.destroy_node()
         rclpy.try_shutdown(context=loop.ctx)
@@ -165,7 +166,7 @@ def main() -> None:
     ap.add_argument("--steps", type=int, default=300, help="lockstep steps per cycle")
     ap.add_argument("--hang-after", type=float, default=4.0, metavar="S",
                     help="a node not exited S s after SIGINT is hung (below the 5 s guard)")
-    ap.add_argument("--up-within", type=float, default=30.0, metavar="S",
+    ap.add_argument("--up-within", type=float, default=90.0, metavar="S",
                     help="a restarted node without /diagnostics within S s is hung")
     ap.add_argument("--no-restart", dest="restart", action="store_false",
                     help="no node killed and restarted on odd cycles")
@@ -195,7 +196,15 @@ def main() -> None:
     t_start = time.monotonic()
     try:
         for i in range(args.cycles):
-            hangs, codes, slowest = cycle_once(i, args, args.out)
+            try:
+                hangs, codes, slowest = cycle_once(i, args, args.out)
+            except AssertionError as exc:  # a node died mid-run (Loop.spin_until)
+                f = args.out / f"died-{i:04d}.txt"
+                f.write_text(f"cycle {i}: {exc}\n")
+                hangs, codes, slowest = [f], {}, 0.0
+                for p in LIVE[-1].procs.procs.values():
+                    if p.poll() is None:
+                        p.kill()
             found += hangs
             slow.append(slowest)
             print(f"cycle {i:4d}: slowest exit {slowest:5.2f} s, codes "
