@@ -9,11 +9,13 @@ import pytest
 # Any ROS process a test starts stays on loopback with its own domain.
 os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 
-#: Test modules that start node processes. A rare hang in a node's teardown (the liveness
-#: watchdog then ends it with exit code 1; seen about once in 400 node tests of a
-#: fresh-clone CI run, cause not found: see docs/benchmarks.md) fails such a test although
-#: what it checks held; each of their tests gets one rerun, which pytest counts and prints
-#: ("N rerun") so that a rerun is never silent.
+#: Test modules that start node processes. Each of their tests gets one rerun, which pytest
+#: counts and prints ("N rerun"), so that a rerun is never silent. Kept for a rare node
+#: hang (exit code 1 from the liveness watchdog, about once in 400 node tests of a
+#: fresh-clone CI run): nodes stopped by a signal skip the teardown that fits
+#: its backtraces (``spin._exit_now``), but the hang was not reproduced with
+#: ``scripts/stress_nodes.py`` before that change, so the change is not shown to remove
+#: it; docs/benchmarks.md ("Tests under load") has the figures and the command to measure.
 NODE_PROCESS_MODULES = frozenset({
     "test_colcon", "test_experiment", "test_faults", "test_nodes_lockstep", "test_realtime",
     "test_realtime_latest", "test_replay", "test_tuning", "test_bag_readers",

@@ -65,16 +65,17 @@ def _exit_now(code: int) -> None:
     the executor's destructor, run when :func:`run` returns, unregisters the middleware
     callbacks and finally destroys the DDS readers, all in C++ with the GIL held, after
     the context was shut down and while the peers' DDS threads are still talking to this
-    participant. A block anywhere in that sequence held the GIL, so the Python guard
-    thread could not run, and faulthandler's watchdog ended the node with code 1 (CI: the
-    colcon experiment's EKF, a fault test's restarted weights node; ``scripts/
-    stress_nodes.py`` catches such hangs with gdb). Nothing in that teardown is needed
+    participant. The rare CI hangs fit a block in that sequence: the main thread in a C
+    call holding the GIL, so that the Python guard thread could not run, and
+    faulthandler's watchdog ending the node with code 1 (the colcon experiment's EKF; a
+    fault test's restarted weights node). ``scripts/stress_nodes.py`` catches such hangs
+    with gdb; it did not reproduce one in the runs made (docs/benchmarks.md), so this is
+    the cause the code supports, not one observed. Nothing in that teardown is needed
     once a stop was asked for: the loop's messages are delivered before the orchestrator
     or a test sends SIGINT (it waits until it has recorded every step), the trace and
     profile dumps are written before this call, and the kernel frees the sockets; the
-    peers drop this participant's endpoints at once when the node was torn down and after
-    the DDS lease otherwise, as for a node that was killed, which the loop already
-    handles (``test_faults``).
+    peers drop this participant's endpoints after the DDS lease instead of at once, as
+    for a node that was killed, which the loop already handles (``test_faults``).
     """
     for stream in (sys.stdout, sys.stderr):
         try:
