@@ -113,14 +113,19 @@ class Loop:
 
         client = self.node.create_client(Trigger, "start")
         watch = loop_watch(self.node, self.ns, {"cmd": 1} if self.watch == "cmd" else {})
-        deadline = time.monotonic() + 60.0
+        # the wait ends when every node reports its matching; the bound only catches a
+        # loop that never comes up: in the loaded CI pass (make test-load, load average
+        # ~25) the first loop's five processes had not all published a status after 60 s
+        # (importing, loading the compiled kernels), none had died
+        bound = 240.0
+        deadline = time.monotonic() + bound
         while time.monotonic() < deadline:
             assert not self.procs.dead(), f"node died during start-up: {self.procs.dead()}"
             self.ex.spin_once(timeout_sec=0.05)
             if client.service_is_ready() and not watch.missing():
                 break
         else:
-            pytest.fail(f"graph not ready within 60 s: {watch.missing()}")
+            pytest.fail(f"graph not ready within {bound:g} s: {watch.missing()}")
         from mmtla_control.nodes.start_service import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
