@@ -113,14 +113,19 @@ class Loop:
 
         client = self.node.create_client(Trigger, "start")
         watch = loop_watch(self.node, self.ns, {"cmd": 1} if self.watch == "cmd" else {})
-        deadline = time.monotonic() + 60.0
+        # the wait ends when every node reports its matching; the bound only catches a
+        # loop that never comes up: in the loaded CI pass (make test-load, load average
+        # ~25) the first loop's five processes had not all published a status after 60 s
+        # (importing, loading the compiled kernels), none had died
+        bound = 240.0
+        deadline = time.monotonic() + bound
         while time.monotonic() < deadline:
             assert not self.procs.dead(), f"node died during start-up: {self.procs.dead()}"
             self.ex.spin_once(timeout_sec=0.05)
             if client.service_is_ready() and not watch.missing():
                 break
         else:
-            pytest.fail(f"graph not ready within 60 s: {watch.missing()}")
+            pytest.fail(f"graph not ready within {bound:g} s: {watch.missing()}")
         from mmtla_control.nodes.start_service import call_start
 
         call_start(client, lambda: self.ex.spin_once(timeout_sec=0.05),
@@ -336,6 +341,10 @@ def test_a_node_exits_cleanly_on_sigint_and_sigterm(sig, executor):
     _wait_for_diagnostics(env, "/controller", p)
     p.send_signal(getattr(signal, sig))
     assert p.wait(60) == 0
+    # stopped at once, not ended by the shutdown guard after SHUTDOWN_GRACE (exit code 0
+    # as well, which once hid a teardown that hung: spin._exit_now)
+    out = p.stdout.read().decode(errors="replace")
+    assert "did not shut down" not in out, out[-2000:]
 
 
 def _wait_for_diagnostics(env: dict[str, str], name: str, p, timeout: float = 120.0) -> None:
