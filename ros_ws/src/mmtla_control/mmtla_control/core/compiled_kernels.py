@@ -14,9 +14,22 @@ kernel's to the last bit (tested) at a fraction of its cost.
 from __future__ import annotations
 
 import numpy as np
-from numba import njit
+from llvmlite import ir
+from numba import njit, types
+from numba.core.extending import intrinsic
 
-__all__ = ["bank_work", "compressed_rows", "sparse_bank_step_into"]
+from .kernels import box_project_rows, simplex_projection_1d, weights_gradient_step
+
+__all__ = [
+    "bank_work",
+    "compressed_rows",
+    "ekf_predict_covariance_into",
+    "ekf_update_selected_into",
+    "fma",
+    "gemm_fma_into",
+    "sparse_bank_step_into",
+    "weights_gradient_step_into",
+]
 
 
 @njit(cache=True)
@@ -151,18 +164,237 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
             fin += T[j, i]
     if not np.isfinite(fin):
         return 0, False
-    moved = 0
-    if project:
-        for j in range(N):
-            hit = False
-            for i in range(p):
-                v = T[j, i]
-                if v < lower[i]:
-                    T[j, i] = lower[i]
-                    hit = True
-                elif v > upper[i]:
-                    T[j, i] = upper[i]
-                    hit = True
-            if hit:
-                moved += 1
+    moved = box_project_rows(T, lower, upper) if project else 0
     return moved, True
+
+
+@intrinsic
+def fma(typingctx, a, b, c):  # pragma: no cover - compiled
+    """``a * b + c`` rounded once (LLVM's ``llvm.fma.f64``), for compiled code."""
+    sig = types.float64(types.float64, types.float64, types.float64)
+
+    def codegen(context, builder, signature, args):
+        d = ir.DoubleType()
+        f = builder.module.declare_intrinsic("llvm.fma", [d], ir.FunctionType(d, [d, d, d]))
+        return builder.call(f, [context.cast(builder, v, t, types.float64)
+                                for v, t in zip(args, signature.args)])
+
+    return sig, codegen
+
+
+@njit(cache=True)
+def gemm_fma_into(A, B, C, bt):  # pragma: no cover - compiled
+    """``C = A @ B`` (``bt`` False) or ``A @ B.T`` (True), each entry one FMA chain.
+
+    ``acc = 0; acc = fma(A[i, k], B[k, j], acc)`` for ``k`` in order: the
+    arithmetic of OpenBLAS's small-matrix ``dgemm`` kernel that numba's ``@``
+    calls for these shapes, so the result is the same to the last bit
+    (:func:`gemm_matches_blas` checks it on the running machine) without the
+    call into BLAS.
+    """
+    r, k = A.shape
+    c = C.shape[1]
+    for i in range(r):
+        for j in range(c):
+            acc = 0.0
+            if bt:
+                for q in range(k):
+                    acc = fma(A[i, q], B[j, q], acc)
+            else:
+                for q in range(k):
+                    acc = fma(A[i, q], B[q, j], acc)
+            C[i, j] = acc
+
+
+@njit(cache=True)
+def _gemm_check(A, B, C):  # pragma: no cover - compiled
+    AB, ABt = A @ B, A @ C.T
+    X, Y = np.empty_like(AB), np.empty_like(ABt)
+    gemm_fma_into(A, B, X, False)
+    gemm_fma_into(A, C, Y, True)
+    return np.array_equal(AB, X) and np.array_equal(ABt, Y)
+
+
+@njit(cache=True)
+def gemv4_into(A, v, y):  # pragma: no cover - compiled
+    """``y = A @ v`` for ``A`` with 4 columns, as OpenBLAS's ``dgemv_t`` kernel sums.
+
+    ``(a0 v0 + a2 v2) + (a1 v1 + a3 v3)`` per row (products rounded, then its
+    pairwise horizontal sum): bit for bit numba's ``@`` on the running machine
+    when :func:`gemm_matches_blas` says so.
+    """
+    for i in range(A.shape[0]):
+        y[i] = (A[i, 0] * v[0] + A[i, 2] * v[2]) + (A[i, 1] * v[1] + A[i, 3] * v[3])
+
+
+@njit(cache=True)
+def _gemv4_check(A, v):  # pragma: no cover - compiled
+    y = np.empty(A.shape[0])
+    gemv4_into(A, v, y)
+    return np.array_equal(A @ v, y)
+
+
+def gemm_matches_blas(seed: int = 0, trials: int = 50) -> bool:
+    """Whether :func:`gemm_fma_into` equals numba's ``@`` bit for bit on this machine.
+
+    Tried on random matrices of the shapes of the compiled loop's products
+    (n x n by n x n for n = 4, 6; n x m by m x m and n x m by n x m for m = 2, 3;
+    (N - 1) x n by n x N for N = 4), and :func:`gemv4_into` on 4 x 4 by 4: the
+    BLAS kernel is chosen at run time by CPU, and the compiled loop uses these
+    loops only where they agree.
+    """
+    rng = np.random.default_rng(seed)
+    for _ in range(trials):
+        for r, k, c in ((4, 4, 4), (6, 6, 6), (4, 2, 2), (6, 3, 3), (3, 6, 4), (5, 8, 7)):
+            A = rng.standard_normal((r, k))
+            if not _gemm_check(A, rng.standard_normal((k, c)), rng.standard_normal((c, k))):
+                return False
+        if not _gemv4_check(rng.standard_normal((4, 4)), rng.standard_normal(4)):
+            return False
+    return True
+
+
+@njit(cache=True)
+def ekf_predict_covariance_into(P, J, dt, Qd, w, fma_ok):  # pragma: no cover - compiled
+    """:func:`~.kernels.ekf_predict_covariance` (A.4.2) into ``P``, in place.
+
+    ``w`` is (4, n, n) work; the products are :func:`gemm_fma_into` when
+    ``fma_ok`` (bit for bit the BLAS products), else ``@``. The same operations
+    in the same order as the kernel: ``F_d = (I + J h) + (J h)^2 / 2``,
+    ``F_d P F_d^T + Q_d``, symmetrized.
+    """
+    n = P.shape[0]
+    Fh, FF, Fd, T = w[0], w[1], w[2], w[3]
+    for i in range(n):
+        for j in range(n):
+            Fh[i, j] = J[i, j] * dt
+    if fma_ok:
+        gemm_fma_into(Fh, Fh, FF, False)
+    else:
+        FF[:] = Fh @ Fh
+    for i in range(n):
+        for j in range(n):
+            Fd[i, j] = ((1.0 if i == j else 0.0) + Fh[i, j]) + 0.5 * FF[i, j]
+    if fma_ok:
+        gemm_fma_into(Fd, P, T, False)
+        gemm_fma_into(T, Fd, FF, True)
+    else:
+        T[:] = Fd @ P
+        FF[:] = T @ Fd.T
+    for i in range(n):
+        for j in range(n):
+            FF[i, j] = FF[i, j] + Qd[i, j]
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = 0.5 * (FF[i, j] + FF[j, i])
+
+
+@njit(cache=True)
+def ekf_update_selected_into(x, P, idx, z, R, w, fma_ok):  # pragma: no cover - compiled
+    """:func:`~.kernels.ekf_update_selected` into ``x`` and ``P``, in place.
+
+    The same formulas in the same order (filterpy's update with the Joseph
+    form); ``w`` is (4, n, n) work. The n x m inverse of ``S`` and the
+    product ``K (z - H x)`` stay numpy's (LAPACK and BLAS ``dgemv``); the
+    matrix products are :func:`gemm_fma_into` when ``fma_ok``.
+    """
+    n = x.size
+    m = idx.size
+    PHT = np.empty((n, m))
+    for k in range(m):
+        for i in range(n):
+            PHT[i, k] = P[i, idx[k]]
+    S = np.empty((m, m))
+    for i in range(m):
+        for k in range(m):
+            S[i, k] = PHT[idx[i], k] + R[i, k]
+    Si = np.linalg.inv(S)
+    K = np.empty((n, m))
+    if fma_ok:
+        gemm_fma_into(PHT, Si, K, False)
+    else:
+        K[:] = PHT @ Si
+    y = np.empty(m)
+    for i in range(m):
+        y[i] = z[i] - x[idx[i]]
+    Ky = K @ y
+    for i in range(n):
+        x[i] = x[i] + Ky[i]
+    IKH, T, A = w[0], w[1], w[2]
+    KR = w[3].ravel()[:n * m].reshape(n, m)
+    for i in range(n):
+        for j in range(n):
+            IKH[i, j] = 1.0 if i == j else 0.0
+    for k in range(m):
+        for i in range(n):
+            IKH[i, idx[k]] -= K[i, k]
+    if fma_ok:
+        gemm_fma_into(IKH, P, T, False)
+        gemm_fma_into(T, IKH, A, True)
+        gemm_fma_into(K, R, KR, False)
+        gemm_fma_into(KR, K, T, True)
+    else:
+        T[:] = IKH @ P
+        A[:] = T @ IKH.T
+        KR[:] = K @ R
+        T[:] = KR @ K.T
+    for i in range(n):
+        for j in range(n):
+            P[i, j] = A[i, j] + T[i, j]
+
+
+@njit(cache=True)
+def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
+                               ):  # pragma: no cover - compiled
+    """:func:`~.kernels.weights_gradient_step` (3.57) with ``substeps = 1``, into ``w``.
+
+    The RK4 branch with the same operations in the same order, its products
+    as :func:`gemm_fma_into` / :func:`gemv4_into` (N = 4 and ``fma_ok``) or
+    ``@``; ``ww`` (2 N + 2, N) and ``Eb`` (N - 1, n) are work. The eigen-decomposition branch (a large
+    step) calls the kernel itself. Returns ``exact``.
+    """
+    N = w.size
+    n = E.shape[1]
+    scale = gamma
+    if normalized:
+        scale = scale / (eps + np.sum(E * E))
+    C, L, v, Lv, wk = ww[:N - 1], ww[N - 1:2 * N - 1], ww[2 * N - 1], ww[2 * N], ww[2 * N + 1]
+    for i in range(N - 1):
+        for j in range(n):
+            Eb[i, j] = E[i, j] - E[N - 1, j]
+    if fma_ok:
+        gemm_fma_into(Eb, E, C, True)
+    else:
+        C[:] = Eb @ E.T
+    for i in range(N - 1):
+        for j in range(N):
+            L[i, j] = -scale * C[i, j]
+    for j in range(N):
+        L[N - 1, j] = scale * np.sum(C[:, j])
+    norm = 0.0
+    for i in range(N):
+        norm = max(norm, np.sum(np.abs(L[i])))
+    if dt * norm > 2.5:
+        wn, exact = weights_gradient_step(w, E, gamma, normalized, eps, dt, 1)
+        w[:] = wn
+        return exact
+    fast = fma_ok and N == 4
+    for i in range(N):
+        wk[i] = w[i]
+    for st, c in enumerate((dt / 4.0, dt / 3.0, dt / 2.0, dt)):
+        src = wk if st == 0 else v
+        if fast:
+            gemv4_into(L, src, Lv)
+        else:
+            Lv[:] = L @ src
+        if st < 3:
+            for i in range(N):
+                v[i] = wk[i] + c * Lv[i]
+        else:
+            for i in range(N):
+                wk[i] = wk[i] + c * Lv[i]
+    if wk.min() < 0.0:
+        w[:] = simplex_projection_1d(wk)
+    else:
+        w[:] = wk / np.sum(wk)
+    return False

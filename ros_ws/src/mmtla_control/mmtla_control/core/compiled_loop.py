@@ -44,6 +44,7 @@ call: ``timing`` holds the single entry ``compiled``.
 
 from __future__ import annotations
 
+import functools
 import sys
 import time
 from collections.abc import Callable
@@ -56,8 +57,15 @@ from numpy.typing import ArrayLike, NDArray
 from ..plants import heli as _heli
 from ..plants import trms as _trms
 from .bank import EstimatorBank
-from .compiled_kernels import compressed_rows, sparse_bank_step_into
-from .kernels import affine_bank_step, ekf_update_selected, weights_gradient_step
+from .compiled_kernels import (
+    compressed_rows,
+    ekf_predict_covariance_into,
+    ekf_update_selected_into,
+    gemm_matches_blas,
+    sparse_bank_step_into,
+    weights_gradient_step_into,
+)
+from .kernels import affine_bank_step
 from .linearizing import DynamicExtensionController, MIMOLinearizingController
 from .loop import MIMOResult, Scheme, simulate_mimo
 from .weights import SecondLevelWeights
@@ -86,7 +94,8 @@ PLANT_STEP = types.boolean(_f1, _f1, _f1, _f1, types.float64)
 #: ``noise`` the pre-drawn standard normals of this sample (lab fidelity).
 PLANT_MEASURE = types.void(_f1, _f1, _f1, _f1)
 _REGRESSOR = types.Tuple((_f1, _f2))(_f1, _f1)
-_EKF_PREDICT = types.Tuple((_f1, _f2))(_f1, _f1, _f1, types.float64, _f2, _f2)
+_RK4 = _f1(_f1, _f1, _f1, types.float64)
+_JACOBIAN = _f2(_f1, _f1, _f1)
 _TERMS = types.Tuple((_f1, _f2, _f2))(_f1, _f1, _f1)
 
 
@@ -149,7 +158,7 @@ def _sigma_min_2x2(A):  # pragma: no cover - compiled
 
 _LOOP_SIG = types.UniTuple(types.int64, 2)(
     types.FunctionType(PLANT_STEP), types.FunctionType(PLANT_MEASURE),
-    types.FunctionType(_REGRESSOR), types.FunctionType(_EKF_PREDICT),
+    types.FunctionType(_REGRESSOR), types.FunctionType(_RK4), types.FunctionType(_JACOBIAN),
     types.FunctionType(_TERMS),
     _f1, _f2, _f1, _f1, _f2, _f2, _i1,  # plant: state, constants, change times, options,
     #    noise, faults (t0, duration, held reading, stuck flag), their encoder indices
@@ -164,7 +173,7 @@ _LOOP_SIG = types.UniTuple(types.int64, 2)(
 
 
 @njit(_LOOP_SIG, cache=True)
-def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
+def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, terms,
                s, consts, change_t, popt, noise, faults, fault_idx,
                ref,
                ex0, eP0, Qd, Rc, Rd, midx,
@@ -187,7 +196,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
     K, every = iopt[0], iopt[1]
     has_obs, obs_est, has_w = iopt[2] != 0, iopt[3] != 0, iopt[4] != 0
     normalized, dynamic, fws = iopt[5] != 0, iopt[6] != 0, iopt[7] != 0
-    adapt, project = iopt[8] != 0, iopt[9] != 0
+    adapt, project, fma_ok = iopt[8] != 0, iopt[9] != 0, iopt[10] != 0
     dt, gamma_w, eps, u_lim, sm = fopt[0], fopt[1], fopt[2], fopt[3], fopt[4]
     v_max, z1_min, cdt = fopt[5], fopt[6], fopt[7]
     min_sigma = fopt[8]
@@ -205,6 +214,8 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
     fw = np.empty(4 * p * n + n + 5 * N * (n + p))  # compiled_kernels.bank_work
     iw = np.empty(2 * n * p + n + p + 2, dtype=np.int64)
     E = np.empty((N, n))
+    ew = np.empty((4, n, n))  # EKF work
+    ww, Eb = np.empty((2 * N + 2, N)), np.empty((max(N - 1, 1), n))  # weights work
     v = np.empty(m)
     d = np.empty(g)
     u = np.empty(m)
@@ -235,7 +246,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
             if y.size != midx.size or not _finite_sum(y):
                 n_rej += 1
             else:
-                xe, P = ekf_update_selected(xe, P, midx, y, Rd if h_set else Rc)
+                ekf_update_selected_into(xe, P, midx, y, Rd if h_set else Rc, ew, fma_ok)
             xh = xe.copy()
         else:
             xh = s[:n].copy()
@@ -350,10 +361,14 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_predict, terms,
             if not _finite_sum(E):
                 status = 3
                 break
-            W, exact = weights_gradient_step(W, E, gamma_w, normalized, eps, dt, 1)
+            exact = weights_gradient_step_into(W, E, gamma_w, normalized, eps, dt, ww, Eb,
+                                               fma_ok)
             n_exact += int(exact)
         if has_obs:
-            xe, P = ekf_predict(xe, u, thc if obs_est else th_nom, dt, P, Qd)
+            th_o = thc if obs_est else th_nom
+            J = ekf_jacobian(xe, u, th_o)
+            xe = ekf_rk4(xe, u, th_o, dt)
+            ekf_predict_covariance_into(P, J, dt, Qd, ew, fma_ok)
             if not np.isfinite(np.sum(xe) + np.sum(P)):
                 status = 4
                 break
@@ -378,14 +393,20 @@ def _trms_terms(x, z, t):  # pragma: no cover - compiled
     return _trms._control_terms(x, t)
 
 
+@njit(_JACOBIAN, cache=True)
+def _trms_jacobian(x, u, t):  # pragma: no cover - compiled
+    """The TRMS's Jacobian (it does not depend on ``u``)."""
+    return _trms._jacobian(x, t)
+
+
 
 def _model_kernels(model: Any, role: str) -> dict[str, Any]:
     """The compiled kernels of a controller-side plant model (TRMS or helicopter)."""
     if type(model) is _trms.TRMSModel:
-        return {"regressor": _trms._regressor, "ekf_predict": _trms._ekf_predict,
+        return {"regressor": _trms._regressor, "rk4": _trms._rk4, "jacobian": _trms_jacobian,
                 "terms": _trms_terms}
     if type(model) is _heli.HeliModel:
-        return {"regressor": _heli._regressor, "ekf_predict": _heli._ekf_predict,
+        return {"regressor": _heli._regressor, "rk4": _heli._rk4, "jacobian": _heli._jacobian,
                 "terms": _heli._extension_terms}
     raise CompiledLoopUnsupported(f"{role}: no compiled kernels for the model "
                                   f"{type(model).__name__} (TRMSModel and HeliModel have them)")
@@ -430,6 +451,12 @@ def _controller_kind(controller: Any) -> bool:
     raise CompiledLoopUnsupported(
         f"controller: {type(controller).__name__} of {type(controller.model).__name__} is not "
         "compiled (the TRMS's static decoupling and the helicopter's dynamic extension are)")
+
+
+@functools.cache
+def _fma_matches() -> bool:
+    """Whether the FMA-chain products equal BLAS's here (checked once per process)."""
+    return gemm_matches_blas()
 
 
 def _c64(a: ArrayLike) -> FloatArray:
@@ -478,9 +505,9 @@ def simulate_mimo_compiled(
         if type(observer) is not ContinuousDiscreteEKF:
             raise CompiledLoopUnsupported(f"observer: {type(observer).__name__} is not compiled "
                                           "(ContinuousDiscreteEKF is)")
-        ekf_predict = _model_kernels(observer.model, "observer")["ekf_predict"]
+        obs_k = _model_kernels(observer.model, "observer")
     else:
-        ekf_predict = bank_k["ekf_predict"]  # never called
+        obs_k = bank_k  # never called
     if len(set(c.size for c in controller.c)) != 1:
         raise CompiledLoopUnsupported("controller: gains of different lengths per output")
     K = int(round(horizon / control_period))
@@ -533,7 +560,7 @@ def simulate_mimo_compiled(
     u_lim = getattr(controller, "u_limit", None)
     iopt = np.array([K, record_every, observer is not None, estimate, wts is not None,
                      wts is not None and wts.normalized, dynamic, freeze_when_saturated,
-                     bank.adapt, bank.project], dtype=np.int64)
+                     bank.adapt, bank.project, _fma_matches()], dtype=np.int64)
     fopt = np.array([dt, wts.gamma if wts is not None else 0.0,
                      wts.eps if wts is not None else 1.0,
                      np.inf if u_lim is None else float(u_lim), controller.sigma_min,
@@ -548,7 +575,7 @@ def simulate_mimo_compiled(
     state = _c64(cp.state)
     start = time.perf_counter()
     status, _ = _mimo_loop(
-        cp.step, cp.measure, bank_k["regressor"], ekf_predict, terms,
+        cp.step, cp.measure, bank_k["regressor"], obs_k["rk4"], obs_k["jacobian"], terms,
         state, _c64(cp.constants), _c64(cp.change_times), _c64(cp.options), _c64(cp.noise),
         faults, fault_idx, _c64(ref),
         ex, eP, _c64(Qd), _c64(Rc), _c64(Rd), midx,

@@ -22,6 +22,7 @@ from numba import njit
 
 __all__ = [
     "affine_bank_step",
+    "box_project_rows",
     "ekf_predict_covariance",
     "ekf_update_selected",
     "simplex_projection_1d",
@@ -162,21 +163,30 @@ def affine_bank_step(xhat, theta, x, f0, W, A, P, Gamma, adapt, h, substeps,
         X, T = _bank_rk4(xhat, theta, x, f0, W, A, GWP, h, substeps)
     if not (_finite(X) and _finite(T)):
         return X, T, 0, False
-    moved = 0
-    if project:
-        for j in range(N):
-            hit = False
-            for i in range(p):
-                v = T[j, i]
-                if v < lower[i]:
-                    T[j, i] = lower[i]
-                    hit = True
-                elif v > upper[i]:
-                    T[j, i] = upper[i]
-                    hit = True
-            if hit:
-                moved += 1
+    moved = box_project_rows(T, lower, upper) if project else 0
     return X, T, moved, True
+
+
+@njit(cache=True)
+def box_project_rows(T, lower, upper):  # pragma: no cover - compiled
+    """Clip every row of ``T`` into ``[lower, upper]`` in place (the box projection).
+
+    Returns the number of rows that were moved.
+    """
+    moved = 0
+    for j in range(T.shape[0]):
+        hit = False
+        for i in range(T.shape[1]):
+            v = T[j, i]
+            if v < lower[i]:
+                T[j, i] = lower[i]
+                hit = True
+            elif v > upper[i]:
+                T[j, i] = upper[i]
+                hit = True
+        if hit:
+            moved += 1
+    return moved
 
 
 @njit(cache=True)
