@@ -14,14 +14,23 @@ from mmtla_control.core import EstimatorBank, Scheme, SecondLevelWeights
 from mmtla_control.core.compiled_kernels import (
     bank_work,
     compressed_rows,
+    ekf_predict_covariance_into,
+    ekf_update_selected_into,
+    gemm_matches_blas,
     sparse_bank_step_into,
+    weights_gradient_step_into,
 )
 from mmtla_control.core.compiled_loop import (
     CompiledLoopUnsupported,
     simulate_mimo_compiled,
     simulate_mimo_fast,
 )
-from mmtla_control.core.kernels import affine_bank_step
+from mmtla_control.core.kernels import (
+    affine_bank_step,
+    ekf_predict_covariance,
+    ekf_update_selected,
+    weights_gradient_step,
+)
 from mmtla_control.core.loop import simulate_mimo
 from mmtla_control.plants import heli, trms
 from mmtla_control.runner import build_parts
@@ -171,3 +180,48 @@ def test_sparse_bank_step_is_the_dense_kernel_bit_for_bit(plant, frozen):
         assert np.array_equal(X, Xd) and np.array_equal(T, Td)
         moved_total += m
     assert moved_total > 0  # the projection was exercised
+
+
+@pytest.mark.parametrize("fma_ok", [False, True], ids=["blas", "fma"])
+def test_in_place_ekf_and_weight_kernels_are_the_python_kernels_bit_for_bit(fma_ok):
+    """The compiled loop's in-place EKF and weight steps against the kernels the
+    Python loop calls, on random covariances, Jacobians, errors and weights (the
+    TRMS's and the helicopter's sizes; errors small and large, so the weight law
+    takes both its RK4 and its exact branch)."""
+    if fma_ok and not gemm_matches_blas():
+        pytest.skip("this machine's BLAS does not sum as the FMA chains (BLAS is used)")
+    rng = np.random.default_rng(16)
+    exact = 0
+    for n, idx in ((6, [0, 2, 4]), (6, [0, 2]), (4, [0, 2])):
+        idx = np.array(idx, dtype=np.int64)
+        w = np.empty((4, n, n))
+        for _ in range(200):
+            L = rng.standard_normal((n, n))
+            P = L @ L.T + np.eye(n)
+            J = rng.standard_normal((n, n))
+            Qd = np.diag(rng.random(n))
+            R = np.diag(rng.random(idx.size))
+            x, z = rng.standard_normal(n), rng.standard_normal(idx.size)
+            P1 = P.copy()
+            ekf_predict_covariance_into(P1, J, 1e-3, Qd, w, fma_ok)
+            np.testing.assert_array_equal(P1, ekf_predict_covariance(P, J, 1e-3, Qd))
+            x2, P2 = x.copy(), P.copy()
+            ekf_update_selected_into(x2, P2, idx, z, R, w, fma_ok)
+            xr, Pr = ekf_update_selected(x, P, idx, z, R)
+            np.testing.assert_array_equal(x2, xr)
+            np.testing.assert_array_equal(P2, Pr)
+    for N in (3, 4, 6):
+        ww, Eb = np.empty((2 * N + 2, N)), np.empty((N - 1, 6))
+        for scale in (1e-3, 30.0):
+            for _ in range(100):
+                E = rng.standard_normal((N, 6)) * scale
+                w0 = rng.dirichlet(np.ones(N))
+                for normalized in (True, False):
+                    wr, er = weights_gradient_step(w0, E, 1000.0, normalized, 1e-6, 1e-3, 1)
+                    w2 = w0.copy()
+                    e2 = weights_gradient_step_into(w2, E, 1000.0, normalized, 1e-6, 1e-3, ww,
+                                                    Eb, fma_ok)
+                    np.testing.assert_array_equal(w2, wr)
+                    assert e2 == er
+                    exact += int(er)
+    assert 0 < exact < 2 * 3 * 2 * 100, "both branches of the weight law are exercised"

@@ -350,8 +350,8 @@ def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
 
     The RK4 branch with the same operations in the same order, its products
     as :func:`gemm_fma_into` / :func:`gemv4_into` (N = 4 and ``fma_ok``) or
-    ``@``; ``ww`` (2 N + 2, N) and ``Eb`` (N - 1, n) are work. The eigen-decomposition branch (a large
-    step) calls the kernel itself. Returns ``exact``.
+    ``@``; ``ww`` (2 N + 2, N) and ``Eb`` (N - 1, n) are work. The
+    eigen-decomposition branch (a large step) calls the kernel itself. Returns ``exact``.
     """
     N = w.size
     n = E.shape[1]

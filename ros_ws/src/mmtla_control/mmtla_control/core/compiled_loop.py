@@ -10,7 +10,10 @@ component and period. The arithmetic is the Python loop's, operation for
 operation: the same compiled kernels (:mod:`.kernels`, the plant models'
 ``_regressor`` / ``_ekf_predict`` / ``_control_terms`` / ``_extension_terms``, the
 simulators' integrators) in the same order, the bank step over the non-zeros of
-its matrices (:mod:`.compiled_kernels`, bit for bit the dense kernel), and the
+its matrices and the EKF update, EKF prediction and weight step in place, their
+small matrix products as the FMA chains OpenBLAS's small-matrix ``dgemm`` computes
+(:mod:`.compiled_kernels`, bit for bit the Python kernels; BLAS is called instead
+on a machine where a start-up check finds the sums differ), and the
 few lines the Python classes do in numpy (the box projection of the combined
 estimate, the virtual inputs, the controllers' guards, the lab effects) written
 out with the same operations; the lab fidelity's measurement noise is drawn
