@@ -293,16 +293,11 @@ def compiled_plant(plant: HeliPlant, steps: int) -> Any:
     As the TRMS's: the parameter changes applied in advance, the lab noise for
     ``steps`` measurements drawn now from the plant's generator.
     """
-    from mmtla_control.core.compiled_loop import CompiledPlant
+    from mmtla_control.core.compiled_loop import CompiledPlant, rig_segments
 
-    segs = [plant.current]
-    for _, factors in plant.changes:
-        segs.append(segs[-1].scaled(factors))
+    rs = rig_segments(plant, steps, 3, _packed)
+    segs = rs.segments
     lab = plant.lab
-    if lab and plant.noise_std > 0:
-        noise = plant.rng.standard_normal((steps, 3))
-    else:
-        noise = np.zeros((steps, 3))
     q = 2.0 * math.pi / np.asarray(plant.counts_per_rev, dtype=float)
     opt = np.array([float(lab), plant.v_max, plant.motor_tau, *plant.elevation_limits,
                     *plant.pitch_limits, *q, plant.noise_std, plant.substeps], dtype=float)
@@ -322,5 +317,4 @@ def compiled_plant(plant: HeliPlant, steps: int) -> Any:
 
     return CompiledPlant(
         _compiled_step, _compiled_measure, state, 6, 3, opt,
-        np.array([_packed(p) for p in segs]), np.array([p.theta for p in segs]),
-        np.array([t for t, _ in plant.changes], dtype=float), noise, finish, error)
+        rs.constants, rs.thetas, rs.change_times, rs.noise, finish, error)

@@ -324,16 +324,11 @@ def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
     fidelity's noise for ``steps`` measurements is drawn now from the plant's
     generator, as ``steps`` calls of :meth:`measure` would draw it.
     """
-    from mmtla_control.core.compiled_loop import CompiledPlant
+    from mmtla_control.core.compiled_loop import CompiledPlant, rig_segments
 
-    segs = [plant.current]
-    for _, factors in plant.changes:
-        segs.append(segs[-1].scaled(factors))
+    rs = rig_segments(plant, steps, 2, _packed)
+    segs = rs.segments
     lab = plant.lab
-    if lab and plant.noise_std > 0:
-        noise = plant.rng.standard_normal((steps, 2))
-    else:
-        noise = np.zeros((steps, 2))
     lo, hi = plant.pitch_limits
     opt = np.array([float(lab), plant.u_max, lo, hi, 2.0 * math.pi / plant.counts_per_rev,
                     plant.noise_std, plant.substeps], dtype=float)
@@ -353,5 +348,4 @@ def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
 
     return CompiledPlant(
         _compiled_step, _compiled_measure, state, 6, 2, opt,
-        np.array([_packed(p) for p in segs]), np.array([p.theta for p in segs]),
-        np.array([t for t, _ in plant.changes], dtype=float), noise, finish, error)
+        rs.constants, rs.thetas, rs.change_times, rs.noise, finish, error)

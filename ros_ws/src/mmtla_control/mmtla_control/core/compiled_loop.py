@@ -8,7 +8,7 @@ controller eq. 5.10 / 6.18, plant, bank eq. 5.20-5.22, weights eq. 3.57, EKF
 prediction A.4.2) inside one compiled function instead of one Python call per
 component and period. The arithmetic is the Python loop's, operation for
 operation: the same compiled kernels (:mod:`.kernels`, the plant models'
-``_regressor`` / ``_ekf_predict`` / ``_control_terms`` / ``_extension_terms``, the
+``_regressor`` / ``_rk4`` / ``_jacobian`` / ``_control_terms`` / ``_extension_terms``, the
 simulators' integrators) in the same order, the bank step over the non-zeros of
 its matrices and the EKF update, EKF prediction and weight step in place, their
 small matrix products as the FMA chains OpenBLAS's small-matrix ``dgemm`` computes
@@ -78,6 +78,8 @@ __all__ = [
     "PLANT_STEP",
     "CompiledLoopUnsupported",
     "CompiledPlant",
+    "RigSegments",
+    "rig_segments",
     "simulate_mimo_compiled",
     "simulate_mimo_fast",
 ]
@@ -131,6 +133,38 @@ class CompiledPlant(NamedTuple):
     noise: FloatArray
     finish: Callable[[FloatArray, int, float], None]
     error: Callable[[float, float], Exception]
+
+
+class RigSegments(NamedTuple):
+    """What every rig's ``compiled_plant`` derives alike from the rig (:func:`rig_segments`)."""
+
+    segments: list[Any]
+    constants: FloatArray
+    thetas: FloatArray
+    change_times: FloatArray
+    noise: FloatArray
+
+
+def rig_segments(plant: Any, steps: int, m: int, packed: Callable[[Any], FloatArray]
+                 ) -> RigSegments:
+    """The parameter sets of a rig in force after each of its changes, and its noise.
+
+    ``plant.current`` scaled by each factor of ``plant.changes`` in turn (packed by
+    ``packed`` and with their true theta), and, at lab fidelity with noise, the
+    standard normals of ``steps`` measurements of ``m`` encoders drawn now from
+    ``plant.rng`` (as ``steps`` calls of its ``measure`` would draw them; zeros
+    otherwise).
+    """
+    segs = [plant.current]
+    for _, factors in plant.changes:
+        segs.append(segs[-1].scaled(factors))
+    if plant.lab and plant.noise_std > 0:
+        noise = plant.rng.standard_normal((steps, m))
+    else:
+        noise = np.zeros((steps, m))
+    return RigSegments(segs, np.array([packed(p) for p in segs]),
+                       np.array([p.theta for p in segs]),
+                       np.array([t for t, _ in plant.changes], dtype=float), noise)
 
 
 @njit(cache=True)
