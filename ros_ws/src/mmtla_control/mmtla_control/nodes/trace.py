@@ -39,7 +39,7 @@ from typing import Any
 import numpy as np
 
 __all__ = ["ENV", "HOPS", "LOST_AT", "Tracer", "attribute_misses", "critical_path", "dump_from_env",
-           "hop_table", "load_traces", "tracer_from_env"]
+           "hop_table", "load_traces", "step_key", "tracer_from_env"]
 
 ENV = "MMTLA_TRACE_DIR"
 
