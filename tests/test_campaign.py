@@ -265,7 +265,7 @@ def test_shipped_specs_validate() -> None:
     from mmtla_control.campaign import shipped_specs
 
     names = sorted(shipped_specs())
-    assert names == ["heli_theta", "placement", "siso_jumps", "trms_theta"]
+    assert names == ["heli_theta", "placement", "siso_jumps", "siso_jumps_aware", "trms_theta"]
     for n in names:
         spec = load_spec(n)
         assert spec.total == spec.runs * len(spec.cells) > 0
