@@ -18,7 +18,8 @@ os.environ.setdefault("ROS_AUTOMATIC_DISCOVERY_RANGE", "LOCALHOST")
 #: it; docs/benchmarks.md ("Tests under load") has the figures and the command to measure.
 NODE_PROCESS_MODULES = frozenset({
     "test_colcon", "test_experiment", "test_experiment_realtime", "test_faults",
-    "test_jump_nodes", "test_nodes_lockstep", "test_offset_free", "test_realtime",
+    "test_jump_nodes", "test_nodes_lockstep", "test_offset_free", "test_offset_free_nodes",
+    "test_realtime",
     "test_realtime_latest", "test_replay", "test_tuning", "test_bag_readers",
     "test_node_classes", "test_matching", "test_trace"})
 
