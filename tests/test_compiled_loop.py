@@ -195,6 +195,7 @@ def test_in_place_ekf_and_weight_kernels_are_the_python_kernels_bit_for_bit(fma_
     for n, idx in ((6, [0, 2, 4]), (6, [0, 2]), (4, [0, 2])):
         idx = np.array(idx, dtype=np.int64)
         w = np.empty((4, n, n))
+        wm, wv = np.empty((4, n, idx.size)), np.empty((2, n))
         for _ in range(200):
             L = rng.standard_normal((n, n))
             P = L @ L.T + np.eye(n)
@@ -206,12 +207,12 @@ def test_in_place_ekf_and_weight_kernels_are_the_python_kernels_bit_for_bit(fma_
             ekf_predict_covariance_into(P1, J, 1e-3, Qd, w, fma_ok)
             np.testing.assert_array_equal(P1, ekf_predict_covariance(P, J, 1e-3, Qd))
             x2, P2 = x.copy(), P.copy()
-            ekf_update_selected_into(x2, P2, idx, z, R, w, fma_ok)
+            ekf_update_selected_into(x2, P2, idx, z, R, w, wm, wv, fma_ok)
             xr, Pr = ekf_update_selected(x, P, idx, z, R)
             np.testing.assert_array_equal(x2, xr)
             np.testing.assert_array_equal(P2, Pr)
     for N in (3, 4, 6):
-        ww, Eb = np.empty((2 * N + 2, N)), np.empty((N - 1, 6))
+        ww, Eb = np.empty((3 * N + 8, N)), np.empty((N - 1, 6))
         for scale in (1e-3, 30.0):
             for _ in range(100):
                 E = rng.standard_normal((N, 6)) * scale

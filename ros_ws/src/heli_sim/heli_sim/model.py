@@ -136,6 +136,47 @@ def _rk4(x, vf, vb, c, h):  # pragma: no cover - compiled
     return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _rhs(x + h * k3, vf, vb, c))
 
 
+@njit(cache=True)
+def _rhs_into(x, vf, vb, c, out):  # pragma: no cover - compiled
+    """:func:`_rhs` into ``out`` (the compiled loop's allocation-free form, same operations)."""
+    J_e, J_p, J_t, eta_e, eta_p, eta_t, La, Lc, Ld, Le, Lh, Mf, Mb, Mc, Km, g = c[0:16]
+    e, de, p, dp, dt_ = x[0], x[1], x[2], x[3], x[5]
+    thrust = Km * (vf + vb)
+    m = Mf + Mb
+    tau_e = (La * thrust * math.cos(p)
+             - m * g * La * (math.cos(e) + (Ld + Le) / La * math.sin(e))
+             + Mc * g * Lc * (math.cos(e) - Ld / Lc * math.sin(e))
+             - eta_e * de)
+    tau_p = Lh * Km * (vf - vb) - (Mf - Mb) * g * Lh * math.cos(p) - m * g * Le * math.sin(p) \
+        - eta_p * dp
+    tau_t = -La * thrust * math.sin(p) - eta_t * dt_
+    out[0], out[1], out[2], out[3] = de, tau_e / J_e, dp, tau_p / J_p
+    out[4], out[5] = dt_, tau_t / J_t
+
+
+@njit(cache=True)
+def _rk4_into(x, vf, vb, c, h, w):  # pragma: no cover - compiled
+    """:func:`_rk4` in place on ``x`` (6); ``w`` is (5, >= 6) work.
+
+    The operations of :func:`_rk4`'s array expressions in their order, so the
+    result is its result to the last bit.
+    """
+    k1, k2, k3, k4, xs = w[0], w[1], w[2], w[3], w[4]
+    _rhs_into(x, vf, vb, c, k1)
+    for i in range(6):
+        xs[i] = x[i] + 0.5 * h * k1[i]
+    _rhs_into(xs, vf, vb, c, k2)
+    for i in range(6):
+        xs[i] = x[i] + 0.5 * h * k2[i]
+    _rhs_into(xs, vf, vb, c, k3)
+    for i in range(6):
+        xs[i] = x[i] + h * k3[i]
+    _rhs_into(xs, vf, vb, c, k4)
+    c6 = h / 6.0
+    for i in range(6):
+        x[i] = x[i] + c6 * (k1[i] + 2.0 * k2[i] + 2.0 * k3[i] + k4[i])
+
+
 @dataclass
 class HeliPlant:
     """A simulated 3-DOF helicopter rig (see module docstring)."""
@@ -232,11 +273,11 @@ class HeliPlant:
 
 
 @njit(cache=True)
-def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
+def _compiled_step(s, u, c, opt, dt, w):  # pragma: no cover - compiled
     """:meth:`HeliPlant.step` on the packed state ``s = [x (6), pending u (2), motors (2)]``.
 
-    ``opt`` is :func:`compiled_plant`'s options vector. Returns False when the new
-    state is not finite.
+    ``opt`` is :func:`compiled_plant`'s options vector, ``w`` (6, >= 6) work.
+    Returns False (``s[:6]`` then unchanged) when the new state is not finite.
     """
     lab = opt[0] != 0.0
     u0, u1 = u[0], u[1]
@@ -248,7 +289,9 @@ def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
     vb = min(max(0.5 * (u0 - u1), -vmax), vmax)
     sub = int(opt[11])
     h = dt / sub
-    x = s[:6].copy()
+    x = w[5]
+    for i in range(6):
+        x[i] = s[i]
     for _ in range(sub):
         if lab:  # first-order motor lag, exact for the held command
             a = math.exp(-h / opt[2])
@@ -257,7 +300,7 @@ def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
             mf, mb = s[8], s[9]
         else:
             mf, mb = vf, vb
-        x = _rk4(x, mf, mb, c, h)
+        _rk4_into(x, mf, mb, c, h, w)
     if lab:
         for i in (0, 2):
             lo, hi = opt[3 + i], opt[4 + i]
@@ -265,11 +308,12 @@ def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
                 x[i] = min(max(x[i], lo), hi)
                 x[i + 1] = 0.0
     acc = 0.0
-    for v in x:
-        acc += v
+    for i in range(6):
+        acc += x[i]
     if not math.isfinite(acc):
         return False
-    s[:6] = x
+    for i in range(6):
+        s[i] = x[i]
     return True
 
 

@@ -271,10 +271,11 @@ class TRMSPlant:
 
 
 @njit(cache=True)
-def _compiled_step(s, u, c, opt, dt):  # pragma: no cover - compiled
+def _compiled_step(s, u, c, opt, dt, w):  # pragma: no cover - compiled
     """:meth:`TRMSPlant.step` on the packed state ``s = [x (6, or 7 in lab), pending u (2)]``.
 
-    ``opt`` is :func:`compiled_plant`'s options vector. Returns False (``s`` then
+    ``opt`` is :func:`compiled_plant`'s options vector; the work ``w`` of the
+    loop's plant-step signature is not used. Returns False (``s`` then
     holds the new pending input only) when the new state is not finite.
     """
     lab = opt[0] != 0.0

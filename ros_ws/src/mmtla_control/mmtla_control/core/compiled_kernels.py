@@ -18,7 +18,7 @@ from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
 
-from .kernels import box_project_rows, simplex_projection_1d, weights_gradient_step
+from .kernels import box_project_rows
 
 __all__ = [
     "bank_work",
@@ -27,6 +27,7 @@ __all__ = [
     "ekf_update_selected_into",
     "fma",
     "gemm_fma_into",
+    "simplex_projection_into",
     "sparse_bank_step_into",
     "weights_gradient_step_into",
 ]
@@ -239,13 +240,14 @@ def gemm_matches_blas(seed: int = 0, trials: int = 50) -> bool:
 
     Tried on random matrices of the shapes of the compiled loop's products
     (n x n by n x n for n = 4, 6; n x m by m x m and n x m by n x m for m = 2, 3;
-    (N - 1) x n by n x N for N = 4), and :func:`gemv4_into` on 4 x 4 by 4: the
+    (N - 1) x n by n x N and n x (N - 1) for N = 4), and :func:`gemv4_into` on 4 x 4 by 4: the
     BLAS kernel is chosen at run time by CPU, and the compiled loop uses these
     loops only where they agree.
     """
     rng = np.random.default_rng(seed)
     for _ in range(trials):
-        for r, k, c in ((4, 4, 4), (6, 6, 6), (4, 2, 2), (6, 3, 3), (3, 6, 4), (5, 8, 7)):
+        for r, k, c in ((4, 4, 4), (6, 6, 6), (4, 2, 2), (6, 3, 3), (3, 6, 4), (3, 6, 3),
+                        (5, 8, 7)):
             A = rng.standard_normal((r, k))
             if not _gemm_check(A, rng.standard_normal((k, c)), rng.standard_normal((c, k))):
                 return False
@@ -290,38 +292,38 @@ def ekf_predict_covariance_into(P, J, dt, Qd, w, fma_ok):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def ekf_update_selected_into(x, P, idx, z, R, w, fma_ok):  # pragma: no cover - compiled
+def ekf_update_selected_into(x, P, idx, z, R, w, wm, wv, fma_ok):  # pragma: no cover - compiled
     """:func:`~.kernels.ekf_update_selected` into ``x`` and ``P``, in place.
 
     The same formulas in the same order (filterpy's update with the Joseph
-    form); ``w`` is (4, n, n) work. The n x m inverse of ``S`` and the
-    product ``K (z - H x)`` stay numpy's (LAPACK and BLAS ``dgemv``); the
-    matrix products are :func:`gemm_fma_into` when ``fma_ok``.
+    form); ``w`` (4, n, n), ``wm`` (4, n, m) and ``wv`` (2, n) are work. The
+    m x m inverse of ``S`` and the product ``K (z - H x)`` stay numpy's (LAPACK
+    and BLAS ``dgemv``); the matrix products are :func:`gemm_fma_into` when
+    ``fma_ok``.
     """
     n = x.size
     m = idx.size
-    PHT = np.empty((n, m))
+    PHT, K, KR = wm[0], wm[1], wm[2]
+    S = wm[3][:m]
     for k in range(m):
         for i in range(n):
             PHT[i, k] = P[i, idx[k]]
-    S = np.empty((m, m))
     for i in range(m):
         for k in range(m):
             S[i, k] = PHT[idx[i], k] + R[i, k]
     Si = np.linalg.inv(S)
-    K = np.empty((n, m))
     if fma_ok:
         gemm_fma_into(PHT, Si, K, False)
     else:
         K[:] = PHT @ Si
-    y = np.empty(m)
+    y = wv[0][:m]
+    Ky = wv[1]
     for i in range(m):
         y[i] = z[i] - x[idx[i]]
-    Ky = K @ y
+    np.dot(K, y, Ky)
     for i in range(n):
         x[i] = x[i] + Ky[i]
     IKH, T, A = w[0], w[1], w[2]
-    KR = w[3].ravel()[:n * m].reshape(n, m)
     for i in range(n):
         for j in range(n):
             IKH[i, j] = 1.0 if i == j else 0.0
@@ -344,20 +346,57 @@ def ekf_update_selected_into(x, P, idx, z, R, w, fma_ok):  # pragma: no cover - 
 
 
 @njit(cache=True)
+def simplex_projection_into(v, out, vm, us):  # pragma: no cover - compiled
+    """:func:`~.kernels.simplex_projection_1d` of ``v`` into ``out`` (``vm``, ``us``: work).
+
+    The same operations (an insertion sort of the few entries gives the same
+    sorted values as ``np.sort``), without allocating.
+    """
+    n = v.size
+    vmax = v.max()
+    for i in range(n):
+        x = v[i] - vmax
+        vm[i] = -2.0 if x < -2.0 else x  # np.maximum(v - v.max(), -2.0)
+    for i in range(n):  # ascending insertion sort into us
+        x = vm[i]
+        j = i - 1
+        while j >= 0 and us[j] > x:
+            us[j + 1] = us[j]
+            j -= 1
+        us[j + 1] = x
+    css = 0.0
+    tau = 0.0
+    for i in range(n):  # descending order, as np.sort(vm)[::-1]
+        ui = us[n - 1 - i]
+        css += ui
+        t = (css - 1.0) / (i + 1.0)
+        if ui - t > 0.0:
+            tau = t
+    for i in range(n):
+        out[i] = max(vm[i] - tau, 0.0)
+
+
+@njit(cache=True)
 def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
                                ):  # pragma: no cover - compiled
     """:func:`~.kernels.weights_gradient_step` (3.57) with ``substeps = 1``, into ``w``.
 
-    The RK4 branch with the same operations in the same order, its products
-    as :func:`gemm_fma_into` / :func:`gemv4_into` (N = 4 and ``fma_ok``) or
-    ``@``; ``ww`` (2 N + 2, N) and ``Eb`` (N - 1, n) are work. The
-    eigen-decomposition branch (a large step) calls the kernel itself. Returns ``exact``.
+    Both branches with the kernel's operations in its order: RK4, its
+    products as :func:`gemm_fma_into` / :func:`gemv4_into` (N = 4 and
+    ``fma_ok``) or ``@``; and (a large step) the exact solution through the
+    eigen-decomposition of ``Ebar Ebar^T`` (LAPACK's, as the kernel's), its
+    matrix-vector products numpy's. ``ww`` (3 N + 8, N) and ``Eb`` (N - 1, n)
+    are work. Returns ``exact``.
     """
     N = w.size
     n = E.shape[1]
     scale = gamma
-    if normalized:
-        scale = scale / (eps + np.sum(E * E))
+    if normalized:  # np.sum(E * E): the products summed in index order
+        ee = 0.0
+        for j in range(N):
+            for i in range(n):
+                ee += E[j, i] * E[j, i]
+        scale = scale / (eps + ee)
     C, L, v, Lv, wk = ww[:N - 1], ww[N - 1:2 * N - 1], ww[2 * N - 1], ww[2 * N], ww[2 * N + 1]
     for i in range(N - 1):
         for j in range(n):
@@ -373,11 +412,38 @@ def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
         L[N - 1, j] = scale * np.sum(C[:, j])
     norm = 0.0
     for i in range(N):
-        norm = max(norm, np.sum(np.abs(L[i])))
-    if dt * norm > 2.5:
-        wn, exact = weights_gradient_step(w, E, gamma, normalized, eps, dt, 1)
-        w[:] = wn
-        return exact
+        ra = 0.0
+        for j in range(N):
+            ra += abs(L[i, j])
+        norm = max(norm, ra)
+    vm, us = ww[2 * N + 7], ww[2 * N + 8]  # simplex projection work
+    if dt * norm > 2.5:  # the held linear law solved exactly
+        g, p0 = ww[2 * N + 2][:N - 1], ww[2 * N + 3][:N - 1]
+        gt, p1, psi = ww[2 * N + 4][:N - 1], ww[2 * N + 5][:N - 1], ww[2 * N + 6][:N - 1]
+        G = ww[2 * N + 9:].ravel()[:(N - 1) * (N - 1)].reshape(N - 1, N - 1)
+        if fma_ok:
+            gemm_fma_into(Eb, Eb, G, True)
+        else:
+            G[:] = Eb @ Eb.T
+        np.dot(Eb, E[N - 1], g)
+        lam, V = np.linalg.eigh(G)
+        np.dot(V.T, w[:N - 1], p0)
+        np.dot(V.T, g, gt)
+        for i in range(N - 1):
+            li = max(lam[i], 0.0)
+            if li * scale * dt < 1e-12:
+                p1[i] = p0[i] - scale * dt * gt[i]
+            else:
+                d = np.exp(-scale * li * dt)
+                p1[i] = d * p0[i] + (d - 1.0) / li * gt[i]
+        np.dot(V, p1, psi)
+        sp = 0.0
+        for i in range(N - 1):
+            wk[i] = psi[i]
+            sp += psi[i]
+        wk[N - 1] = 1.0 - sp
+        simplex_projection_into(wk, w, vm, us)
+        return True
     fast = fma_ok and N == 4
     for i in range(N):
         wk[i] = w[i]
@@ -394,7 +460,11 @@ def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
             for i in range(N):
                 wk[i] = wk[i] + c * Lv[i]
     if wk.min() < 0.0:
-        w[:] = simplex_projection_1d(wk)
+        simplex_projection_into(wk, w, vm, us)
     else:
-        w[:] = wk / np.sum(wk)
+        sw = 0.0
+        for i in range(N):
+            sw += wk[i]
+        for i in range(N):
+            w[i] = wk[i] / sw
     return False

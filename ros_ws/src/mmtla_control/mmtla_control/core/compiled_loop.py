@@ -91,17 +91,21 @@ _f2 = types.float64[:, ::1]
 _f3 = types.float64[:, :, ::1]
 _i1 = types.int64[::1]
 
-#: ``step(state, u, constants, options, dt) -> ok``: hold ``u`` for ``dt`` (the
-#: simulator's own ``step``: delays, saturation, stops), updating ``state`` in
-#: place; ``False`` when the new state is not finite (``state`` then unchanged).
-PLANT_STEP = types.boolean(_f1, _f1, _f1, _f1, types.float64)
+#: ``step(state, u, constants, options, dt, work) -> ok``: hold ``u`` for ``dt``
+#: (the simulator's own ``step``: delays, saturation, stops), updating ``state``
+#: in place; ``False`` when the new state is not finite (``state`` then
+#: unchanged); ``work`` is (8, state size) scratch the step may use.
+PLANT_STEP = types.boolean(_f1, _f1, _f1, _f1, types.float64, _f2)
 #: ``measure(state, noise, options, y)``: the encoder readings into ``y``, with
 #: ``noise`` the pre-drawn standard normals of this sample (lab fidelity).
 PLANT_MEASURE = types.void(_f1, _f1, _f1, _f1)
-_REGRESSOR = types.Tuple((_f1, _f2))(_f1, _f1)
-_RK4 = _f1(_f1, _f1, _f1, types.float64)
-_JACOBIAN = _f2(_f1, _f1, _f1)
-_TERMS = types.Tuple((_f1, _f2, _f2))(_f1, _f1, _f1)
+# The controller-side model's kernels, writing into their last arguments (no
+# allocation per period): regressor(x, u, f0, W), rk4(x, u, theta, h, out, work
+# (5, n)), jacobian(x, u, theta, J), terms(x, z, theta, B, A, yh).
+_REGRESSOR = types.void(_f1, _f1, _f1, _f2)
+_RK4 = types.void(_f1, _f1, _f1, types.float64, _f1, _f2)
+_JACOBIAN = types.void(_f1, _f1, _f1, _f2)
+_TERMS = types.void(_f1, _f1, _f1, _f1, _f2, _f2)
 
 
 class CompiledLoopUnsupported(NotImplementedError):
@@ -238,21 +242,29 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
     v_max, z1_min, cdt = fopt[5], fopt[6], fopt[7]
     min_sigma = fopt[8]
     N, n = xhat0.shape
+    p = theta0.shape[1]
     m, g = gains.shape
     nf = fault_idx.size
     nch = change_t.size
     y = np.empty(noise.shape[1])
+    pw = np.empty((8, s.size))  # plant step work
+    mo = midx.size
+    ewm, ewv = np.empty((4, n, max(mo, 1))), np.empty((2, n))  # EKF update work
+    rw = np.empty((5, n))  # EKF RK4 work
+    J = np.empty((n, n))
+    f0, Wr = np.empty(n), np.empty((n, p))
+    xh, thc, tw = np.empty(n), np.empty(p), np.empty(p)
+    B, Am, yh, rhs = np.empty(m), np.empty((m, m)), np.empty((m, g)), np.empty(m)
     X, T, W = xhat0.copy(), theta0.copy(), w0.copy()
     xe, P = ex0.copy(), eP0.copy()
     zz, lu = z0.copy(), last_u0.copy()
     sa, ca, va = compressed_rows(Aobs)  # the bank's constant matrices, compressed once
     sG, cG, vG = compressed_rows(Gamma)
-    p = theta0.shape[1]
     fw = np.empty(4 * p * n + n + 5 * N * (n + p))  # compiled_kernels.bank_work
     iw = np.empty(2 * n * p + n + p + 2, dtype=np.int64)
     E = np.empty((N, n))
     ew = np.empty((4, n, n))  # EKF work
-    ww, Eb = np.empty((2 * N + 2, N)), np.empty((max(N - 1, 1), n))  # weights work
+    ww, Eb = np.empty((3 * N + 8, N)), np.empty((max(N - 1, 1), n))  # weights work
     v = np.empty(m)
     d = np.empty(g)
     u = np.empty(m)
@@ -283,24 +295,36 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
             if y.size != midx.size or not _finite_sum(y):
                 n_rej += 1
             else:
-                ekf_update_selected_into(xe, P, midx, y, Rd if h_set else Rc, ew, fma_ok)
-            xh = xe.copy()
+                ekf_update_selected_into(xe, P, midx, y, Rd if h_set else Rc, ew, ewm, ewv,
+                                         fma_ok)
+            for i in range(n):
+                xh[i] = xe[i]
         else:
-            xh = s[:n].copy()
+            for i in range(n):
+                xh[i] = s[i]
         for j in range(N):
             for i in range(n):
                 E[j, i] = X[j, i] - xh[i]
-        if has_w:
-            thc = np.minimum(np.maximum(np.dot(W, T), lower), upper)
+        if has_w:  # np.minimum(np.maximum(W @ T, lower), upper)
+            np.dot(W, T, tw)
+            for i in range(p):
+                vi = tw[i]
+                if vi < lower[i]:
+                    vi = lower[i]
+                if vi > upper[i]:
+                    vi = upper[i]
+                thc[i] = vi
         else:
-            thc = T[0].copy()
+            for i in range(p):
+                thc[i] = T[0, i]
         # controller
-        B, Am, yh = terms(xh, zz, thc)
+        terms(xh, zz, thc, B, Am, yh)
         for i in range(m):
             for j in range(g):
                 d[j] = ref[k, i, j] - yh[i, j]
             v[i] = ref[k, i, g] + np.dot(gains[i], d)
-        rhs = v - B
+        for i in range(m):
+            rhs[i] = v[i] - B[i]
         smin = _sigma_min_2x2(Am)
         if smin < min_sigma:
             min_sigma = smin
@@ -373,7 +397,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
         # plant (its parameter changes are applied at the start of its step)
         while seg < nch and t + 1e-12 >= change_t[seg]:
             seg += 1
-        if not plant_step(s, u, consts[seg], popt, dt):
+        if not plant_step(s, u, consts[seg], popt, dt, pw):
             status = 1
             break
         t += dt
@@ -381,7 +405,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
         freeze = fws and sat
         if freeze and adapt:
             n_frozen += 1
-        f0, Wr = regressor(xh, u)
+        regressor(xh, u, f0, Wr)
         if N > 8:  # many models: the dense kernel's one-step map
             X, T, moved, ok = affine_bank_step(X, T, xh, f0, Wr, Aobs, Plyap, Gamma,
                                                adapt and not freeze, dt, 1, lower, upper,
@@ -403,8 +427,8 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
             n_exact += int(exact)
         if has_obs:
             th_o = thc if obs_est else th_nom
-            J = ekf_jacobian(xe, u, th_o)
-            xe = ekf_rk4(xe, u, th_o, dt)
+            ekf_jacobian(xe, u, th_o, J)
+            ekf_rk4(xe, u, th_o, dt, xe, rw)
             ekf_predict_covariance_into(P, J, dt, Qd, ew, fma_ok)
             if not np.isfinite(np.sum(xe) + np.sum(P)):
                 status = 4
@@ -425,26 +449,43 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
 
 
 @njit(_TERMS, cache=True)
-def _trms_terms(x, z, t):  # pragma: no cover - compiled
-    """The TRMS's static decoupling terms (no extension state ``z``)."""
-    return _trms._control_terms(x, t)
+def _trms_terms(x, z, t, B, A, yh):  # pragma: no cover - compiled
+    """The TRMS's static decoupling terms (no extension state ``z``), copied out."""
+    b, a, h = _trms._control_terms(x, t)
+    B[:] = b
+    A[:] = a
+    yh[:] = h
 
 
 @njit(_JACOBIAN, cache=True)
-def _trms_jacobian(x, u, t):  # pragma: no cover - compiled
-    """The TRMS's Jacobian (it does not depend on ``u``)."""
-    return _trms._jacobian(x, t)
+def _trms_jacobian(x, u, t, J):  # pragma: no cover - compiled
+    """The TRMS's Jacobian (it does not depend on ``u``), copied out."""
+    J[:] = _trms._jacobian(x, t)
+
+
+@njit(_REGRESSOR, cache=True)
+def _trms_regressor(x, u, f0, W):  # pragma: no cover - compiled
+    """The TRMS's regressor, copied out."""
+    a, b = _trms._regressor(x, u)
+    f0[:] = a
+    W[:] = b
+
+
+@njit(_RK4, cache=True)
+def _trms_rk4(x, u, t, h, out, w):  # pragma: no cover - compiled
+    """The TRMS model's RK4 step, copied out."""
+    out[:] = _trms._rk4(x, u, t, h)
 
 
 
 def _model_kernels(model: Any, role: str) -> dict[str, Any]:
     """The compiled kernels of a controller-side plant model (TRMS or helicopter)."""
     if type(model) is _trms.TRMSModel:
-        return {"regressor": _trms._regressor, "rk4": _trms._rk4, "jacobian": _trms_jacobian,
+        return {"regressor": _trms_regressor, "rk4": _trms_rk4, "jacobian": _trms_jacobian,
                 "terms": _trms_terms}
     if type(model) is _heli.HeliModel:
-        return {"regressor": _heli._regressor, "rk4": _heli._rk4, "jacobian": _heli._jacobian,
-                "terms": _heli._extension_terms}
+        return {"regressor": _heli._regressor_into, "rk4": _heli._rk4_into,
+                "jacobian": _heli._jacobian_into, "terms": _heli._extension_terms_into}
     raise CompiledLoopUnsupported(f"{role}: no compiled kernels for the model "
                                   f"{type(model).__name__} (TRMSModel and HeliModel have them)")
 
