@@ -185,7 +185,7 @@ def test_sparse_bank_step_is_the_dense_kernel_bit_for_bit(plant, frozen):
 @pytest.mark.parametrize("fma_ok", [False, True], ids=["blas", "fma"])
 def test_in_place_ekf_and_weight_kernels_are_the_python_kernels_bit_for_bit(fma_ok):
     """The compiled loop's in-place EKF and weight steps against the kernels the
-    Python loop calls, on random covariances, Jacobians, errors and weights (the
+    Python loop calls, on random covariances, Jacobians (dense and sparse), errors and weights (the
     TRMS's and the helicopter's sizes; errors small and large, so the weight law
     takes both its RK4 and its exact branch)."""
     if fma_ok and not gemm_matches_blas():
@@ -196,18 +196,21 @@ def test_in_place_ekf_and_weight_kernels_are_the_python_kernels_bit_for_bit(fma_
         idx = np.array(idx, dtype=np.int64)
         w = np.empty((4, n, n))
         wm, wv = np.empty((4, n, idx.size)), np.empty((2, n))
-        for _ in range(200):
+        iz = np.empty(n + 1 + n * n, dtype=np.int64)
+        for k in range(200):
             L = rng.standard_normal((n, n))
             P = L @ L.T + np.eye(n)
             J = rng.standard_normal((n, n))
+            if k % 2:  # sparse, as the plants' Jacobians (the products skip its zeros)
+                J *= rng.random((n, n)) < 0.3
             Qd = np.diag(rng.random(n))
             R = np.diag(rng.random(idx.size))
             x, z = rng.standard_normal(n), rng.standard_normal(idx.size)
             P1 = P.copy()
-            ekf_predict_covariance_into(P1, J, 1e-3, Qd, w, fma_ok)
+            ekf_predict_covariance_into(P1, J, 1e-3, Qd, w, iz, fma_ok)
             np.testing.assert_array_equal(P1, ekf_predict_covariance(P, J, 1e-3, Qd))
             x2, P2 = x.copy(), P.copy()
-            ekf_update_selected_into(x2, P2, idx, z, R, w, wm, wv, fma_ok)
+            ekf_update_selected_into(x2, P2, idx, z, R, w, wm, wv, iz, fma_ok)
             xr, Pr = ekf_update_selected(x, P, idx, z, R)
             np.testing.assert_array_equal(x2, xr)
             np.testing.assert_array_equal(P2, Pr)

@@ -27,6 +27,8 @@ __all__ = [
     "ekf_update_selected_into",
     "fma",
     "gemm_fma_into",
+    "gemm_fma_sparse_into",
+    "nonzero_rows_into",
     "simplex_projection_into",
     "sparse_bank_step_into",
     "weights_gradient_step_into",
@@ -208,6 +210,45 @@ def gemm_fma_into(A, B, C, bt):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
+def nonzero_rows_into(M, start, col):  # pragma: no cover - compiled
+    """The columns of the non-zeros of each row of ``M``: ``col[start[i]:start[i + 1]]``."""
+    r, c = M.shape
+    q = 0
+    for i in range(r):
+        start[i] = q
+        for k in range(c):
+            if M[i, k] != 0.0:
+                col[q] = k
+                q += 1
+    start[r] = q
+
+
+@njit(cache=True)
+def gemm_fma_sparse_into(A, B, C, bt, start, col):  # pragma: no cover - compiled
+    """:func:`gemm_fma_into` without the terms of the zero entries of one factor.
+
+    ``C = A @ B`` (``bt`` False; ``(start, col)`` the non-zero rows of ``A``) or
+    ``A @ B.T`` (True; those of ``B``), see :func:`nonzero_rows_into`. Each left-out
+    term is ``fma(0, b, acc) = acc`` for a finite ``b``, so with finite factors
+    the result is :func:`gemm_fma_into`'s (up to the sign of an exact zero).
+    """
+    r = A.shape[0]
+    c = C.shape[1]
+    for i in range(r):
+        for j in range(c):
+            acc = 0.0
+            if bt:
+                for qq in range(start[j], start[j + 1]):
+                    q = col[qq]
+                    acc = fma(A[i, q], B[j, q], acc)
+            else:
+                for qq in range(start[i], start[i + 1]):
+                    q = col[qq]
+                    acc = fma(A[i, q], B[q, j], acc)
+            C[i, j] = acc
+
+
+@njit(cache=True)
 def _gemm_check(A, B, C):  # pragma: no cover - compiled
     AB, ABt = A @ B, A @ C.T
     X, Y = np.empty_like(AB), np.empty_like(ABt)
@@ -257,29 +298,33 @@ def gemm_matches_blas(seed: int = 0, trials: int = 50) -> bool:
 
 
 @njit(cache=True)
-def ekf_predict_covariance_into(P, J, dt, Qd, w, fma_ok):  # pragma: no cover - compiled
+def ekf_predict_covariance_into(P, J, dt, Qd, w, iz, fma_ok):  # pragma: no cover - compiled
     """:func:`~.kernels.ekf_predict_covariance` (A.4.2) into ``P``, in place.
 
-    ``w`` is (4, n, n) work; the products are :func:`gemm_fma_into` when
-    ``fma_ok`` (bit for bit the BLAS products), else ``@``. The same operations
-    in the same order as the kernel: ``F_d = (I + J h) + (J h)^2 / 2``,
-    ``F_d P F_d^T + Q_d``, symmetrized.
+    ``w`` is (4, n, n) and ``iz`` (n + 1 + n n) integer work; the products are
+    :func:`gemm_fma_sparse_into` over the non-zeros of ``J h`` and ``F_d`` when
+    ``fma_ok`` (bit for bit the BLAS products: the Jacobians are sparse), else
+    ``@``. The same operations in the same order as the kernel:
+    ``F_d = (I + J h) + (J h)^2 / 2``, ``F_d P F_d^T + Q_d``, symmetrized.
     """
     n = P.shape[0]
     Fh, FF, Fd, T = w[0], w[1], w[2], w[3]
+    zs, zc = iz[:n + 1], iz[n + 1:]
     for i in range(n):
         for j in range(n):
             Fh[i, j] = J[i, j] * dt
     if fma_ok:
-        gemm_fma_into(Fh, Fh, FF, False)
+        nonzero_rows_into(Fh, zs, zc)
+        gemm_fma_sparse_into(Fh, Fh, FF, False, zs, zc)
     else:
         FF[:] = Fh @ Fh
     for i in range(n):
         for j in range(n):
             Fd[i, j] = ((1.0 if i == j else 0.0) + Fh[i, j]) + 0.5 * FF[i, j]
     if fma_ok:
-        gemm_fma_into(Fd, P, T, False)
-        gemm_fma_into(T, Fd, FF, True)
+        nonzero_rows_into(Fd, zs, zc)
+        gemm_fma_sparse_into(Fd, P, T, False, zs, zc)
+        gemm_fma_sparse_into(T, Fd, FF, True, zs, zc)
     else:
         T[:] = Fd @ P
         FF[:] = T @ Fd.T
@@ -292,14 +337,16 @@ def ekf_predict_covariance_into(P, J, dt, Qd, w, fma_ok):  # pragma: no cover - 
 
 
 @njit(cache=True)
-def ekf_update_selected_into(x, P, idx, z, R, w, wm, wv, fma_ok):  # pragma: no cover - compiled
+def ekf_update_selected_into(x, P, idx, z, R, w, wm, wv, iz, fma_ok
+                             ):  # pragma: no cover - compiled
     """:func:`~.kernels.ekf_update_selected` into ``x`` and ``P``, in place.
 
     The same formulas in the same order (filterpy's update with the Joseph
-    form); ``w`` (4, n, n), ``wm`` (4, n, m) and ``wv`` (2, n) are work. The
-    m x m inverse of ``S`` and the product ``K (z - H x)`` stay numpy's (LAPACK
-    and BLAS ``dgemv``); the matrix products are :func:`gemm_fma_into` when
-    ``fma_ok``.
+    form); ``w`` (4, n, n), ``wm`` (4, n, m), ``wv`` (2, n) and ``iz``
+    (n + 1 + n n, integers) are work. The m x m inverse of ``S`` and the product
+    ``K (z - H x)`` stay numpy's (LAPACK and BLAS ``dgemv``); the matrix products
+    are :func:`gemm_fma_into` when ``fma_ok`` (those with ``I - K H``, which is
+    zero off the diagonal outside the measured columns, over its non-zeros).
     """
     n = x.size
     m = idx.size
@@ -331,8 +378,10 @@ def ekf_update_selected_into(x, P, idx, z, R, w, wm, wv, fma_ok):  # pragma: no 
         for i in range(n):
             IKH[i, idx[k]] -= K[i, k]
     if fma_ok:
-        gemm_fma_into(IKH, P, T, False)
-        gemm_fma_into(T, IKH, A, True)
+        zs, zc = iz[:n + 1], iz[n + 1:]
+        nonzero_rows_into(IKH, zs, zc)
+        gemm_fma_sparse_into(IKH, P, T, False, zs, zc)
+        gemm_fma_sparse_into(T, IKH, A, True, zs, zc)
         gemm_fma_into(K, R, KR, False)
         gemm_fma_into(KR, K, T, True)
     else:

@@ -251,6 +251,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
     mo = midx.size
     ewm, ewv = np.empty((4, n, max(mo, 1))), np.empty((2, n))  # EKF update work
     rw = np.empty((5, n))  # EKF RK4 work
+    ez = np.empty(n + 1 + n * n, dtype=np.int64)  # EKF sparse products work
     J = np.empty((n, n))
     f0, Wr = np.empty(n), np.empty((n, p))
     xh, thc, tw = np.empty(n), np.empty(p), np.empty(p)
@@ -296,7 +297,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
                 n_rej += 1
             else:
                 ekf_update_selected_into(xe, P, midx, y, Rd if h_set else Rc, ew, ewm, ewv,
-                                         fma_ok)
+                                         ez, fma_ok)
             for i in range(n):
                 xh[i] = xe[i]
         else:
@@ -429,7 +430,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
             th_o = thc if obs_est else th_nom
             ekf_jacobian(xe, u, th_o, J)
             ekf_rk4(xe, u, th_o, dt, xe, rw)
-            ekf_predict_covariance_into(P, J, dt, Qd, ew, fma_ok)
+            ekf_predict_covariance_into(P, J, dt, Qd, ew, ez, fma_ok)
             if not np.isfinite(np.sum(xe) + np.sum(P)):
                 status = 4
                 break
