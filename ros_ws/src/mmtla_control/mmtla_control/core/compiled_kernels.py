@@ -58,7 +58,7 @@ def compressed_rows(M):  # pragma: no cover - compiled
 def bank_work(N: int, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
     """Work arrays ``(floats, ints)`` of :func:`sparse_bank_step_into` for N models."""
     return (np.empty(2 * p * n + 2 * n * p + n + 5 * N * (n + p)),
-            np.empty(2 * n * p + n + p + 2, dtype=np.int64))
+            np.empty(4 * n * p + n * n + n + p + 2, dtype=np.int64))
 
 
 @njit(cache=True)
@@ -94,6 +94,13 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
     cw = iw[n + 1:n + 1 + np_]
     sg = iw[n + 1 + np_:n + p + 2 + np_]
     cg = iw[n + p + 2 + np_:n + p + 2 + 2 * np_]
+    o = n + p + 2 + 2 * np_
+    rw = iw[o:o + np_]  # the row of each non-zero, for the flat sums below
+    rg = iw[o + np_:o + 2 * np_]
+    ra = iw[o + 2 * np_:o + 2 * np_ + n * n]
+    for i in range(n):
+        for qq in range(sa[i], sa[i + 1]):
+            ra[qq] = i
     # compressed rows of W, and of GWP = Gamma @ (W^T @ P) (each sum in index order)
     q = 0
     for i in range(n):
@@ -103,6 +110,7 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
             if v != 0.0:
                 cw[q] = k
                 vw[q] = v
+                rw[q] = i
                 q += 1
     sw[n] = q
     GWP[:] = 0.0
@@ -126,8 +134,10 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
             if v != 0.0:
                 cg[q] = k
                 vg[q] = v
+                rg[q] = i
                 q += 1
     sg[p] = q
+    na, nw, ng = sa[n], sw[n], sg[p]
     for st in range(4):  # classical RK4 stages, then the combination
         if st == 0:
             Xin, Tin = X, T
@@ -140,20 +150,20 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
                     kt[4, j, i] = T[j, i] + c * kt[st - 1, j, i]
             Xin, Tin = kx[4], kt[4]
         for j in range(N):
+            # each row: f0, then its A terms, then its W terms, in index order (the
+            # dense kernel's sums), accumulated over all non-zeros in one pass each
+            dx, dth, tj = kx[st, j], kt[st, j], Tin[j]
             for i in range(n):
                 e[i] = Xin[j, i] - x[i]
-            for i in range(n):
-                acc = f0[i]
-                for qq in range(sa[i], sa[i + 1]):
-                    acc += va[qq] * e[ca[qq]]
-                for qq in range(sw[i], sw[i + 1]):
-                    acc += vw[qq] * Tin[j, cw[qq]]
-                kx[st, j, i] = acc
+                dx[i] = f0[i]
+            for qq in range(na):
+                dx[ra[qq]] += va[qq] * e[ca[qq]]
+            for qq in range(nw):
+                dx[rw[qq]] += vw[qq] * tj[cw[qq]]
             for i in range(p):
-                acc = 0.0
-                for qq in range(sg[i], sg[i + 1]):
-                    acc -= vg[qq] * e[cg[qq]]
-                kt[st, j, i] = acc
+                dth[i] = 0.0
+            for qq in range(ng):
+                dth[rg[qq]] -= vg[qq] * e[cg[qq]]
     c6 = h / 6.0
     fin = 0.0
     for j in range(N):

@@ -262,7 +262,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
     sa, ca, va = compressed_rows(Aobs)  # the bank's constant matrices, compressed once
     sG, cG, vG = compressed_rows(Gamma)
     fw = np.empty(4 * p * n + n + 5 * N * (n + p))  # compiled_kernels.bank_work
-    iw = np.empty(2 * n * p + n + p + 2, dtype=np.int64)
+    iw = np.empty(4 * n * p + n * n + n + p + 2, dtype=np.int64)
     E = np.empty((N, n))
     ew = np.empty((4, n, n))  # EKF work
     ww, Eb = np.empty((3 * N + 8, N)), np.empty((max(N - 1, 1), n))  # weights work
