@@ -6,12 +6,15 @@
 the horizon (encoders, EKF update, errors, second-level estimate eq. 3.61,
 controller eq. 5.10 / 6.18, plant, bank eq. 5.20-5.22, weights eq. 3.57, EKF
 prediction A.4.2) inside one compiled function instead of one Python call per
-component and period. The arithmetic is the Python loop's, operation for
-operation: the same compiled kernels (:mod:`.kernels`, the plant models'
-``_regressor`` / ``_rk4`` / ``_jacobian`` / ``_control_terms`` / ``_extension_terms``, the
-simulators' integrators) in the same order, the bank step over the non-zeros of
-its matrices and the EKF update, EKF prediction and weight step in place, their
-small matrix products as the FMA chains OpenBLAS's small-matrix ``dgemm`` computes
+component and period, without allocating in a period. The arithmetic is the
+Python loop's, operation for operation: the same compiled kernels (:mod:`.kernels`,
+the plant models' regressor, RK4, Jacobian and control terms, the simulators'
+integrators) in the same order, the helicopter's written into work arrays
+(``plants.heli._*_into``, ``heli_sim.model._rk4_into``: the same expressions
+element by element) and the TRMS's copied out, the bank step over the non-zeros
+of its matrices and the EKF update, EKF prediction and weight step (both its
+branches) in place, their small matrix products as the FMA chains OpenBLAS's
+small-matrix ``dgemm`` computes, over the non-zeros of the sparse factors
 (:mod:`.compiled_kernels`, bit for bit the Python kernels; BLAS is called instead
 on a machine where a start-up check finds the sums differ), and the
 few lines the Python classes do in numpy (the box projection of the combined
