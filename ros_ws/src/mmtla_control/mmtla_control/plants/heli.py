@@ -50,92 +50,44 @@ BOX_UPPER = THESIS_MODELS[3].copy()
 
 @njit(cache=True)
 def _f(x, u, t):  # pragma: no cover - compiled
-    """(6.19) at parameter ``t``."""
-    x1, x2, x3, x4, x6 = x[0], x[1], x[2], x[3], x[5]
-    c3, s3 = math.cos(x3), math.sin(x3)
+    """(6.19) at parameter ``t`` (the equations are in :func:`_f_into`)."""
     out = np.empty(6)
-    out[0] = x2
-    out[1] = t[0] * math.cos(x1) + t[1] * math.sin(x1) + t[2] * x2 + t[3] * c3 * u[0]
-    out[2] = x4
-    out[3] = t[4] * c3 + t[5] * s3 + t[6] * x4 + t[7] * u[1]
-    out[4] = x6
-    out[5] = t[8] * x6 + t[9] * s3 * u[0]
+    _f_into(x, u, t, out)
     return out
 
 
 @njit(cache=True)
 def _rk4(x, u, t, h):  # pragma: no cover - compiled
-    k1 = _f(x, u, t)
-    k2 = _f(x + 0.5 * h * k1, u, t)
-    k3 = _f(x + 0.5 * h * k2, u, t)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _f(x + h * k3, u, t))
+    out = np.empty(6)
+    _rk4_into(x, u, t, h, out, np.empty((5, 6)))
+    return out
 
 
 @njit(cache=True)
 def _jacobian(x, u, t):  # pragma: no cover - compiled
-    x1, x3, u1 = x[0], x[2], u[0]
-    J = np.zeros((6, 6))
-    J[0, 1] = J[2, 3] = J[4, 5] = 1.0
-    J[1, 0] = -t[0] * math.sin(x1) + t[1] * math.cos(x1)
-    J[1, 1] = t[2]
-    J[1, 2] = -t[3] * math.sin(x3) * u1
-    J[3, 2] = -t[4] * math.sin(x3) + t[5] * math.cos(x3)
-    J[3, 3] = t[6]
-    J[5, 2] = t[9] * math.cos(x3) * u1
-    J[5, 5] = t[8]
+    J = np.empty((6, 6))
+    _jacobian_into(x, u, t, J)
     return J
 
 
 @njit(cache=True)
 def _regressor(x, u):  # pragma: no cover - compiled
-    x1, x2, x3, x4, x6 = x[0], x[1], x[2], x[3], x[5]
-    u1, u2 = u[0], u[1]
-    f0 = np.zeros(6)
-    f0[0], f0[2], f0[4] = x2, x4, x6
-    W = np.zeros((6, 10))
-    c3, s3 = math.cos(x3), math.sin(x3)
-    W[1, 0], W[1, 1], W[1, 2], W[1, 3] = math.cos(x1), math.sin(x1), x2, c3 * u1
-    W[3, 4], W[3, 5], W[3, 6], W[3, 7] = c3, s3, x4, u2
-    W[5, 8], W[5, 9] = x6, s3 * u1
+    f0, W = np.empty(6), np.empty((6, 10))
+    _regressor_into(x, u, f0, W)
     return f0, W
 
 
 @njit(cache=True)
 def _extension_terms(x, z, t):  # pragma: no cover - compiled
-    """See :meth:`HeliModel.extension_terms`."""
-    x1, x2, x3, x4, x5, x6 = x[0], x[1], x[2], x[3], x[4], x[5]
-    z1, z2 = z[0], z[1]
-    s1, c1, s3, c3 = math.sin(x1), math.cos(x1), math.sin(x3), math.cos(x3)
-    F1 = t[0] * c1 + t[1] * s1 + t[2] * x2 + t[3] * c3 * z1
-    F2 = t[8] * x6 + t[9] * s3 * z1
-    q1 = -t[0] * s1 + t[1] * c1
-    g1 = q1 * x2 + t[2] * F1 + t[3] * (-s3 * x4 * z1 + c3 * z2)
-    g2 = t[8] * F2 + t[9] * (c3 * x4 * z1 + s3 * z2)
-    x4d0 = t[4] * c3 + t[5] * s3 + t[6] * x4  # pitch acceleration without u2
-    dg1_dx1 = (-t[0] * c1 - t[1] * s1) * x2 + t[2] * q1
-    dg1_dx2 = q1 + t[2] * t[2]
-    dg1_dx3 = -t[2] * t[3] * s3 * z1 + t[3] * (-c3 * x4 * z1 - s3 * z2)
-    dg1_dx4 = -t[3] * s3 * z1
-    dg1_dz1 = t[2] * t[3] * c3 - t[3] * s3 * x4
-    B1 = dg1_dx1 * x2 + dg1_dx2 * F1 + dg1_dx3 * x4 + dg1_dx4 * x4d0 + dg1_dz1 * z2
-    dg2_dx3 = t[8] * t[9] * c3 * z1 + t[9] * (-s3 * x4 * z1 + c3 * z2)
-    dg2_dx4 = t[9] * c3 * z1
-    dg2_dx6 = t[8] * t[8]
-    dg2_dz1 = t[8] * t[9] * s3 + t[9] * c3 * x4
-    B2 = dg2_dx3 * x4 + dg2_dx4 * x4d0 + dg2_dx6 * F2 + dg2_dz1 * z2
-    A = np.empty((2, 2))
-    A[0, 0], A[0, 1], A[1, 0], A[1, 1] = t[3] * c3, dg1_dx4 * t[7], t[9] * s3, dg2_dx4 * t[7]
-    yh = np.empty((2, 4))
-    yh[0, 0], yh[0, 1], yh[0, 2], yh[0, 3] = x1, x2, F1, g1
-    yh[1, 0], yh[1, 1], yh[1, 2], yh[1, 3] = x5, x6, F2, g2
-    B = np.empty(2)
-    B[0], B[1] = B1, B2
+    """See :meth:`HeliModel.extension_terms` (the terms are in :func:`_extension_terms_into`)."""
+    B, A, yh = np.empty(2), np.empty((2, 2)), np.empty((2, 4))
+    _extension_terms_into(x, z, t, B, A, yh)
     return B, A, yh
 
 
 @njit(cache=True)
 def _f_into(x, u, t, out):  # pragma: no cover - compiled
-    """:func:`_f` into ``out`` (the compiled loop's allocation-free form, same operations)."""
+    """(6.19) at parameter ``t`` into ``out`` (allocation-free, for the compiled loop)."""
     x1, x2, x3, x4, x6 = x[0], x[1], x[2], x[3], x[5]
     c3, s3 = math.cos(x3), math.sin(x3)
     out[0] = x2
