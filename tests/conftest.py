@@ -32,8 +32,25 @@ def pytest_collection_modifyitems(config, items):
             item.add_marker(pytest.mark.flaky(reruns=1, reruns_delay=2))
 
 
+#: (test id, the first failure's last lines) of every test that was rerun.
+RERUNS: list[tuple[str, str]] = []
+
+
+def pytest_runtest_logreport(report):
+    if report.outcome == "rerun":
+        text = (report.longreprtext or "").strip().splitlines()
+        RERUNS.append((report.nodeid, "\n".join(text[-12:])))
+
+
 def pytest_terminal_summary(terminalreporter, exitstatus, config):
-    """The fault-injection table: what was tried, what happened, what was lost."""
+    """Why each rerun test failed the first time; the fault-injection table: what was
+    tried, what happened, what was lost."""
+    if RERUNS:
+        terminalreporter.section("first failures of the rerun tests")
+        for nodeid, text in RERUNS:
+            terminalreporter.write_line(f"{nodeid}:")
+            for line in text.splitlines():
+                terminalreporter.write_line(f"    {line}")
     try:
         from rosproc import FAULTS
     except ImportError:
