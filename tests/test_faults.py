@@ -504,31 +504,52 @@ def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
 
 def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeout(tmp_path):
     """The five-node loop on the wall clock (200 Hz): SIGKILL to the controller, and the
-    plant's watchdog applies zero volts within its timeout (plus a period)."""
+    plant's watchdog applies zero volts within its timeout (plus a period) of the last
+    command it received, on the plant's own clock.
+
+    The bound is on what the plant measured at the trip (``watchdog_last_gap_ms``, no
+    command for this long, less ``watchdog_last_tick_late_ms``, how late that tick was
+    against the grid): a tick on time trips within timeout + one period (+ the 0.1
+    period a tick may come early and still be its step's); a tick a loaded machine
+    delays trips as much later, which is the machine's doing, not the watchdog's. The
+    delay seen by this observer from the kill is recorded, not asserted (it adds the
+    observer's and the delivery's lag)."""
+    from diagnostic_msgs.msg import DiagnosticArray
     from std_msgs.msg import Float64MultiArray
     from test_nodes_lockstep import Loop
 
     from mmtla_control import messages as msgs
     from mmtla_control.nodes.topics import record_qos
 
+    dt = 0.005
     scn = scenario_variant("trms_step", tmp_path, name="trms_step_rt", horizon=8.0,
-                           control_period=0.005)
+                           control_period=dt)
     timeout = 0.05
     loop = Loop("mmtla", 1600, 146 + os.getpid() % 9, scenario=str(scn),
                 plant_params={"mode": "realtime", "watchdog_timeout": str(timeout)})
     applied = []
+    plant_status: list[dict[str, str]] = []
     loop.node.create_subscription(
         Float64MultiArray, "debug/applied",
         lambda m: applied.append((time.monotonic(), msgs.unpack(
             m, [("step", 1), ("u", 2), ("watchdog", 1)]))), record_qos())
+
+    def on_status(msg) -> None:
+        plant_status.extend({kv.key: kv.value for kv in st.values} for st in msg.status
+                            if st.name == loop.ns + "/plant")
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_status, 50)
     try:
         loop.start()
         loop.spin_until(300, timeout=60)
         t_kill = time.monotonic()
         loop.procs.procs["controller"].kill()
-        end = t_kill + 5.0  # (a loaded observer may take a while to catch up)
-        while time.monotonic() < end and not any(
-                t >= t_kill and f["watchdog"][0] > 0.5 for t, f in applied[-20:]):
+        # until the plant has reported its trip on /diagnostics (once a second) and this
+        # observer has the zero-volt periods (a loaded observer may take a while)
+        end = t_kill + 60.0
+        while time.monotonic() < end and not (
+                any(t >= t_kill and f["watchdog"][0] > 0.5 for t, f in applied[-20:])
+                and any(int(s.get("watchdog_trips", 0)) > 0 for s in plant_status)):
             loop.ex.spin_once(timeout_sec=0.01)
         for _ in range(20):  # a few more periods of zero volts
             loop.ex.spin_once(timeout_sec=0.01)
@@ -538,12 +559,18 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     tripped = [(t, f) for t, f in applied if t >= t_kill and f["watchdog"][0] > 0.5]
     assert before and all(f["watchdog"][0] == 0.0 for f in before[-50:])  # running normally
     assert tripped, "the watchdog never tripped"
-    delay = tripped[0][0] - t_kill
-    assert delay < timeout + 0.1, delay  # timeout, one period, and delivery
     assert all(np.all(f["u"] == 0.0) for _, f in tripped)
+    trip = next(s for s in plant_status if int(s["watchdog_trips"]) > 0)
+    assert int(trip["watchdog_trips"]) == 1, trip
+    gap = float(trip["watchdog_last_gap_ms"]) * 1e-3
+    late = float(trip["watchdog_last_tick_late_ms"]) * 1e-3
+    assert gap > timeout, trip  # no trip before the timeout
+    assert gap - late <= timeout + 1.1 * dt + 1e-4, trip  # the first tick after it
+    delay = tripped[0][0] - t_kill
     record_fault("process", "SIGKILL to the controller, real time at 200 Hz",
-                 f"watchdog: zero volts after {delay * 1e3:.0f} ms (timeout "
-                 f"{timeout * 1e3:.0f} ms)", "-")
+                 f"watchdog: zero volts {gap * 1e3:.0f} ms after the last command (timeout "
+                 f"{timeout * 1e3:.0f} ms; tick {late * 1e3:.1f} ms late), seen "
+                 f"{delay * 1e3:.0f} ms after the kill", "-")
 
 
 @pytest.mark.parametrize("max_lag", [0, 2])

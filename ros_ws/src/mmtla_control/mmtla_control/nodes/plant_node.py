@@ -139,6 +139,8 @@ class PlantNode(WithoutEventHandlers, Node):
         self.watchdog = float(vals["watchdog_timeout"])
         self.trips = 0
         self.tripped = False
+        self.trip_gap = float("nan")  # at the last trip (s): no command for this long
+        self.trip_tick_late = float("nan")  # and how late that tick was (s)
         self.last_u = None
         self.last_cmd_time = None
         self.timer = None
@@ -190,7 +192,10 @@ class PlantNode(WithoutEventHandlers, Node):
             f"watchdog trips {self.trips}" + (" (zero volts now)" if self.tripped else ""),
             {"step": self.k, "horizon_steps": self.K, "rejected": self.rejected,
              "watchdog_trips": self.trips, "watchdog_active": self.tripped,
-             **(self.realtime_summary(last=1000) if self.realtime
+             **({**self.realtime_summary(last=1000),
+                 "watchdog_last_gap_ms": round(self.trip_gap * 1e3, 3),
+                 "watchdog_last_tick_late_ms": round(self.trip_tick_late * 1e3, 3)}
+                if self.realtime
                 else {"lockstep_steps_per_s": round(self.lockstep_rate, 1)})}),
             # in lockstep stamped with the simulation time, as the loop nodes stamp theirs
             stamp=None if self.realtime else lambda: msgs.stamp_of(max(self.k, 0) * self.dt))
@@ -263,8 +268,16 @@ class PlantNode(WithoutEventHandlers, Node):
         stale = (self.last_cmd_time is None or now - self.last_cmd_time > self.watchdog)
         if stale and not self.tripped:
             self.trips += 1
-            self.get_logger().warn("watchdog: no command for "
-                                   f"{self.watchdog:g} s, applying zero volts")
+            # what the plant measured at the trip, on its own clock: how long no command
+            # had come, and how late this tick was against the grid time of the period it
+            # closes first (a tick on time trips within timeout + one period of the last
+            # command; a late one, by as much later: the machine's, not the watchdog's)
+            gap = float("nan") if self.last_cmd_time is None else now - self.last_cmd_time
+            self.trip_gap = gap
+            self.trip_tick_late = now - (self.t0 + (self.k + 1) * self.dt)
+            self.get_logger().warn(
+                f"watchdog: no command for {gap:.4f} s (timeout {self.watchdog:g} s; this "
+                f"tick {self.trip_tick_late * 1e3:.1f} ms late), applying zero volts")
         self.tripped = stale
         u = np.zeros(self.m) if stale or self.last_u is None else self.last_u
         first = self.k
