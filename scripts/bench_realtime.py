@@ -20,7 +20,9 @@ idle CPUs polling; docs/realtime.md has the figures). This process follows only
 ``/diagnostics`` unless ``--watch cmd``. It prints every missed period by cause (the
 accounting of ``mmtla-experiment --mode realtime``), the p99 latency by minute, with
 ``--hops`` where the latency goes and where each lost command was lost (the traces
-paired by step), and last the run's row of the table in docs/realtime.md.
+paired by step), each node's CPU time per period and the host's steal time over the
+measured window (``/proc/<pid>/stat``, ``/proc/stat``), and last the run's row of the
+table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
@@ -35,6 +37,7 @@ import re
 import subprocess
 import sys
 import tempfile
+import threading
 import time
 from pathlib import Path
 
@@ -107,8 +110,17 @@ def main() -> None:
         status = watch_diagnostics(loop)
         busy: list[subprocess.Popen] = []
         ref = None
+        usage: dict[str, tuple] = {}
+        sampler: threading.Thread | None = None
         try:
             loop.start()
+            # CPU time of every node and the host's steal over the measured window: from
+            # the end of the warm-up to half a second before the last period
+            pids = {n: p.pid for n, p in loop.procs.procs.items()}
+            sampler = threading.Thread(target=sample_usage, daemon=True, args=(
+                pids, time.monotonic() + args.warmup,
+                time.monotonic() + max(args.warmup + 1.0, args.seconds - 0.5), usage))
+            sampler.start()
             busy = [subprocess.Popen([sys.executable, "-c", "while True: pass"])
                     for _ in range(args.busy)]
             # the floor, measured while the loop runs
@@ -123,6 +135,8 @@ def main() -> None:
             for p in busy:
                 p.kill()
                 p.wait()
+            if sampler is not None:
+                sampler.join(timeout=1.0)  # done unless the run ended early
             reference = read_reference(ref) if ref else None
             codes = loop.close()
         log = loop.procs.output("plant")
@@ -161,6 +175,7 @@ def main() -> None:
               f"{ratio_miss:.2f}" + (" (the floor missed none)" if r_rate == 0 else "")
               + " (target <= 3)")
     print_accounting(vals, status, loop.ns, float(vals["u_max_abs"]), str(scn_limit(args)))
+    cpu_cells = print_usage(usage, 1.0 / args.rate)
     if reference:
         # one row of the docs' table (docs/realtime.md), the command's options first
         opts = " ".join(a for a in sys.argv[1:] if a not in ("--hops",)) or "(defaults)"
@@ -168,11 +183,81 @@ def main() -> None:
               f"{float(vals['latency_p50_ms']):.2f} / {p99:.2f} / "
               f"{float(vals['latency_max_ms']):.1f} | {100.0 * rate:.3g} % | "
               f"{reference['wake_p99_ms']:.2f} | {100.0 * r_rate:.3g} % | {ratio_p99:.2f} | "
-              f"{ratio_miss:.2f} |")
+              f"{ratio_miss:.2f} | {cpu_cells} |")
     if args.hops:
         print_hops(traces, 1.0 / args.rate, int(round(args.warmup * args.rate)), missed)
     for name, text in failed_logs.items():
         print(f"--- {name} exited with {codes[name]}; the end of its log:\n{text}")
+
+
+#: The nodes in the order of the table's CPU column (the sample-to-command path first).
+USAGE_ORDER = ("plant", "ekf", "controller", "bank", "weights")
+
+
+def cpu_ticks(pid: int) -> int | None:
+    """utime + stime of a process in clock ticks (``/proc/<pid>/stat`` fields 14 and 15),
+    None once it is gone."""
+    try:
+        with open(f"/proc/{pid}/stat") as f:
+            text = f.read()
+    except OSError:
+        return None
+    fields = text[text.rindex(")") + 2:].split()  # after "pid (comm) "
+    return int(fields[11]) + int(fields[12])
+
+
+def host_ticks() -> tuple[int, int | None]:
+    """The host's CPU time and its steal (clock ticks, ``/proc/stat`` ``cpu`` line, the
+    8th value; None where the kernel has no steal column)."""
+    with open("/proc/stat") as f:
+        vals = [int(v) for v in f.readline().split()[1:]]
+    # guest and guest_nice (9th, 10th) are already counted in user and nice
+    return sum(vals[:8]), (vals[7] if len(vals) >= 8 else None)
+
+
+def sample_usage(pids: dict[str, int], t_from: float, t_to: float, out: dict) -> None:
+    """Fill ``out`` with the CPU ticks of every pid and of the host at ``t_from`` and
+    ``t_to`` (monotonic seconds) and the window's wall seconds between the readings."""
+    def read() -> tuple[float, dict[str, int | None], tuple[int, int | None]]:
+        return time.monotonic(), {n: cpu_ticks(p) for n, p in pids.items()}, host_ticks()
+
+    time.sleep(max(0.0, t_from - time.monotonic()))
+    first = read()
+    time.sleep(max(0.0, t_to - time.monotonic()))
+    out["first"], out["last"] = first, read()
+
+
+def print_usage(usage: dict, dt: float) -> str:
+    """Print each node's CPU time per period and the host's steal over the window; the
+    table's cells (``plant / ekf / controller / bank / weights`` ms, steal ms (%))."""
+    if "last" not in usage:
+        print("CPU per period: not measured (the run ended before the window did)")
+        return "- | -"
+    (t0, c0, (h0, s0)), (t1, c1, (h1, s1)) = usage["first"], usage["last"]
+    hz = os.sysconf("SC_CLK_TCK")
+    periods = (t1 - t0) / dt
+    per: dict[str, float] = {}
+    for name in c0:
+        if c0[name] is not None and c1[name] is not None:
+            per[name] = 1e3 * (c1[name] - c0[name]) / hz / periods
+    names = [n for n in USAGE_ORDER if n in per] + [n for n in per if n not in USAGE_ORDER]
+    print(f"CPU time per period over {t1 - t0:.1f} s ({periods:.0f} periods; /proc/<pid>/"
+          f"stat, {1e3 / hz:g} ms ticks): " + ", ".join(
+              f"{n} {per[n]:.3f} ms ({100.0 * per[n] * 1e-3 / dt:.1f} % of a core)"
+              for n in names) + f"; the path (plant, EKF, controller) "
+          f"{sum(per.get(n, 0.0) for n in USAGE_ORDER[:3]):.3f} ms")
+    if s0 is None or s1 is None:
+        steal = "not reported"
+        print("host steal time: not reported (no steal column in /proc/stat)")
+    else:
+        ms = 1e3 * (s1 - s0) / hz
+        pct = 100.0 * (s1 - s0) / max(h1 - h0, 1)
+        steal = f"{ms:.0f} ms ({pct:.2g} %)"
+        print(f"host steal time over the window: {ms:.0f} ms of {1e3 * (h1 - h0) / hz:.0f} "
+              f"ms of CPU time = {pct:.2g} % (the hypervisor ran something else on this "
+              "host's CPUs then)")
+    return " / ".join(f"{per[n]:.3f}" if n in per else "-" for n in USAGE_ORDER) \
+        + f" | {steal}"
 
 
 def watch_diagnostics(loop) -> dict[str, dict[str, str]]:
