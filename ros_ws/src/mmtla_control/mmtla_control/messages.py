@@ -133,6 +133,8 @@ class ArrayCodec:
         bounds = np.cumsum([0] + [n for _, n in self.fields])
         self.slices = [(lab, slice(int(a), int(b)))
                        for (lab, _), a, b in zip(self.fields, bounds[:-1], bounds[1:])]
+        self._data = struct.Struct(f"<{self.total}d")
+        self._at = len(self.prefix)
 
     def encode(self, values: Sequence[ArrayLike]) -> bytes:
         """The serialized message of ``values``, one array per field, in layout order."""
@@ -140,6 +142,16 @@ class ArrayCodec:
         if data.size != self.total:
             raise MessageError(f"{data.size} values for a layout of {self.total}")
         return self.prefix + data.tobytes()
+
+    def encode_flat(self, data: Sequence[float]) -> bytes:
+        """:meth:`encode` of the values of every field in one flat sequence of numbers
+        (``[k, *x]``), the same bytes: packed as little-endian doubles by one
+        :class:`struct.Struct`, without the arrays :meth:`encode` builds (the loop
+        nodes' per-step messages)."""
+        try:
+            return self.prefix + self._data.pack(*data)
+        except struct.error:
+            raise MessageError(f"{len(data)} values for a layout of {self.total}") from None
 
     def decode(self, raw: bytes) -> dict[str, FloatArray]:
         """The fields of a serialized message, checked as :func:`unpack` checks them."""
@@ -152,10 +164,16 @@ class ArrayCodec:
             except Exception as exc:  # any undecodable bytes
                 raise MessageError(f"not a Float64MultiArray: {exc}") from None
             return unpack(msg, self.fields)
-        data = np.frombuffer(raw, dtype="<f8", offset=len(self.prefix)).astype(float)
-        if not math.isfinite(float(data.sum())):
+        data = np.frombuffer(raw, dtype="<f8", offset=self._at).astype(float)
+        if not _all_finite(data):
             raise MessageError("message holds NaN or Inf")
         return {lab: data[s] for lab, s in self.slices}
+
+
+def _all_finite(a: FloatArray) -> bool:
+    """No NaN or Inf in a short 1-D array (over Python floats: a tenth of the time of a
+    numpy reduction on the loop's messages of 2-30 values)."""
+    return all(map(math.isfinite, a.tolist()))
 
 
 class _Cdr:
@@ -252,7 +270,7 @@ class JointStateCodec:
             sec, nsec = struct.unpack_from("<iI", raw, 4)
             y = np.frombuffer(raw, dtype="<f8", count=len(self.names),
                               offset=self._data_at).astype(float)
-            if not np.all(np.isfinite(y)):
+            if not _all_finite(y):
                 raise MessageError("joint state holds NaN or Inf")
             return sec + 1e-9 * nsec, y
         from rclpy.serialization import deserialize_message

@@ -10,7 +10,7 @@ from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPo
 
 from .. import messages as msgs
 
-__all__ = ["LOOP_NODES", "LOOP_SUBSCRIBERS", "TOPICS", "lockstep_qos", "loop_qos",
+__all__ = ["LOOP_NODES", "LOOP_SUBSCRIBERS", "TOPICS", "cmd_codec", "lockstep_qos", "loop_qos",
            "realtime_qos", "record_qos", "unpack_cmd"]
 
 
@@ -75,11 +75,22 @@ def record_qos() -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
+#: The ``cmd`` codec of each command size, built at a node's first command.
+_CMD: dict[int, msgs.ArrayCodec] = {}
+
+
+def cmd_codec(m: int) -> msgs.ArrayCodec:
+    """The :class:`~mmtla_control.messages.ArrayCodec` of ``cmd`` with ``m`` inputs."""
+    if m not in _CMD:
+        _CMD[m] = msgs.codec(msgs.layout("cmd", u=m))
+    return _CMD[m]
+
+
 def unpack_cmd(node: Any, msg: bytes, m: int) -> dict[str, Any] | None:
     """The fields of a serialized ``cmd`` message (a ``raw=True`` subscription), or None
     (counted in ``node.rejected``, logged)."""
     try:
-        return msgs.unpack_raw(msg, msgs.layout("cmd", u=m))
+        return cmd_codec(m).decode(msg)
     except msgs.MessageError as exc:
         node.rejected += 1
         node.get_logger().warn(f"rejected command: {exc}")
