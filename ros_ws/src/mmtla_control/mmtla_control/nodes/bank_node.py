@@ -68,6 +68,9 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         self.scheme = parts.scheme
         self.bank = parts.scheme.bank
         self.estimate_layout = msgs.layout("state_estimate", xhat=self.bank.n)
+        self.models_codec = msgs.codec(msgs.layout(
+            "bank_models", theta=self.bank.N * self.bank.p,
+            prev_errors=self.bank.N * self.bank.n))
         self.m = parts.model.m
         g0 = float(self.bank.Gamma[0, 0]) if self.bank.adapt else 0.0
         vals = declare(self, [
@@ -217,9 +220,9 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         valid = prev_errors is not None
         if not valid:
             prev_errors = np.zeros((self.bank.N, self.bank.n))
-        self.pub.publish(msgs.pack_raw([("step", [k]), ("theta", self.bank.theta),
-                                    ("prev_errors", prev_errors),
-                                    ("prev_valid", [1.0 if valid else 0.0])]))
+        self.pub.publish(self.models_codec.encode_flat(
+            [k, *self.bank.theta.ravel().tolist(), *prev_errors.ravel().tolist(),
+             1.0 if valid else 0.0]))
 
     def _publish(self, k: int, xh: Any) -> None:
         self.trace.step(k)

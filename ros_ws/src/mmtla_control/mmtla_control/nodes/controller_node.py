@@ -82,6 +82,11 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.dt = self.scn.control_period
         self.estimate_layout = msgs.layout("state_estimate", xhat=self.n)
         self.theta_layout = msgs.layout("theta_s", theta_s=self.p, w=self.N)
+        self.est_codec = msgs.codec(self.estimate_layout)
+        self.theta_codec = msgs.codec(self.theta_layout)
+        self.cmd_codec = msgs.codec(msgs.layout("cmd", u=self.m))
+        self.ref_codec = msgs.codec(msgs.layout("reference", yd=int(np.size(
+            self.reference.derivatives(0.0, self.order)))))
         table = [Param(f"gains_{o}", [float(v) for v in c],
                        f"virtual-input gains of {o} [c on e, e', ...]; Hurwitz")
                  for o, c in zip(self.scn.outputs, self.ctl.c)]
@@ -271,7 +276,7 @@ class ControllerNode(WithoutEventHandlers, Node):
 
     def on_estimate(self, msg: Any) -> None:
         try:
-            f = msgs.unpack_raw(msg, self.estimate_layout)
+            f = self.est_codec.decode(msg)
         except msgs.MessageError as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected state estimate: {exc}")
@@ -290,7 +295,7 @@ class ControllerNode(WithoutEventHandlers, Node):
 
     def on_theta(self, msg: Any) -> None:
         try:
-            f = msgs.unpack_raw(msg, self.theta_layout)
+            f = self.theta_codec.decode(msg)
         except msgs.MessageError as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected theta_s: {exc}")
@@ -424,8 +429,8 @@ class ControllerNode(WithoutEventHandlers, Node):
         yd = self.reference.derivatives(k * self.dt, self.order)
         u = self.ctl(x, theta, yd)
         sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
-        self.pub_cmd.publish(msgs.pack_raw([("step", [k]), ("u", u), ("saturated", [sat])]))
-        self.pub_ref.publish(msgs.pack_raw([("step", [k]), ("yd", yd)]))
+        self.pub_cmd.publish(self.cmd_codec.encode_flat([k, *np.ravel(u).tolist(), sat]))
+        self.pub_ref.publish(self.ref_codec.encode_flat([k, *np.ravel(yd).tolist()]))
 
 
 def main(args: list[str] | None = None) -> int:

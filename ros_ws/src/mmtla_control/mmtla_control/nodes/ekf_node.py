@@ -41,7 +41,7 @@ class EkfNode(WithoutEventHandlers, Node):
         super().__init__("ekf", **kwargs)
         self.scn, parts = load_parts(self)
         self.ekf = parts.observer
-        self.nominal = parts.nominal
+        self.nominal = np.asarray(parts.nominal, dtype=float)  # converted once
         self.n = parts.model.n
         self.m = parts.model.m
         self.joints = self.scn.spec.joints
@@ -68,6 +68,8 @@ class EkfNode(WithoutEventHandlers, Node):
         self.pub = self.create_publisher(Float64MultiArray, TOPICS["state_estimate"],
                                          lockstep_qos())
         self.enc = msgs.JointStateCodec(self.joints)
+        self.est = msgs.codec(msgs.layout("state_estimate", xhat=self.n))
+        self.u0 = np.zeros(self.m)  # before the first command (as the plant applies)
         q = loop_qos(self.realtime)
         self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
                                  raw=True)
@@ -117,19 +119,18 @@ class EkfNode(WithoutEventHandlers, Node):
     def _correct(self, k: int, y: Any) -> None:
         self.trace.step(k)
         self.ekf.update(y)
-        self.pub.publish(msgs.pack_raw([("step", [k]), ("xhat", self.ekf.x)]))
+        self.pub.publish(self.est.encode_flat([k, *self.ekf.x_view().tolist()]))
 
     def _predict(self, k: int, u: Any) -> None:
         if u is None:  # real time, command late: the plant holds the last one too
             u = self.last_u
         self.last_u = u
-        self.ekf.predict(u, np.asarray(self.nominal), self.dt)
+        self.ekf.predict(u, self.nominal, self.dt)
 
     def _predict_latest(self, k: int, u: Any, final: bool) -> None:
         """Real time: predict over step k with its command, the held one, or zero volts
         before the first command (as the plant applies)."""
-        self.ekf.predict(np.zeros(self.m) if u is None else u, np.asarray(self.nominal),
-                         self.dt)
+        self.ekf.predict(self.u0 if u is None else u, self.nominal, self.dt)
 
 
 def main(args: list[str] | None = None) -> int:

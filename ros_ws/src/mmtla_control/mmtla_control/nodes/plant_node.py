@@ -163,6 +163,9 @@ class PlantNode(WithoutEventHandlers, Node):
         compile_all((self.scn.plant,))  # compiled kernels loaded before the start
         self.joints = self.scn.spec.joints
         self.enc = msgs.JointStateCodec(self.joints)  # encoders, serialized
+        self.applied_codec = msgs.codec(msgs.layout("applied", u=len(self.scn.outputs)))
+        self.true_codec = msgs.codec(msgs.layout(
+            "true_state", x=int(np.size(self.plant.state)), theta=int(np.size(self.plant.theta))))
         self.dt = self.scn.control_period
         self.latency = RealtimeStats(window=int(round(float(vals["stats_window"]) / self.dt)))
         self.warmup_steps = int(round(float(vals["stats_warmup"]) / self.dt))
@@ -217,8 +220,9 @@ class PlantNode(WithoutEventHandlers, Node):
                 self.timing_sent[self.k] = self.sent_at[self.k]
         if not debug:
             return
-        self.pub_true.publish(msgs.pack_raw([("step", [self.k]), ("x", self.plant.state),
-                                         ("theta", self.plant.theta)]))
+        self.pub_true.publish(self.true_codec.encode_flat(
+            [self.k, *self.plant.state.ravel().tolist(),
+             *np.ravel(self.plant.theta).tolist()]))
         if self.k % self.clock_every == 0:
             clock = Clock()
             clock.clock = msgs.stamp_of(t)
@@ -274,11 +278,14 @@ class PlantNode(WithoutEventHandlers, Node):
             self.k += 1
             if self.k < due:  # a sample already due a period ago: out at once, in order
                 self.publish_step(debug=False)
-                self.pub_applied.publish(msgs.pack_raw(
-                    [("step", [self.k - 1]), ("u", u), ("watchdog", [1.0 if stale else 0.0])]))
+                self._publish_applied(u, stale)
         self.publish_step()  # the newest sample goes out first
-        self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", u),
-                                            ("watchdog", [1.0 if stale else 0.0])]))
+        self._publish_applied(u, stale)
+
+    def _publish_applied(self, u: Any, watchdog: bool) -> None:
+        """``debug/applied`` of the step just integrated: its voltage, watchdog 1 / 0."""
+        self.pub_applied.publish(self.applied_codec.encode_flat(
+            [self.k - 1, *np.ravel(u).tolist(), 1.0 if watchdog else 0.0]))
 
     def _close_period(self, k: int, late_sample: bool) -> None:
         """Realtime: the period of step k ends; its command had to arrive within it
@@ -315,7 +322,7 @@ class PlantNode(WithoutEventHandlers, Node):
             # commands never received: the controller skipped their step, or they were
             # superseded in this reader (keep-last 1) or lost on the way
             self.totals["cmd_gaps_total"] += max(0, step - self.last_cmd_step - 1)
-            self.u_max_abs = max(self.u_max_abs, float(np.max(np.abs(f["u"]))))
+            self.u_max_abs = max(self.u_max_abs, *map(abs, f["u"].tolist()))
             self.last_cmd_step = step
             self.last_u = f["u"].copy()
             self.last_cmd_time = now
@@ -327,8 +334,7 @@ class PlantNode(WithoutEventHandlers, Node):
         self.k += 1
         if self.k < self.K:
             self.publish_step()  # the next sample goes out first
-        self.pub_applied.publish(msgs.pack_raw([("step", [self.k - 1]), ("u", f["u"]),
-                                            ("watchdog", [0.0])]))
+        self._publish_applied(f["u"], False)
         if self.k >= self.K and self.started_at is not None:
             wall = time.monotonic() - self.started_at
             self.lockstep_rate = self.K / wall if wall > 0 else float("nan")

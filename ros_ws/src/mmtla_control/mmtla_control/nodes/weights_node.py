@@ -126,6 +126,7 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         self.stale = 0
         self.skipped = 0
         self.k: int | None = None  # the last step combined
+        self.theta_codec = msgs.codec(msgs.layout("theta_s", theta_s=self.p, w=self.N))
         self.layout = msgs.layout("bank_models", theta=self.N * self.p,
                                   prev_errors=self.N * self.n)
         self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"],
@@ -245,8 +246,8 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
             th_s = theta[0].copy()
         else:
             th_s = self.weights.combine(theta, self.lower, self.upper)
-        self.pub.publish(msgs.pack_raw([("step", [k]), ("theta_s", th_s),
-                                    ("w", self.weights.w)]))
+        self.pub.publish(self.theta_codec.encode_flat(
+            [k, *np.ravel(th_s).tolist(), *np.ravel(self.weights.w).tolist()]))
 
 
 def main(args: list[str] | None = None) -> int:
