@@ -143,7 +143,8 @@ class ContinuousDiscreteEKF:
             xn = x + (dt / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + k4)
             J = np.asarray(self.model.jacobian(x, uu, th), dtype=float)
             P = ekf_predict_covariance(self.kf.P, J, float(dt), self._Qd)
-        if not math.isfinite(float(xn.sum()) + float(P.sum())):
+        # over Python floats: half the time of two numpy reductions on 6 + 36 values
+        if not math.isfinite(sum(xn.tolist()) + sum(P.ravel().tolist())):
             raise FloatingPointError("EKF prediction became non-finite")
         self.kf.x = xn.reshape(-1, 1)
         self.kf.P = P
