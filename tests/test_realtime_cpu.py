@@ -56,6 +56,14 @@ def test_encode_flat_is_pack_raw_bit_for_bit(topic, sizes):
             np.testing.assert_array_equal(back[lab], np.ravel(a), err_msg=f"{topic} {lab}")
 
 
+@pytest.mark.parametrize("t", [0.0, 0.005, 12.345, 1e6 + 0.999999999, 4999 * 0.005])
+def test_clock_raw_is_the_serialized_clock(t):
+    from rclpy.serialization import serialize_message
+    from rosgraph_msgs.msg import Clock
+
+    assert msgs.clock_raw(t) == serialize_message(Clock(clock=msgs.stamp_of(t)))
+
+
 def test_encode_flat_wrong_count_names_the_layout():
     c = msgs.codec(msgs.layout("cmd", u=2))
     with pytest.raises(msgs.MessageError, match="3 values for a layout of 4"):

@@ -23,6 +23,7 @@ __all__ = [
     "ArrayCodec",
     "JointStateCodec",
     "MessageError",
+    "clock_raw",
     "codec",
     "joint_positions",
     "joint_state",
@@ -289,6 +290,13 @@ def _sec_nsec(t: float) -> tuple[int, int]:
     sec = math.floor(t)
     nsec = int(round((t - sec) * 1e9))
     return (int(sec) + 1, 0) if nsec == 1_000_000_000 else (int(sec), nsec)
+
+
+def clock_raw(t: float) -> bytes:
+    """A serialized ``rosgraph_msgs/Clock`` of ``t`` seconds (little-endian CDR: its
+    ``builtin_interfaces/Time``, ``int32 sec`` and ``uint32 nanosec``), the bytes rclpy
+    sends for ``Clock(clock=stamp_of(t))`` without building the message."""
+    return CDR_LE + struct.pack("<iI", *_sec_nsec(t))
 
 
 def stamp_of(t: float):  # -> builtin_interfaces/Time

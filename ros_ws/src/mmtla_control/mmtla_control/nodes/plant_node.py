@@ -224,9 +224,7 @@ class PlantNode(WithoutEventHandlers, Node):
             [self.k, *self.plant.state.ravel().tolist(),
              *np.ravel(self.plant.theta).tolist()]))
         if self.k % self.clock_every == 0:
-            clock = Clock()
-            clock.clock = msgs.stamp_of(t)
-            self.pub_clock.publish(clock)
+            self.pub_clock.publish(msgs.clock_raw(t))  # serialized, as rclpy would
 
     def on_start(self, request: Any, response: Any) -> Any:
         if self.k >= 0:
