@@ -81,6 +81,12 @@ def test_decode_rejects_each_non_finite_value(bad, at):
     # large finite values whose sum overflows are finite data, not NaN or Inf
     big = c.decode(c.encode_flat([7.0, 1e308, 1e308, 0.0]))
     assert big["u"].tolist() == [1e308, 1e308]
+    # ... on the general path (a message object) as on the fast one
+    fields = [("step", [7.0]), ("u", [1e308, 1e308]), ("saturated", [0.0])]
+    assert msgs.unpack(msgs.pack(fields), c.fields)["u"].tolist() == [1e308, 1e308]
+    with pytest.raises(msgs.MessageError, match="NaN or Inf"):
+        msgs.unpack(msgs.pack([("step", [7.0]), ("u", [bad, 0.0]), ("saturated", [0.0])]),
+                    c.fields)
 
 
 def test_joint_state_decode_rejects_non_finite():

@@ -102,7 +102,7 @@ def unpack(msg, expected: Sequence[tuple[str, int]]) -> dict[str, FloatArray]:
     total = sum(int(n) for _, n in expected)
     if data.size != total:
         raise MessageError(f"{data.size} values for a layout of {total}")
-    if not math.isfinite(float(data.sum())):
+    if not _all_finite(data):
         raise MessageError("message holds NaN or Inf")
     out: dict[str, FloatArray] = {}
     i = 0
