@@ -18,11 +18,12 @@ from llvmlite import ir
 from numba import njit, types
 from numba.core.extending import intrinsic
 
-from .kernels import box_project_rows
+from .kernels import box_project_rows, held_law_modes_into
 
 __all__ = [
     "bank_work",
     "compressed_rows",
+    "compressed_rows_into",
     "ekf_predict_covariance_into",
     "ekf_update_selected_into",
     "fma",
@@ -42,6 +43,15 @@ def compressed_rows(M):  # pragma: no cover - compiled
     start = np.empty(r + 1, dtype=np.int64)
     col = np.empty(r * c, dtype=np.int64)
     val = np.empty(r * c)
+    compressed_rows_into(M, start, col, val, np.empty(r * c, dtype=np.int64))
+    return start, col, val
+
+
+@njit(cache=True)
+def compressed_rows_into(M, start, col, val, row):  # pragma: no cover - compiled
+    """:func:`compressed_rows` of ``M`` into ``start``, ``col``, ``val``, and each
+    non-zero's row into ``row`` (rows in order, each row's columns in order)."""
+    r, c = M.shape
     q = 0
     for i in range(r):
         start[i] = q
@@ -50,9 +60,9 @@ def compressed_rows(M):  # pragma: no cover - compiled
             if v != 0.0:
                 col[q] = k
                 val[q] = v
+                row[q] = i
                 q += 1
     start[r] = q
-    return start, col, val
 
 
 def bank_work(N: int, n: int, p: int) -> tuple[np.ndarray, np.ndarray]:
@@ -102,17 +112,7 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
         for qq in range(sa[i], sa[i + 1]):
             ra[qq] = i
     # compressed rows of W, and of GWP = Gamma @ (W^T @ P) (each sum in index order)
-    q = 0
-    for i in range(n):
-        sw[i] = q
-        for k in range(p):
-            v = W[i, k]
-            if v != 0.0:
-                cw[q] = k
-                vw[q] = v
-                rw[q] = i
-                q += 1
-    sw[n] = q
+    compressed_rows_into(W, sw, cw, vw, rw)
     GWP[:] = 0.0
     if adapt:
         WtP[:] = 0.0
@@ -126,17 +126,7 @@ def sparse_bank_step_into(X, T, x, f0, W, sa, ca, va, P, sG, cG, vG, adapt, h, l
                 gk, k = vG[qq], cG[qq]
                 for jj in range(n):
                     GWP[i, jj] += gk * WtP[k, jj]
-    q = 0
-    for i in range(p):
-        sg[i] = q
-        for k in range(n):
-            v = GWP[i, k]
-            if v != 0.0:
-                cg[q] = k
-                vg[q] = v
-                rg[q] = i
-                q += 1
-    sg[p] = q
+    compressed_rows_into(GWP, sg, cg, vg, rg)
     na, nw, ng = sa[n], sw[n], sg[p]
     for st in range(4):  # classical RK4 stages, then the combination
         if st == 0:
@@ -488,13 +478,7 @@ def weights_gradient_step_into(w, E, gamma, normalized, eps, dt, ww, Eb, fma_ok
         lam, V = np.linalg.eigh(G)
         np.dot(V.T, w[:N - 1], p0)
         np.dot(V.T, g, gt)
-        for i in range(N - 1):
-            li = max(lam[i], 0.0)
-            if li * scale * dt < 1e-12:
-                p1[i] = p0[i] - scale * dt * gt[i]
-            else:
-                d = np.exp(-scale * li * dt)
-                p1[i] = d * p0[i] + (d - 1.0) / li * gt[i]
+        held_law_modes_into(lam, p0, gt, scale, dt, p1)
         np.dot(V, p1, psi)
         sp = 0.0
         for i in range(N - 1):

@@ -71,7 +71,7 @@ from .compiled_kernels import (
     sparse_bank_step_into,
     weights_gradient_step_into,
 )
-from .kernels import affine_bank_step
+from .kernels import affine_bank_step, finite_sum
 from .linearizing import DynamicExtensionController, MIMOLinearizingController
 from .loop import MIMOResult, Scheme, simulate_mimo
 from .weights import SecondLevelWeights
@@ -175,14 +175,6 @@ def rig_segments(plant: Any, steps: int, m: int, packed: Callable[[Any], FloatAr
 
 
 @njit(cache=True)
-def _finite_sum(a):  # pragma: no cover - compiled
-    s = 0.0
-    for v in a.ravel():
-        s += v
-    return np.isfinite(s)
-
-
-@njit(cache=True)
 def _pymax(a, b):  # pragma: no cover - compiled
     """Python's ``max(a, b)`` (``a`` unless ``b > a``)."""
     return b if b > a else a
@@ -191,7 +183,7 @@ def _pymax(a, b):  # pragma: no cover - compiled
 @njit(cache=True)
 def _sigma_min_2x2(A):  # pragma: no cover - compiled
     """``linearizing._sigma_min`` for a 2 x 2 matrix (0 when not finite)."""
-    if not _finite_sum(A):
+    if not finite_sum(A):
         return 0.0
     a, b, c, d = A[0, 0], A[0, 1], A[1, 0], A[1, 1]
     T = a * a + b * b + c * c + d * d
@@ -296,7 +288,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
             else:
                 faults[i, 3] = 0.0
         if has_obs:
-            if y.size != midx.size or not _finite_sum(y):
+            if y.size != midx.size or not finite_sum(y):
                 n_rej += 1
             else:
                 ekf_update_selected_into(xe, P, midx, y, Rd if h_set else Rc, ew, ewm, ewv,
@@ -423,7 +415,7 @@ def _mimo_loop(plant_step, plant_measure, regressor, ekf_rk4, ekf_jacobian, term
             break
         n_proj += moved
         if has_w and N > 1:
-            if not _finite_sum(E):
+            if not finite_sum(E):
                 status = 3
                 break
             exact = weights_gradient_step_into(W, E, gamma_w, normalized, eps, dt, ww, Eb,

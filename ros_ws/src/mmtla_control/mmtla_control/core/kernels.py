@@ -25,6 +25,8 @@ __all__ = [
     "box_project_rows",
     "ekf_predict_covariance",
     "ekf_update_selected",
+    "finite_sum",
+    "held_law_modes_into",
     "simplex_projection_1d",
     "weights_gradient_step",
 ]
@@ -54,11 +56,32 @@ def simplex_projection_1d(v):  # pragma: no cover - compiled
 
 
 @njit(cache=True)
-def _finite(a):  # pragma: no cover - compiled
+def finite_sum(a):  # pragma: no cover - compiled
+    """Whether the sum of the entries of ``a`` (in index order) is finite.
+
+    False when ``a`` holds a NaN or an infinity, or when the sum overflows.
+    """
     s = 0.0
     for v in a.ravel():
         s += v
     return np.isfinite(s)
+
+
+@njit(cache=True)
+def held_law_modes_into(lam, p0, gt, scale, dt, p1):  # pragma: no cover - compiled
+    """The modes of the held weight law (3.57) after ``dt``, into ``p1``.
+
+    ``psi' = -s (G psi + g)`` in the eigenbasis of ``G`` (eigenvalues ``lam``,
+    clipped at 0): ``p1 = e^(-s lam dt) p0 + (e^(-s lam dt) - 1) / lam gt``, and
+    ``p0 - s dt gt`` where ``s lam dt < 1e-12`` (the limit ``lam -> 0``).
+    """
+    for i in range(p1.size):
+        li = max(lam[i], 0.0)
+        if li * scale * dt < 1e-12:
+            p1[i] = p0[i] - scale * dt * gt[i]
+        else:
+            d = np.exp(-scale * li * dt)
+            p1[i] = d * p0[i] + (d - 1.0) / li * gt[i]
 
 
 @njit(cache=True)
@@ -92,13 +115,7 @@ def weights_gradient_step(w, E, gamma, normalized, eps, dt, substeps):  # pragma
         p0 = V.T @ w[:-1]
         gt = V.T @ g
         p1 = np.empty(N - 1)
-        for i in range(N - 1):
-            li = max(lam[i], 0.0)
-            if li * scale * dt < 1e-12:
-                p1[i] = p0[i] - scale * dt * gt[i]
-            else:
-                d = np.exp(-scale * li * dt)
-                p1[i] = d * p0[i] + (d - 1.0) / li * gt[i]
+        held_law_modes_into(lam, p0, gt, scale, dt, p1)
         psi = V @ p1
         wn = np.empty(N)
         wn[:-1] = psi
@@ -161,7 +178,7 @@ def affine_bank_step(xhat, theta, x, f0, W, A, P, Gamma, adapt, h, substeps,
         X, T = _bank_transition(xhat, theta, x, f0, W, A, GWP, h, substeps)
     else:
         X, T = _bank_rk4(xhat, theta, x, f0, W, A, GWP, h, substeps)
-    if not (_finite(X) and _finite(T)):
+    if not (finite_sum(X) and finite_sum(T)):
         return X, T, 0, False
     moved = box_project_rows(T, lower, upper) if project else 0
     return X, T, moved, True
