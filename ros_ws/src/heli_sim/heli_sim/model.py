@@ -17,7 +17,6 @@ and pitch, and a one-sample actuation delay.
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -25,6 +24,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+from mmtla_control.simulators.rig import (
+    apply_due_changes,
+    check_constants,
+    encoder_reading,
+    encoder_readings,
+    joint_stop,
+    scaled_constants,
+)
 
 __all__ = ["FIDELITIES", "HeliParams", "HeliPlant", "heli_rhs"]
 
@@ -54,13 +62,7 @@ class HeliParams:
     g: float = 9.81
 
     def __post_init__(self) -> None:
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if not math.isfinite(v):
-                raise ValueError(f"helicopter parameter {f.name} must be finite")
-        for name in ("J_e", "J_p", "J_t", "La", "Lc", "Lh"):
-            if getattr(self, name) <= 0:
-                raise ValueError(f"helicopter parameter {name} must be > 0")
+        check_constants(self, "helicopter", ("J_e", "J_p", "J_t", "La", "Lc", "Lh"))
 
     @property
     def theta(self) -> FloatArray:
@@ -83,13 +85,8 @@ class HeliParams:
         ])
 
     def scaled(self, factors: dict[str, float]) -> HeliParams:
-        known = {f.name for f in dataclasses.fields(self)}
-        bad = sorted(set(factors) - known)
-        if bad:
-            raise ValueError(f"unknown helicopter parameter {bad[0]!r}; "
-                             f"expected one of {sorted(known)}")
-        return dataclasses.replace(self, **{k: getattr(self, k) * float(v)
-                                            for k, v in factors.items()})
+        """A copy with some constants multiplied (a load change, a rotor gain loss)."""
+        return scaled_constants(self, factors, "helicopter")
 
 
 _PACKED = ("J_e", "J_p", "J_t", "eta_e", "eta_p", "eta_t", "La", "Lc", "Ld", "Le", "Lh",
@@ -108,6 +105,23 @@ def heli_rhs(x: FloatArray, vf: float, vb: float, par: HeliParams) -> FloatArray
 
 @njit(cache=True)
 def _rhs(x, vf, vb, c):  # pragma: no cover - compiled
+    """The torque balances (the equations are in :func:`_rhs_into`)."""
+    out = np.empty(6)
+    _rhs_into(x, vf, vb, c, out)
+    return out
+
+
+@njit(cache=True)
+def _rk4(x, vf, vb, c, h):  # pragma: no cover - compiled
+    """One classical RK4 step of :func:`_rhs` (the stages are in :func:`_rk4_into`)."""
+    out = x.copy()
+    _rk4_into(out, vf, vb, c, h, np.empty((5, 6)))
+    return out
+
+
+@njit(cache=True)
+def _rhs_into(x, vf, vb, c, out):  # pragma: no cover - compiled
+    """Torque balances about elevation, pitch and travel into ``out`` (6), allocation-free."""
     J_e, J_p, J_t, eta_e, eta_p, eta_t, La, Lc, Ld, Le, Lh, Mf, Mb, Mc, Km, g = c[0:16]
     e, de, p, dp, dt_ = x[0], x[1], x[2], x[3], x[5]
     thrust = Km * (vf + vb)  # total rotor force, N
@@ -122,44 +136,15 @@ def _rhs(x, vf, vb, c):  # pragma: no cover - compiled
         - eta_p * dp
     # travel: the horizontal component of the tilted thrust on the arm La
     tau_t = -La * thrust * math.sin(p) - eta_t * dt_
-    out = np.empty(6)
-    out[0], out[1], out[2], out[3] = de, tau_e / J_e, dp, tau_p / J_p
-    out[4], out[5] = dt_, tau_t / J_t
-    return out
-
-
-@njit(cache=True)
-def _rk4(x, vf, vb, c, h):  # pragma: no cover - compiled
-    k1 = _rhs(x, vf, vb, c)
-    k2 = _rhs(x + 0.5 * h * k1, vf, vb, c)
-    k3 = _rhs(x + 0.5 * h * k2, vf, vb, c)
-    return x + (h / 6.0) * (k1 + 2.0 * k2 + 2.0 * k3 + _rhs(x + h * k3, vf, vb, c))
-
-
-@njit(cache=True)
-def _rhs_into(x, vf, vb, c, out):  # pragma: no cover - compiled
-    """:func:`_rhs` into ``out`` (the compiled loop's allocation-free form, same operations)."""
-    J_e, J_p, J_t, eta_e, eta_p, eta_t, La, Lc, Ld, Le, Lh, Mf, Mb, Mc, Km, g = c[0:16]
-    e, de, p, dp, dt_ = x[0], x[1], x[2], x[3], x[5]
-    thrust = Km * (vf + vb)
-    m = Mf + Mb
-    tau_e = (La * thrust * math.cos(p)
-             - m * g * La * (math.cos(e) + (Ld + Le) / La * math.sin(e))
-             + Mc * g * Lc * (math.cos(e) - Ld / Lc * math.sin(e))
-             - eta_e * de)
-    tau_p = Lh * Km * (vf - vb) - (Mf - Mb) * g * Lh * math.cos(p) - m * g * Le * math.sin(p) \
-        - eta_p * dp
-    tau_t = -La * thrust * math.sin(p) - eta_t * dt_
     out[0], out[1], out[2], out[3] = de, tau_e / J_e, dp, tau_p / J_p
     out[4], out[5] = dt_, tau_t / J_t
 
 
 @njit(cache=True)
 def _rk4_into(x, vf, vb, c, h, w):  # pragma: no cover - compiled
-    """:func:`_rk4` in place on ``x`` (6); ``w`` is (5, >= 6) work.
+    """One classical RK4 step of :func:`_rhs_into`, in place on ``x`` (6).
 
-    The operations of :func:`_rk4`'s array expressions in their order, so the
-    result is its result to the last bit.
+    ``w`` is (5, >= 6) work: the four stages and the stage input.
     """
     k1, k2, k3, k4, xs = w[0], w[1], w[2], w[3], w[4]
     _rhs_into(x, vf, vb, c, k1)
@@ -232,9 +217,8 @@ class HeliPlant:
         return vf, vb
 
     def step(self, u: FloatArray, dt: float) -> None:
-        while self._next < len(self.changes) and self.t + 1e-12 >= self.changes[self._next][0]:
-            self.current = self.current.scaled(self.changes[self._next][1])
-            self._next += 1
+        self.current, self._next = apply_due_changes(self.current, self.changes, self._next,
+                                                     self.t)
         uu = np.asarray(u, dtype=float).reshape(2)
         if self.lab:
             uu, self._pending = self._pending, uu
@@ -253,9 +237,7 @@ class HeliPlant:
             x = _rk4(x, mf, mb, self._c, h)
         if self.lab:
             for i, (lo, hi) in ((0, self.elevation_limits), (2, self.pitch_limits)):
-                if x[i] < lo or x[i] > hi:
-                    x[i] = min(max(x[i], lo), hi)
-                    x[i + 1] = 0.0
+                joint_stop(x, i, float(lo), float(hi))
         if not math.isfinite(float(x.sum())):
             raise FloatingPointError(f"helicopter state became non-finite at t = {self.t:.4f} s")
         self.x = x
@@ -265,10 +247,7 @@ class HeliPlant:
         """Encoder angles ``[elevation, pitch, travel]``."""
         y = np.array([self.x[0], self.x[2], self.x[4]])
         if self.lab:
-            if self.noise_std > 0:
-                y = y + self.noise_std * self.rng.standard_normal(3)
-            q = 2.0 * math.pi / np.asarray(self.counts_per_rev, dtype=float)
-            y = np.round(y / q) * q
+            y = encoder_readings(y, self.noise_std, self.rng, self.counts_per_rev)
         return y
 
 
@@ -303,10 +282,7 @@ def _compiled_step(s, u, c, opt, dt, w):  # pragma: no cover - compiled
         _rk4_into(x, mf, mb, c, h, w)
     if lab:
         for i in (0, 2):
-            lo, hi = opt[3 + i], opt[4 + i]
-            if x[i] < lo or x[i] > hi:
-                x[i] = min(max(x[i], lo), hi)
-                x[i + 1] = 0.0
+            joint_stop(x, i, opt[3 + i], opt[4 + i])
     acc = 0.0
     for i in range(6):
         acc += x[i]
@@ -322,13 +298,8 @@ def _compiled_measure(s, noise, opt, y):  # pragma: no cover - compiled
     """:meth:`HeliPlant.measure` into ``y`` with the pre-drawn standard normals ``noise``."""
     y[0], y[1], y[2] = s[0], s[2], s[4]
     if opt[0] != 0.0:
-        std = opt[10]
         for i in range(3):
-            v = y[i]
-            if std > 0:
-                v = v + std * noise[i]
-            q = opt[7 + i]
-            y[i] = np.rint(v / q) * q
+            y[i] = encoder_reading(y[i], noise[i], opt[10], opt[7 + i])
 
 
 def compiled_plant(plant: HeliPlant, steps: int) -> Any:

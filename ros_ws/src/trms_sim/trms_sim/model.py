@@ -25,7 +25,6 @@ Fidelity levels:
 
 from __future__ import annotations
 
-import dataclasses
 import math
 from dataclasses import dataclass, field
 from typing import Any
@@ -33,6 +32,15 @@ from typing import Any
 import numpy as np
 from numba import njit
 from numpy.typing import NDArray
+
+from mmtla_control.simulators.rig import (
+    apply_due_changes,
+    check_constants,
+    encoder_reading,
+    encoder_readings,
+    joint_stop,
+    scaled_constants,
+)
 
 __all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "trms_rhs"]
 
@@ -69,13 +77,7 @@ class TRMSParams:
     def __post_init__(self) -> None:
         if self.cross_sign not in ("thesis", "momentum"):
             raise ValueError("cross_sign must be 'thesis' or 'momentum'")
-        for f in dataclasses.fields(self):
-            v = getattr(self, f.name)
-            if isinstance(v, float) and not math.isfinite(v):
-                raise ValueError(f"TRMS parameter {f.name} must be finite")
-        for name in ("l1", "l2", "T11", "T21", "Tp"):
-            if getattr(self, name) <= 0.0:
-                raise ValueError(f"TRMS parameter {name} must be > 0")
+        check_constants(self, "TRMS", ("l1", "l2", "T11", "T21", "Tp"))
 
     @property
     def theta(self) -> FloatArray:
@@ -93,12 +95,7 @@ class TRMSParams:
 
     def scaled(self, factors: dict[str, float]) -> TRMSParams:
         """A copy with some constants multiplied (a load change, a rotor gain loss)."""
-        known = {f.name for f in dataclasses.fields(self)} - {"cross_sign"}
-        bad = sorted(set(factors) - known)
-        if bad:
-            raise ValueError(f"unknown TRMS parameter {bad[0]!r}; expected one of {sorted(known)}")
-        return dataclasses.replace(self, **{k: getattr(self, k) * float(v)
-                                            for k, v in factors.items()})
+        return scaled_constants(self, factors, "TRMS", fixed=("cross_sign",))
 
 
 #: Order of the constants in the packed vector the compiled right-hand side reads.
@@ -219,7 +216,7 @@ class TRMSPlant:
         self.current = self.params
         self._packed_for: TRMSParams | None = None
         self._c = _packed(self.params)
-        self._next_change = 0
+        self._next = 0
         self._pending = np.zeros(2)
         self.rng = np.random.default_rng(self.seed)
 
@@ -233,15 +230,10 @@ class TRMSPlant:
         """The true 16-parameter vector at the current time."""
         return self.current.theta
 
-    def _apply_changes(self) -> None:
-        while self._next_change < len(self.changes) and \
-                self.t + 1e-12 >= self.changes[self._next_change][0]:
-            self.current = self.current.scaled(self.changes[self._next_change][1])
-            self._next_change += 1
-
     def step(self, u: FloatArray, dt: float) -> None:
         """Hold ``u`` for ``dt`` (lab: saturated and delayed by one sample)."""
-        self._apply_changes()
+        self.current, self._next = apply_due_changes(self.current, self.changes, self._next,
+                                                     self.t)
         uu = np.asarray(u, dtype=float).reshape(2)
         if self.lab:
             uu = np.clip(uu, -self.u_max, self.u_max)
@@ -250,10 +242,7 @@ class TRMSPlant:
             self._packed_for, self._c = self.current, _packed(self.current)
         x = _integrate(self.x, uu, self._c, self.lab, dt / self.substeps, self.substeps)
         if self.lab:
-            lo, hi = self.pitch_limits
-            if x[0] < lo or x[0] > hi:  # inelastic stop
-                x[0] = min(max(x[0], lo), hi)
-                x[1] = 0.0
+            joint_stop(x, 0, float(self.pitch_limits[0]), float(self.pitch_limits[1]))
         if not math.isfinite(float(x.sum())):
             raise FloatingPointError(f"TRMS state became non-finite at t = {self.t + dt:.4f} s")
         self.x = x
@@ -263,10 +252,7 @@ class TRMSPlant:
         """Encoder angles ``[pitch, yaw]`` (lab: noise, then quantization)."""
         y = np.array([self.x[0], self.x[2]])
         if self.lab:
-            if self.noise_std > 0:
-                y = y + self.noise_std * self.rng.standard_normal(2)
-            q = 2.0 * math.pi / self.counts_per_rev
-            y = np.round(y / q) * q
+            y = encoder_readings(y, self.noise_std, self.rng, self.counts_per_rev)
         return y
 
 
@@ -291,10 +277,7 @@ def _compiled_step(s, u, c, opt, dt, w):  # pragma: no cover - compiled
     sub = int(opt[6])
     x = _integrate(s[:nx].copy(), uu, c, lab, dt / sub, sub)
     if lab:
-        lo, hi = opt[2], opt[3]
-        if x[0] < lo or x[0] > hi:  # inelastic stop
-            x[0] = min(max(x[0], lo), hi)
-            x[1] = 0.0
+        joint_stop(x, 0, opt[2], opt[3])
     acc = 0.0
     for v in x:
         acc += v
@@ -309,12 +292,8 @@ def _compiled_measure(s, noise, opt, y):  # pragma: no cover - compiled
     """:meth:`TRMSPlant.measure` into ``y`` with the pre-drawn standard normals ``noise``."""
     y[0], y[1] = s[0], s[2]
     if opt[0] != 0.0:
-        std, q = opt[5], opt[4]
         for i in range(2):
-            v = y[i]
-            if std > 0:
-                v = v + std * noise[i]
-            y[i] = np.rint(v / q) * q
+            y[i] = encoder_reading(y[i], noise[i], opt[5], opt[4])
 
 
 def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
@@ -341,7 +320,7 @@ def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
         plant._pending = s[nx:nx + 2].copy()
         plant.t = t
         plant.current = segs[seg]
-        plant._next_change = seg
+        plant._next = seg
         plant._packed_for, plant._c = segs[seg], _packed(segs[seg])
 
     def error(t: float, dt: float) -> Exception:
