@@ -26,7 +26,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from mmtla_control.simulators.rig import (
-    apply_due_changes,
+    FIDELITIES,
+    SimulatedRig,
     check_constants,
     encoder_reading,
     encoder_readings,
@@ -37,7 +38,6 @@ from mmtla_control.simulators.rig import (
 __all__ = ["FIDELITIES", "HeliParams", "HeliPlant", "heli_rhs"]
 
 FloatArray = NDArray[np.float64]
-FIDELITIES = ("thesis", "lab")
 
 
 @dataclass(frozen=True)
@@ -163,7 +163,7 @@ def _rk4_into(x, vf, vb, c, h, w):  # pragma: no cover - compiled
 
 
 @dataclass
-class HeliPlant:
+class HeliPlant(SimulatedRig):
     """A simulated 3-DOF helicopter rig (see module docstring)."""
 
     params: HeliParams = field(default_factory=HeliParams)
@@ -179,28 +179,19 @@ class HeliPlant:
     x0: Any = None
     substeps: int = 1
 
+    _pack = staticmethod(_packed)
+
     def __post_init__(self) -> None:
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        self._check_fidelity()
         if self.v_max <= 0 or self.motor_tau <= 0 or self.noise_std < 0:
             raise ValueError("need v_max > 0, motor_tau > 0, noise_std >= 0")
         self.changes = sorted(self.changes, key=lambda c: c[0])
         self.reset()
 
-    @property
-    def lab(self) -> bool:
-        return self.fidelity == "lab"
-
     def reset(self) -> None:
         self.x = np.zeros(6) if self.x0 is None else np.asarray(self.x0, dtype=float).copy()
-        self.t = 0.0
-        self.current = self.params
-        self._packed_for: HeliParams | None = None
-        self._c = _packed(self.params)
-        self._next = 0
-        self._pending = np.zeros(2)
+        self._reset_constants()
         self.motor = np.zeros(2)  # lagged (Vf, Vb), lab only
-        self.rng = np.random.default_rng(self.seed)
 
     @property
     def state(self) -> FloatArray:
@@ -217,14 +208,11 @@ class HeliPlant:
         return vf, vb
 
     def step(self, u: FloatArray, dt: float) -> None:
-        self.current, self._next = apply_due_changes(self.current, self.changes, self._next,
-                                                     self.t)
+        c = self._constants_now()
         uu = np.asarray(u, dtype=float).reshape(2)
         if self.lab:
             uu, self._pending = self._pending, uu
         vf, vb = self.motor_voltages(uu)
-        if self.current is not self._packed_for:
-            self._packed_for, self._c = self.current, _packed(self.current)
         h = dt / self.substeps
         x = self.x
         for _ in range(self.substeps):
@@ -234,7 +222,7 @@ class HeliPlant:
                 mf, mb = float(self.motor[0]), float(self.motor[1])
             else:
                 mf, mb = vf, vb
-            x = _rk4(x, mf, mb, self._c, h)
+            x = _rk4(x, mf, mb, c, h)
         if self.lab:
             for i, (lo, hi) in ((0, self.elevation_limits), (2, self.pitch_limits)):
                 joint_stop(x, i, float(lo), float(hi))
@@ -322,10 +310,7 @@ def compiled_plant(plant: HeliPlant, steps: int) -> Any:
         plant.x = s[:6].copy()
         plant._pending = s[6:8].copy()
         plant.motor = s[8:10].copy()
-        plant.t = t
-        plant.current = segs[seg]
-        plant._next = seg
-        plant._packed_for, plant._c = segs[seg], _packed(segs[seg])
+        plant._resume_segment(segs, seg, t)
 
     def error(t: float, dt: float) -> Exception:
         return FloatingPointError(f"helicopter state became non-finite at t = {t:.4f} s")

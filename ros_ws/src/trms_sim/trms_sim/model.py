@@ -34,7 +34,8 @@ from numba import njit
 from numpy.typing import NDArray
 
 from mmtla_control.simulators.rig import (
-    apply_due_changes,
+    FIDELITIES,
+    SimulatedRig,
     check_constants,
     encoder_reading,
     encoder_readings,
@@ -45,7 +46,6 @@ from mmtla_control.simulators.rig import (
 __all__ = ["FIDELITIES", "TRMSParams", "TRMSPlant", "trms_rhs"]
 
 FloatArray = NDArray[np.float64]
-FIDELITIES = ("thesis", "lab")
 
 
 @dataclass(frozen=True)
@@ -161,7 +161,7 @@ def _integrate(x, u, c, lead_lag, h, substeps):  # pragma: no cover - compiled
 
 
 @dataclass
-class TRMSPlant:
+class TRMSPlant(SimulatedRig):
     """A simulated TRMS rig: integrates the physics, applies the lab effects.
 
     Parameters
@@ -194,17 +194,14 @@ class TRMSPlant:
     x0: Any = None
     substeps: int = 1
 
+    _pack = staticmethod(_packed)
+
     def __post_init__(self) -> None:
-        if self.fidelity not in FIDELITIES:
-            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+        self._check_fidelity()
         if self.counts_per_rev < 1 or self.u_max <= 0 or self.noise_std < 0:
             raise ValueError("need counts_per_rev >= 1, u_max > 0, noise_std >= 0")
         self.changes = sorted(self.changes, key=lambda c: c[0])
         self.reset()
-
-    @property
-    def lab(self) -> bool:
-        return self.fidelity == "lab"
 
     def reset(self) -> None:
         n = 7 if self.lab else 6
@@ -212,13 +209,7 @@ class TRMSPlant:
         if self.x0 is not None:
             x[:6] = np.asarray(self.x0, dtype=float)
         self.x = x
-        self.t = 0.0
-        self.current = self.params
-        self._packed_for: TRMSParams | None = None
-        self._c = _packed(self.params)
-        self._next = 0
-        self._pending = np.zeros(2)
-        self.rng = np.random.default_rng(self.seed)
+        self._reset_constants()
 
     @property
     def state(self) -> FloatArray:
@@ -232,15 +223,12 @@ class TRMSPlant:
 
     def step(self, u: FloatArray, dt: float) -> None:
         """Hold ``u`` for ``dt`` (lab: saturated and delayed by one sample)."""
-        self.current, self._next = apply_due_changes(self.current, self.changes, self._next,
-                                                     self.t)
+        c = self._constants_now()
         uu = np.asarray(u, dtype=float).reshape(2)
         if self.lab:
             uu = np.clip(uu, -self.u_max, self.u_max)
             uu, self._pending = self._pending, uu
-        if self.current is not self._packed_for:
-            self._packed_for, self._c = self.current, _packed(self.current)
-        x = _integrate(self.x, uu, self._c, self.lab, dt / self.substeps, self.substeps)
+        x = _integrate(self.x, uu, c, self.lab, dt / self.substeps, self.substeps)
         if self.lab:
             joint_stop(x, 0, float(self.pitch_limits[0]), float(self.pitch_limits[1]))
         if not math.isfinite(float(x.sum())):
@@ -318,10 +306,7 @@ def compiled_plant(plant: TRMSPlant, steps: int) -> Any:
     def finish(s: FloatArray, seg: int, t: float) -> None:
         plant.x = s[:nx].copy()
         plant._pending = s[nx:nx + 2].copy()
-        plant.t = t
-        plant.current = segs[seg]
-        plant._next = seg
-        plant._packed_for, plant._c = segs[seg], _packed(segs[seg])
+        plant._resume_segment(segs, seg, t)
 
     def error(t: float, dt: float) -> Exception:
         return FloatingPointError(f"TRMS state became non-finite at t = {t + dt:.4f} s")

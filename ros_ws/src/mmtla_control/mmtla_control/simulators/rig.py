@@ -13,6 +13,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any, TypeVar
 
 import numpy as np
@@ -20,6 +21,8 @@ from numba import njit
 from numpy.typing import ArrayLike, NDArray
 
 __all__ = [
+    "FIDELITIES",
+    "SimulatedRig",
     "apply_due_changes",
     "check_constants",
     "encoder_reading",
@@ -30,6 +33,8 @@ __all__ = [
 
 FloatArray = NDArray[np.float64]
 C = TypeVar("C")
+#: The simulators' fidelity levels: the thesis's model exactly, or with a real rig's effects.
+FIDELITIES = ("thesis", "lab")
 
 
 def check_constants(par: Any, what: str, positive: tuple[str, ...]) -> None:
@@ -106,3 +111,56 @@ def encoder_readings(y: FloatArray, noise_std: float, rng: np.random.Generator,
         y = y + noise_std * rng.standard_normal(y.size)
     q = 2.0 * math.pi / np.asarray(counts_per_rev, dtype=float)
     return np.round(y / q) * q
+
+
+class SimulatedRig:
+    """Mixin of a rig dataclass: its fidelity and its constants in force over a run.
+
+    The rig has the fields ``params`` (its constants at t = 0), ``fidelity`` (one of
+    :data:`FIDELITIES`), ``changes`` (``(time, factors)`` sorted by time) and
+    ``seed``, and packs its constants for its compiled right-hand side with
+    ``_pack``. :meth:`_reset_constants` starts a run: time 0, ``current = params``,
+    no change applied, no delayed input, the noise generator seeded;
+    :meth:`_constants_now` applies the changes due at the rig's time ``t`` and
+    returns the packed constants in force; :meth:`_resume_segment` puts the rig at
+    ``t`` with the constants after the ``seg``-th change (where a compiled run ended).
+    """
+
+    params: Any
+    fidelity: str
+    changes: list[tuple[float, dict[str, float]]]
+    seed: int
+    t: float
+    current: Any
+    _pack: Callable[[Any], FloatArray]
+
+    @property
+    def lab(self) -> bool:
+        """Whether the rig runs at ``lab`` fidelity (stops, delay, noise, counts)."""
+        return self.fidelity == "lab"
+
+    def _check_fidelity(self) -> None:
+        if self.fidelity not in FIDELITIES:
+            raise ValueError(f"fidelity must be one of {FIDELITIES}, got {self.fidelity!r}")
+
+    def _reset_constants(self) -> None:
+        self.t = 0.0
+        self.current = self.params
+        self._packed_for: Any = None
+        self._c = self._pack(self.params)
+        self._next = 0
+        self._pending = np.zeros(2)  # the input delayed by one sample (lab)
+        self.rng = np.random.default_rng(self.seed)
+
+    def _constants_now(self) -> FloatArray:
+        self.current, self._next = apply_due_changes(self.current, self.changes, self._next,
+                                                     self.t)
+        if self.current is not self._packed_for:
+            self._packed_for, self._c = self.current, self._pack(self.current)
+        return self._c
+
+    def _resume_segment(self, segments: list[Any], seg: int, t: float) -> None:
+        self.t = t
+        self.current = segments[seg]
+        self._next = seg
+        self._packed_for, self._c = segments[seg], self._pack(segments[seg])
