@@ -21,6 +21,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from ..core.kernels import ekf_predict_covariance
+from .base import CompiledModel, vec
 
 __all__ = [
     "BOX_LOWER",
@@ -184,37 +185,22 @@ def _ekf_predict(x, u, t, h, P, Qd):  # pragma: no cover - compiled
     return _rk4(x, u, t, h), ekf_predict_covariance(P, _jacobian(x, u, t), h, Qd)
 
 
-def _vec(v: object, n: int) -> FloatArray:
-    return np.asarray(v, dtype=float).reshape(n)
-
-
-class HeliModel:
-    """Regressor, dynamics, Jacobian and the dynamic-extension linearization terms."""
+class HeliModel(CompiledModel):
+    """Regressor form, dynamics and Jacobian of (6.19), and the dynamic-extension
+    linearization terms (the shared methods are :class:`~.base.CompiledModel`'s)."""
 
     name = "heli"
     kind = "linear"
     n, p, m = 6, 10, 2
 
-    def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(f0, W)`` of the regressor form of (6.19) (compiled)."""
-        return _regressor(_vec(x, 6), _vec(u, 2))
-
-    def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
-        """Dynamics (6.19) at parameter ``th``."""
-        return _f(_vec(x, 6), _vec(u, 2), _vec(th, 10))
-
-    def rk4(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float) -> FloatArray:
-        """One RK4 step of (6.19) with ``u`` held (the EKF's prediction, compiled)."""
-        return _rk4(_vec(x, 6), _vec(u, 2), _vec(th, 10), float(h))
-
-    def ekf_predict(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float,
-                    P: FloatArray, Qd: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """:meth:`rk4` of the state and the covariance prediction in one compiled call."""
-        return _ekf_predict(_vec(x, 6), _vec(u, 2), _vec(th, 10), float(h), P, Qd)
+    _k_regressor = staticmethod(_regressor)
+    _k_f = staticmethod(_f)
+    _k_rk4 = staticmethod(_rk4)
+    _k_ekf_predict = staticmethod(_ekf_predict)
 
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (6.19) (the EKF's F)."""
-        return _jacobian(_vec(x, 6), _vec(u, 2), _vec(th, 10))
+        return _jacobian(vec(x, 6), vec(u, 2), vec(th, 10))
 
     @staticmethod
     def hover_thrust(x: FloatArray, th: FloatArray) -> float:
@@ -230,4 +216,4 @@ class HeliModel:
         ``yhat`` is (2, 4): each output and its first three derivatives along the
         extended system at the estimate ``th`` (certainty equivalence).
         """
-        return _extension_terms(_vec(x, 6), _vec(z, 2), _vec(th, 10))
+        return _extension_terms(vec(x, 6), vec(z, 2), vec(th, 10))

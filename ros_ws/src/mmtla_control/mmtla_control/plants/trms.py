@@ -21,6 +21,7 @@ from numba import njit
 from numpy.typing import NDArray
 
 from ..core.kernels import ekf_predict_covariance
+from .base import CompiledModel, vec
 
 __all__ = [
     "BOX_LOWER",
@@ -168,29 +169,19 @@ def _ekf_predict(x, u, t, h, P, Qd):  # pragma: no cover - compiled
     return _rk4(x, u, t, h), ekf_predict_covariance(P, _jacobian(x, t), h, Qd)
 
 
-def _vec(v: object, n: int) -> FloatArray:
-    return np.asarray(v, dtype=float).reshape(n)
-
-
-class TRMSModel:
-    """Regressor, dynamics, Jacobian and linearization terms of (5.51)."""
+class TRMSModel(CompiledModel):
+    """Regressor form (5.20), dynamics, Jacobian and linearization terms of (5.51) (the
+    shared methods are :class:`~.base.CompiledModel`'s)."""
 
     name = "trms"
     kind = "linear"
     n, p, m = 6, 16, 2
     gamma = (3, 3)
 
-    def regressor(self, x: FloatArray, u: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """``(f0, W)`` of (5.20) at the state and input (compiled)."""
-        return _regressor(_vec(x, 6), _vec(u, 2))
-
-    def f(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
-        """Dynamics (5.51) at parameter ``th``."""
-        return _f(_vec(x, 6), _vec(u, 2), _vec(th, 16))
-
-    def rk4(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float) -> FloatArray:
-        """One RK4 step of (5.51) with ``u`` held (the EKF's prediction, compiled)."""
-        return _rk4(_vec(x, 6), _vec(u, 2), _vec(th, 16), float(h))
+    _k_regressor = staticmethod(_regressor)
+    _k_f = staticmethod(_f)
+    _k_rk4 = staticmethod(_rk4)
+    _k_ekf_predict = staticmethod(_ekf_predict)
 
     @staticmethod
     def _F2(x: FloatArray, th: FloatArray) -> float:
@@ -205,14 +196,9 @@ class TRMSModel:
         x4, x5, x6 = x[3], x[4], x[5]
         return (th[7] * x6 * x6 + th[8] * x6 - th[9] * x4 - th[10] * x5 * x5 - th[11] * x5)
 
-    def ekf_predict(self, x: FloatArray, u: FloatArray, th: FloatArray, h: float,
-                    P: FloatArray, Qd: FloatArray) -> tuple[FloatArray, FloatArray]:
-        """:meth:`rk4` of the state and the covariance prediction in one compiled call."""
-        return _ekf_predict(_vec(x, 6), _vec(u, 2), _vec(th, 16), float(h), P, Qd)
-
     def jacobian(self, x: FloatArray, u: FloatArray, th: FloatArray) -> FloatArray:
         """``df/dx`` of (5.51) (the EKF's F, eq. A.4.2)."""
-        return _jacobian(_vec(x, 6), _vec(th, 16))
+        return _jacobian(vec(x, 6), vec(th, 16))
 
     def lie_terms(self, x: FloatArray, th: FloatArray) -> tuple[FloatArray, FloatArray]:
         """``(B, A)`` with ``y''' = B + A u`` (eq. 5.8-5.9)."""
@@ -233,7 +219,7 @@ class TRMSModel:
     def control_terms(self, x: FloatArray, th: FloatArray
                       ) -> tuple[FloatArray, FloatArray, FloatArray]:
         """``(B, A, yhat)`` of :meth:`lie_terms` and :meth:`output_derivatives` in one pass."""
-        return _control_terms(_vec(x, 6), _vec(th, 16))
+        return _control_terms(vec(x, 6), vec(th, 16))
 
     def output_derivatives(self, x: FloatArray, th: FloatArray) -> FloatArray:
         """``[[y1, y1', y1''], [y2, y2', y2'']]`` at the estimate (certainty equivalence)."""
