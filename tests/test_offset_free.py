@@ -248,13 +248,14 @@ def test_trms_lab_yaw_offset_removed_by_the_disturbance_states(tmp_path):
     assert yaw == 1
 
 
-def test_lockstep_nodes_run_the_offset_free_scheme_equal_to_in_process():
-    """The five loop nodes build the scheme's parts with runner.build_parts, so the EKF node
-    runs the disturbance states: the commands equal the in-process run to 1e-9."""
-    pytest.importorskip("rclpy")
+def _lockstep_commands(domain_offset, scenario="trms_step", plant="trms-plant"):
+    """The commands of the five loop nodes running ``mmtla_offset_free`` on ``scenario``
+    for the node suite's STEPS periods, and those of the in-process run; every node
+    must exit 0 (the tail of its output in the message otherwise)."""
     from test_nodes_lockstep import STEPS, Loop, _domain, _in_process
 
-    loop = Loop("mmtla_offset_free", STEPS, _domain(9) + 64)
+    loop = Loop("mmtla_offset_free", STEPS, _domain(9) + domain_offset, scenario=scenario,
+                plant=plant)
     try:
         loop.start()
         loop.spin_until(STEPS)
@@ -262,8 +263,15 @@ def test_lockstep_nodes_run_the_offset_free_scheme_equal_to_in_process():
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), (
         codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
-    np.testing.assert_allclose(loop.u(), _in_process("mmtla_offset_free", STEPS),
-                               rtol=0, atol=1e-9)
+    return loop.u(), _in_process("mmtla_offset_free", STEPS, scenario)
+
+
+def test_lockstep_nodes_run_the_offset_free_scheme_equal_to_in_process():
+    """The five loop nodes build the scheme's parts with runner.build_parts, so the EKF node
+    runs the disturbance states: the commands equal the in-process run to 1e-9."""
+    pytest.importorskip("rclpy")
+    u, u_in_process = _lockstep_commands(64)
+    np.testing.assert_allclose(u, u_in_process, rtol=0, atol=1e-9)
 
 
 def test_start_and_adaptation_gain_settings():
@@ -399,21 +407,9 @@ def test_lockstep_nodes_run_the_heli_row_equal_to_in_process():
     (both from runner.build_parts), so its commands equal the in-process run to 1e-9; the
     first thrust is the nominal hover thrust, not the initial estimate's."""
     pytest.importorskip("rclpy")
-    from test_nodes_lockstep import STEPS, Loop, _domain, _in_process
-
     from mmtla_control.plants.heli import NOMINAL_THETA, HeliModel
 
-    loop = Loop("mmtla_offset_free", STEPS, _domain(9) + 66, scenario="heli_square",
-                plant="heli-plant")
-    try:
-        loop.start()
-        loop.spin_until(STEPS)
-    finally:
-        codes = loop.close()
-    assert all(c == 0 for c in codes.values()), (
-        codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
-    u = loop.u()
-    np.testing.assert_allclose(u, _in_process("mmtla_offset_free", STEPS, "heli_square"),
-                               rtol=0, atol=1e-9)
+    u, u_in_process = _lockstep_commands(66, scenario="heli_square", plant="heli-plant")
+    np.testing.assert_allclose(u, u_in_process, rtol=0, atol=1e-9)
     assert u[0, 0] == pytest.approx(HeliModel.hover_thrust(np.zeros(6), NOMINAL_THETA),
                                     abs=1e-12)
