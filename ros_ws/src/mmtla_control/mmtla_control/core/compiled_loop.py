@@ -73,7 +73,7 @@ from .compiled_kernels import (
 )
 from .kernels import affine_bank_step, finite_sum
 from .linearizing import DynamicExtensionController, MIMOLinearizingController
-from .loop import MIMOResult, Scheme, simulate_mimo
+from .loop import MIMOResult, Scheme, _mimo_counters, _start_mimo, simulate_mimo
 from .weights import SecondLevelWeights
 
 __all__ = [
@@ -589,16 +589,8 @@ def simulate_mimo_compiled(
     plant.reset()
     cp, wrapper = _compiled_plant(plant, K)
     x0 = cp.state[:cp.n].copy()
-    if observer is not None:
-        observer.reset()
-        x_est0 = observer.x
-    else:
-        x_est0 = x0
-    scheme.reset(x_est0)
-    if hasattr(controller, "prepare"):
-        controller.prepare(scheme.theta_control(), x_est0)
-    times = np.arange(K) * control_period
-    ref = np.moveaxis(reference.derivatives(times, ref_order), -1, 0)  # (K, m, order+1)
+    times, ref = _start_mimo(x0, scheme, controller, observer, reference, ref_order, K,
+                             control_period)
     bank = scheme.bank
     n, p, N = x0.size, bank.p, bank.N
     m = ref.shape[1]
@@ -694,17 +686,10 @@ def simulate_mimo_compiled(
         observer.rejected += int(cnt[7])
         if K:
             observer._h, observer._Qd, observer._Rd = dt, Qd, Rd
-    counters: dict[str, Any] = scheme.counters()
-    counters.update(saturated=info.saturated, near_singular=info.near_singular,
-                    non_finite_u=info.non_finite, min_sigma=info.min_sigma)
-    if dynamic:
-        counters["low_thrust"] = controller.low_thrust
-    if observer is not None:
-        counters["observer_rejected"] = observer.rejected
     return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],
                       ref[::record_every], rec["u"], rec["tc"], rec["tt"], rec["tb"],
-                      rec["w"] if wts is not None else None, rec["sig"], counters,
-                      {"compiled": wall}, wall)
+                      rec["w"] if wts is not None else None, rec["sig"],
+                      _mimo_counters(scheme, controller, observer), {"compiled": wall}, wall)
 
 
 def simulate_mimo_fast(*args: Any, **kwargs: Any) -> MIMOResult:

@@ -328,17 +328,9 @@ def simulate_mimo(
     K = int(round(horizon / control_period))
     plant.reset()
     x0 = plant.state
-    if observer is not None:
-        observer.reset()
-        x_est0 = observer.x
-    else:
-        x_est0 = x0
-    scheme.reset(x_est0)
-    if hasattr(controller, "prepare"):  # controllers with state (dynamic extension)
-        controller.prepare(scheme.theta_control(), x_est0)
+    times, ref = _start_mimo(x0, scheme, controller, observer, reference, ref_order, K,
+                             control_period)
     th_nom = None if nominal_theta is None else np.asarray(nominal_theta, dtype=float)
-    times = np.arange(K) * control_period
-    ref = np.moveaxis(reference.derivatives(times, ref_order), -1, 0)  # (K, m, order+1)
     n, p, N = x0.size, scheme.bank.p, scheme.bank.N
     m = ref.shape[1]
     nrec = (K + record_every - 1) // record_every
@@ -398,6 +390,36 @@ def simulate_mimo(
         tim["weights"] += t7 - t6
         tim["controller"] += t4 - t3
     wall = clock() - start
+    return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],
+                      ref[::record_every], rec["u"], rec["tc"], rec["tt"], rec["tb"], rec_w,
+                      rec["sig"], _mimo_counters(scheme, controller, observer), tim, wall)
+
+
+def _start_mimo(x0: FloatArray, scheme: Scheme, controller: Any, observer: Any, reference: Any,
+                ref_order: int, K: int, control_period: float
+                ) -> tuple[FloatArray, FloatArray]:
+    """The start of a MIMO run (this loop's and the compiled one's), after ``plant.reset()``.
+
+    The observer is reset (its state is the first estimate, else the plant's ``x0``),
+    the scheme starts at that estimate, a controller with state (the dynamic
+    extension) is prepared at the scheme's first parameter. Returns the ``K``
+    sample times and the reference's derivatives there, ``(K, m, ref_order + 1)``.
+    """
+    if observer is not None:
+        observer.reset()
+        x_est0 = observer.x
+    else:
+        x_est0 = x0
+    scheme.reset(x_est0)
+    if hasattr(controller, "prepare"):  # controllers with state (dynamic extension)
+        controller.prepare(scheme.theta_control(), x_est0)
+    times = np.arange(K) * control_period
+    return times, np.moveaxis(reference.derivatives(times, ref_order), -1, 0)
+
+
+def _mimo_counters(scheme: Scheme, controller: Any, observer: Any) -> dict[str, Any]:
+    """The counters of a MIMO run's result: the scheme's, then the controller's and the
+    observer's, as the objects hold them at the end of the run."""
     counters: dict[str, Any] = scheme.counters()
     info = getattr(controller, "info", None)
     if info is not None:
@@ -409,6 +431,4 @@ def simulate_mimo(
         counters.update(controller.integral_counters())
     if observer is not None:
         counters["observer_rejected"] = observer.rejected
-    return MIMOResult(scheme.name, times[::record_every], rec["x"], rec["xhat"], rec["y"],
-                      ref[::record_every], rec["u"], rec["tc"], rec["tt"], rec["tb"], rec_w,
-                      rec["sig"], counters, tim, wall)
+    return counters
