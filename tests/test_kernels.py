@@ -189,3 +189,45 @@ def test_ekf_generic_prediction_equals_the_fused_model_kernel():
         b.update(y)
     np.testing.assert_allclose(b.x, a.x, rtol=1e-12, atol=1e-14)
     np.testing.assert_allclose(b.P, a.P, rtol=1e-12, atol=1e-14)
+
+
+def _signatures() -> dict[str, int]:
+    """Every numba dispatcher of the package's modules: how many signatures it holds."""
+    import sys
+
+    from numba.core.registry import CPUDispatcher
+
+    seen: dict[str, int] = {}
+    for name, mod in list(sys.modules.items()):
+        if not name.startswith(("mmtla_control", "trms_sim", "heli_sim")) or mod is None:
+            continue
+        for attr, obj in vars(mod).items():
+            if isinstance(obj, CPUDispatcher):
+                seen[f"{name}.{attr}"] = len(obj.signatures)
+    return seen
+
+
+@pytest.mark.parametrize("scenario", ["trms_step", "heli_square"])
+def test_compile_all_loads_every_kernel_the_ekf_node_steps_with(scenario):
+    """After the start-up of a node (its parts built, ``compile.compile_all`` for its
+    plant), the EKF's steps as the node takes them (correct, then predict with a
+    command, over a few periods) compile nothing more: a kernel first compiled or loaded
+    at a step stalls that real-time period (the fused prediction took 34 ms once, two
+    missed periods and a watchdog trip at the start under load)."""
+    from mmtla_control.compile import compile_all
+    from mmtla_control.runner import build_parts
+    from mmtla_control.scenario import load_scenario, resolve_scenario
+
+    scn = load_scenario(resolve_scenario(scenario))
+    parts = build_parts(scn, next(s for s in scn.schemes if s.name == "mmtla"))
+    compile_all((scn.plant,))
+    before = _signatures()
+    assert before, "no numba dispatcher found"
+    ekf, nominal = parts.observer, np.asarray(parts.nominal, dtype=float)
+    y = np.zeros(len(parts.measured))
+    for k in range(3):
+        ekf.update(y + 0.01 * k)
+        ekf.predict(np.array([1.0, 0.5]), nominal, 0.005)
+    after = _signatures()
+    grown = {k: (before.get(k, 0), n) for k, n in after.items() if n > before.get(k, 0)}
+    assert not grown, grown

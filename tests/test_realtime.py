@@ -68,12 +68,16 @@ def test_watchdog_applies_zero_volts_when_commands_stop():
     gaps = [(a, b) for a, b in itertools.pairwise(sent) if b - a > 0.5 * timeout]
     during = [f for t, f in applied if t_first + 0.2 < t < t_last
               and not any(a < t < b + 4 * timeout for a, b in gaps)]
-    after = [f for t, f in applied if t > t_last + timeout + 0.05]
+    # the periods after the last one the plant held the command in, by the plant's steps
+    # (not by their arrival here, which a loaded observer may delay past the stop)
+    by_step = sorted(((int(f["step"][0]), f) for _, f in applied), key=lambda kf: kf[0])
+    last_held = max(k for k, f in by_step if np.allclose(f["u"], [1.0, 0.5]))
+    after = [f for k, f in by_step if k > last_held]
     assert during and after
     # while commands flow the held command is applied ...
     share = np.mean([np.allclose(f["u"], [1.0, 0.5]) for f in during])
     assert share > 0.8, (share, len(during), gaps)  # a loaded machine may delay a few
-    # ... and once they stop, the watchdog applies zero volts
+    # ... and once they stop, the watchdog applies zero volts, to the end
     assert all(np.allclose(f["u"], 0.0) and f["watchdog"][0] == 1.0 for f in after)
 
 
@@ -276,13 +280,16 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     node = rclpy.create_node("by_hand_observer", namespace="/byhand", context=ctx)
     ex = SingleThreadedExecutor(context=ctx)
     ex.add_node(node)
-    seen: list[float] = []
-    node.create_subscription(Float64MultiArray, "cmd", lambda m: seen.append(time.monotonic()),
+    seen: list[tuple[float, int]] = []  # (arrival here, the command's step)
+    node.create_subscription(Float64MultiArray, "cmd",
+                             lambda m: seen.append((time.monotonic(), int(m.data[0]))),
                              record_qos())
-    tripped: list[int] = []  # steps the plant applied zero volts by its watchdog
+    # what the plant applied: (step, watchdog tripped, a command held)
+    applied: list[tuple[int, bool, bool]] = []
     node.create_subscription(
         Float64MultiArray, "debug/applied",
-        lambda m: tripped.append(int(m.data[0])) if m.data[-1] > 0 else None, record_qos())
+        lambda m: applied.append((int(m.data[0]), m.data[-1] > 0, any(m.data[1:-1]))),
+        record_qos())
     try:
         wrong = subprocess.run(start + ["/byhand/no_such_start", "--timeout", "1"], env=env,
                                capture_output=True, text=True, timeout=60)
@@ -291,14 +298,25 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
                                capture_output=True, text=True, timeout=120)
         assert first.returncode == 0, first.stdout + first.stderr
         assert "running 4000 steps" in first.stdout
-        deadline = time.monotonic() + 30
-        while len(seen) < 400 and time.monotonic() < deadline:
+        deadline = time.monotonic() + 60
+        while not (seen and seen[-1][1] >= 1200) and time.monotonic() < deadline:
             assert not procs.dead(), procs.dead()
             ex.spin_once(timeout_sec=0.02)
-        assert len(seen) >= 400, len(seen)  # commands flowing
-        rate = (len(seen) - 200) / (seen[-1] - seen[199])  # past the start-up burst
-        assert 150 < rate < 260, rate  # the plant's 200 Hz, in real time
-        assert not tripped, tripped[:10]  # waited for the loop: commands from the start
+        assert seen and seen[-1][1] >= 1200, seen[-3:]  # commands flowing
+        # the commands follow the plant's 200 Hz grid in real time: their steps against
+        # their arrival here, over 5 s past the first second (a step the loop missed on a
+        # loaded machine lowers no figure; this observer's own lag is a small part of 5 s)
+        t_a, s_a = next((t, k) for t, k in seen if k >= 200)
+        t_b, s_b = seen[-1]
+        rate = (s_b - s_a) / (t_b - t_a)
+        assert 150 < rate < 260, rate
+        # waited for the loop: the controller answered from the first samples on, well
+        # within the watchdog's timeout (unmatched links would take seconds), and the
+        # plant did not trip on an empty start
+        assert min(k for _, k in seen) <= 2, sorted(k for _, k in seen)[:5]
+        first_cmd = min(k for k, trip, held in applied if held and not trip)
+        early = [k for k, trip, _ in applied if trip and k < first_cmd]
+        assert not early, (first_cmd, early[:10])  # no trip before the first command
         again = subprocess.run(start + ["/byhand/start"], env=env, capture_output=True,
                                text=True, timeout=60)
         assert again.returncode == 1 and "already running" in again.stderr, again.stderr

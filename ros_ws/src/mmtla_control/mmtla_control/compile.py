@@ -35,6 +35,9 @@ def compile_all(plants: tuple[str, ...] = ("trms", "heli")) -> list[str]:
         model.f(x, u, th)
         model.rk4(x, u, th, 1e-3)
         model.jacobian(x, u, th)
+        # the EKF's fused RK4 + covariance step (its first call in a node otherwise took
+        # 34 ms of the first real-time periods, measured)
+        model.ekf_predict(x, u, th, 1e-3, np.eye(6), np.eye(6) * 1e-3)
         if name == "trms":
             model.control_terms(x, th)
         else:
