@@ -141,3 +141,34 @@ def test_each_nodes_module_declares_what_it_defines():
                 defined |= {x.id for x in targets if isinstance(x, ast.Name)}
         defined = {n for n in defined if not n.startswith("_")}
         assert defined <= names, f"{info.name}: not in __all__: {sorted(defined - names)}"
+
+
+def test_realtime_plant_keeps_to_the_wall_clock_grid_after_a_late_tick(context, monkeypatch):
+    """The real-time plant's tick rule, its clock driven by hand: a tick late by most of a
+    period closes the periods due by then (the next step's included, as a tick up to a
+    tenth of a period early is that step's); the next tick on the timer's grid then has
+    nothing due and advances nothing, so the rig stays on the wall-clock grid instead of
+    a period ahead of it (which also put its watchdog's bound a period off)."""
+    import types
+
+    import trms_sim
+
+    from mmtla_control.nodes import plant_node
+    from mmtla_control.nodes.plant_node import PlantNode
+
+    now = [1000.0]
+    monkeypatch.setattr(plant_node, "time", types.SimpleNamespace(monotonic=lambda: now[0]))
+    node = PlantNode(trms_sim.make_plant, context=context, parameter_overrides=[
+        Parameter("scenario", value=SCENARIO), Parameter("mode", value="realtime")])
+    try:
+        node.on_start(None, types.SimpleNamespace(success=None, message=""))
+        node.timer.cancel()  # the ticks come from this test
+        dt, t0 = node.dt, node.t0
+        steps = []
+        for n in (1.0, 2.0, 3.95, 4.0, 5.0, 6.0):  # the 4th period's tick 0.95 late
+            now[0] = t0 + n * dt
+            node.on_tick()
+            steps.append(node.k)
+        assert steps == [1, 2, 4, 4, 5, 6], steps
+    finally:
+        node.destroy_node()

@@ -260,8 +260,12 @@ class PlantNode(WithoutEventHandlers, Node):
                     f"{k}={v}" for k, v in self.realtime_summary().items()))
             return
         now = time.monotonic()
-        # the grid step due now (a tick a little late is still that step's)
-        due = min(max(self.k + 1, int((now - self.t0) / self.dt + 0.1)), self.K)
+        # the grid step due now (a tick up to a tenth of a period early is that step's);
+        # none when the last tick, late by most of a period, already closed this one
+        # (advancing anyway would put the rig a period ahead of the wall-clock grid)
+        due = min(int((now - self.t0) / self.dt + 0.1), self.K)
+        if due <= self.k:
+            return
         if due - 1 >= self.warmup_steps:
             self.latency.tick(max(0.0, now - (self.t0 + due * self.dt)))
         # the watchdog: no command for longer than its timeout (counted from the
