@@ -152,7 +152,6 @@ def test_realtime_plant_keeps_to_the_wall_clock_grid_after_a_late_tick(context, 
     import types
 
     import trms_sim
-
     from mmtla_control.nodes import plant_node
     from mmtla_control.nodes.plant_node import PlantNode
 
