@@ -67,7 +67,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
         self.scn, parts = load_parts(self)
         self.scheme = parts.scheme
         self.bank = parts.scheme.bank
-        self.estimate_layout = msgs.layout("state_estimate", xhat=self.bank.n)
+        self.est_codec = msgs.codec(msgs.layout("state_estimate", xhat=self.bank.n))
         self.models_codec = msgs.codec(msgs.layout(
             "bank_models", theta=self.bank.N * self.bank.p,
             prev_errors=self.bank.N * self.bank.n))
@@ -167,7 +167,7 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
 
     def on_estimate(self, msg: Any) -> None:
         try:
-            f = msgs.unpack_raw(msg, self.estimate_layout)
+            f = self.est_codec.decode(msg)
         except msgs.MessageError as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected state estimate: {exc}")

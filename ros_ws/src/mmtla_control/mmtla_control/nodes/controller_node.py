@@ -80,10 +80,8 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.n, self.p, self.m = parts.model.n, parts.model.p, parts.model.m
         self.N = parts.scheme.bank.N
         self.dt = self.scn.control_period
-        self.estimate_layout = msgs.layout("state_estimate", xhat=self.n)
-        self.theta_layout = msgs.layout("theta_s", theta_s=self.p, w=self.N)
-        self.est_codec = msgs.codec(self.estimate_layout)
-        self.theta_codec = msgs.codec(self.theta_layout)
+        self.est_codec = msgs.codec(msgs.layout("state_estimate", xhat=self.n))
+        self.theta_codec = msgs.codec(msgs.layout("theta_s", theta_s=self.p, w=self.N))
         self.cmd_codec = msgs.codec(msgs.layout("cmd", u=self.m))
         self.ref_codec = msgs.codec(msgs.layout("reference", yd=int(np.size(
             self.reference.derivatives(0.0, self.order)))))

@@ -4,6 +4,7 @@ and the decoder of the ``cmd`` message every consumer of commands shares.
 
 from __future__ import annotations
 
+import functools
 from typing import Any
 
 from rclpy.qos import DurabilityPolicy, HistoryPolicy, QoSProfile, ReliabilityPolicy
@@ -75,15 +76,11 @@ def record_qos() -> Any:
                       durability=DurabilityPolicy.TRANSIENT_LOCAL)
 
 
-#: The ``cmd`` codec of each command size, built at a node's first command.
-_CMD: dict[int, msgs.ArrayCodec] = {}
-
-
+@functools.lru_cache(maxsize=8)
 def cmd_codec(m: int) -> msgs.ArrayCodec:
-    """The :class:`~mmtla_control.messages.ArrayCodec` of ``cmd`` with ``m`` inputs."""
-    if m not in _CMD:
-        _CMD[m] = msgs.codec(msgs.layout("cmd", u=m))
-    return _CMD[m]
+    """The :class:`~mmtla_control.messages.ArrayCodec` of ``cmd`` with ``m`` inputs (its
+    layout looked up once per size, not at every command)."""
+    return msgs.codec(msgs.layout("cmd", u=m))
 
 
 def unpack_cmd(node: Any, msg: bytes, m: int) -> dict[str, Any] | None:

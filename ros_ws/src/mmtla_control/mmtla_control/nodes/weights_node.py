@@ -127,8 +127,8 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
         self.skipped = 0
         self.k: int | None = None  # the last step combined
         self.theta_codec = msgs.codec(msgs.layout("theta_s", theta_s=self.p, w=self.N))
-        self.layout = msgs.layout("bank_models", theta=self.N * self.p,
-                                  prev_errors=self.N * self.n)
+        self.models_codec = msgs.codec(msgs.layout("bank_models", theta=self.N * self.p,
+                                                   prev_errors=self.N * self.n))
         self.pub = self.create_publisher(Float64MultiArray, TOPICS["theta_s"],
                                          lockstep_qos())
         self.create_subscription(Float64MultiArray, TOPICS["bank_models"],
@@ -172,7 +172,7 @@ class SecondLevelWeightsNode(WithoutEventHandlers, Node):
 
     def on_models(self, msg: Any) -> None:
         try:
-            f = msgs.unpack_raw(msg, self.layout)
+            f = self.models_codec.decode(msg)
         except msgs.MessageError as exc:
             self.rejected += 1
             self.get_logger().warn(f"rejected bank models: {exc}")
