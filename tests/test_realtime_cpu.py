@@ -148,3 +148,54 @@ def test_print_usage_per_period_and_steal(capsys):
                                "last": (10.0, {"plant": 0}, (int(20 * hz), None))}, dt)
     assert cells.endswith("| not reported")
     assert bench.print_usage({}, dt) == "- | -"
+
+
+_FIRST_WARN = """
+import inspect, sys
+import rclpy
+from rclpy.node import Node
+from mmtla_control.nodes import plant_node, spin  # the modules a loop node has loaded
+rclpy.init()
+
+class Probe(Node):
+    def trip(self):
+        self.get_logger().warn("watchdog: the first warning of the run")
+
+node = Probe("probe")
+if sys.argv[1] == "warm":
+    spin.warm_logging(node)
+calls = 0
+scan = inspect.getabsfile
+def counted(*args, **kwargs):
+    global calls
+    calls += 1
+    return scan(*args, **kwargs)
+inspect.getabsfile = counted
+node.trip()
+print(calls)
+"""
+
+
+@pytest.mark.parametrize("mode", ["warm", "cold"])
+def test_a_nodes_first_warning_does_not_scan_every_module_after_warm_logging(tmp_path, mode):
+    """rclpy's logger locates its caller with ``inspect``, whose first use maps every
+    loaded module to its file: the plant's first watchdog warning stopped its tick for
+    23-42 ms (the first stall of a run then took 6-34 periods to recover). After
+    :func:`spin.warm_logging` (what every node runs before spinning) the first warning
+    maps none; without it (the control) it maps hundreds. A fresh process each: this
+    one's ``inspect`` caches are warm already; a script file, as a node's module is (the
+    caller of a ``-c`` script has no file to find and is looked up afresh each time)."""
+    import subprocess
+
+    script = tmp_path / "first_warning.py"
+    script.write_text(_FIRST_WARN)
+    out = subprocess.run([sys.executable, str(script), mode], capture_output=True,
+                         text=True, timeout=120, env={**os.environ, "ROS_DOMAIN_ID": str(
+                             200 + os.getpid() % 30), "ROS_AUTOMATIC_DISCOVERY_RANGE":
+                             "LOCALHOST"})
+    assert out.returncode == 0, out.stderr
+    calls = int(out.stdout.split()[-1])
+    if mode == "warm":
+        assert calls == 0, calls
+    else:
+        assert calls > 100, calls

@@ -191,8 +191,10 @@ def host_stalled(gaps: list[list[float]], start: float, end: float) -> bool:
 @pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank"])
 def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods(
         tmp_path, victim):
-    """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, six times (the
-    first a warm-up: its recovery is printed, not asserted): each time the loop answers
+    """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, five times
+    (the first included: the first stall of a run took 6-34 periods while the plant's
+    first watchdog warning paid for rclpy's logger's first use of ``inspect``, which the
+    nodes now do at start-up, ``spin.warm_logging``): each time the loop answers
     a sample within its period again at most 3 periods after SIGCONT (newest sample
     wins: no backlog to work through). Tolerances from the measured floor: the share of
     periods the loop missed undisturbed before the stalls allows the chance misses right
@@ -214,7 +216,7 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
         deadline = time.monotonic() + 50.0
         _wait(loop, timing, lambda: len(timing) >= 600, deadline)  # 3 s undisturbed
         floor = float(np.mean([not np.isfinite(a) for _, _, a in timing[200:]]))
-        for _ in range(STALLS + 1):  # the first: a warm-up, printed, not asserted
+        for _ in range(STALLS):
             os.kill(pid, signal.SIGSTOP)
             time.sleep(STALL)
             os.kill(pid, signal.SIGCONT)
@@ -227,15 +229,11 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
             host = read_reference(ref)
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), codes
-    # the first stall of a run often took 6-34 periods while the later ones took 0-1, the
-    # reference thread undisturbed (not explained): reported, left out of the assertions
-    (first, _), recoveries = recoveries[0], recoveries[1:]
     allowed = RECOVERY + extra_for_floor(floor, STALLS)
     burst = longest_miss_run(timing, [(t - 2 * STALL, t + 0.5) for _, t in recoveries])
     own = [r for r, t in recoveries
            if not host_stalled(host["gaps"], t, t + (r + 1) * DT)]
-    print(f"{victim}: recovery after the first stall {first} periods, after each of the "
-          f"next {[r for r, _ in recoveries]} periods "
+    print(f"{victim}: recovery after each stall {[r for r, _ in recoveries]} periods "
           f"({len(recoveries) - len(own)} with the host stalled); undisturbed misses "
           f"{floor:.2%}, longest burst {burst}, allowed {allowed}; reference thread p99 "
           f"wake-up {host['wake_p99_ms']:.2f} ms, {host['missed']} of {host['periods']} late")

@@ -8,6 +8,8 @@ from __future__ import annotations
 import ctypes
 import faulthandler
 import gc
+import inspect
+import linecache
 import os
 import signal
 import sys
@@ -27,7 +29,7 @@ from . import trace
 from .executors import make_executor
 from .process import apply_settings
 
-__all__ = ["LIVENESS", "SHUTDOWN_GRACE", "run"]
+__all__ = ["LIVENESS", "SHUTDOWN_GRACE", "run", "warm_logging"]
 
 
 #: Seconds a node may take to stop after SIGINT / SIGTERM before it exits regardless.
@@ -89,6 +91,31 @@ def _exit_now(code: int) -> None:
     os._exit(code)
 
 
+def warm_logging(node: Node) -> None:
+    """Pay at start-up what the node's first log message would cost mid-run.
+
+    rclpy's logger finds its caller with ``inspect.getframeinfo``, whose first call in a
+    process maps every loaded module to its file (``inspect.getmodule``: one
+    ``getabsfile`` per module, about a thousand here) and reads the caller's source
+    (``linecache``): 23-42 ms on the 2-core VM. The first warning of a real-time run,
+    the plant's watchdog trip after a stalled EKF or controller, stopped the plant's
+    tick for that long (traced: samples 610-617 published together 42 ms late), so the
+    first stall of a run took 6-34 periods to recover and the later ones 0. Done here
+    for the modules loaded so far and the node's own source; a later call scans only
+    the modules imported since.
+    """
+    inspect.getframeinfo(sys._getframe())
+    sources = [getattr(sys.modules.get(m), "__file__", None)
+               for m in ("rclpy.impl.rcutils_logger", "rclpy.logging")]
+    for cls in type(node).__mro__:
+        try:
+            sources.append(inspect.getsourcefile(cls))
+        except (TypeError, OSError):  # defined in C, or with no source file
+            pass
+    for source in filter(None, sources):
+        linecache.getlines(source)
+
+
 def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
@@ -142,6 +169,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         if tracer is not None:
             tracer.install(node)
         executor.add_node(node)
+        warm_logging(node)
         # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand
         # objects that the cyclic GC's full collections would scan again mid-run: one
         # of them took 70-380 ms in a 60 s real-time run (gc.callbacks, every node).
