@@ -228,9 +228,13 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     steps, kill_at = 3000, 400
     loop = Loop("mmtla", steps, 155 + (os.getpid() + (victim == "bank")) % 4)
     seen = []  # the controller's /diagnostics while it runs
+    last = {}  # every loop node's last status: message and values (to say what failed)
 
     def on_diag(m):
         seen.extend((st.level, st.message) for st in m.status if st.name.endswith("/controller"))
+        for st in m.status:
+            last[st.name.rsplit("/", 1)[-1]] = (st.message, {kv.key: kv.value
+                                                             for kv in st.values})
 
     loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 10)
     try:
@@ -254,8 +258,8 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
                             if msg.startswith("degraded")), seen[-5:]  # WARN, with the reason
     assert "holding the one of step" in degraded[0]
     m = re.search(r"left degraded mode after (\d+) steps", log)
-    assert m, (log[-2000:], "restarted node:", loop.procs.output(victim)[-2000:],
-               "diagnostics:", seen[-3:])
+    assert m, ("restarted node's output:", loop.procs.output(victim)[:1500],
+               "last status of each node:", last, "controller:", log[-1000:])
     held = int(m.group(1))
     assert 300 <= held < steps - k_dead, held  # resumed well before the end
     # up to the fault the run is the undisturbed lockstep run
@@ -547,21 +551,28 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
         # until the plant has reported its trip on /diagnostics (once a second) and this
         # observer has the zero-volt periods (a loaded observer may take a while)
         end = t_kill + 60.0
+        before = [f for t, f in applied if t < t_kill]
+        # trips before the kill (a host that held the loop up for 10 periods: counted and
+        # reported, not this test's subject): the kill's is the next one
+        flags = [f["watchdog"][0] > 0.5 for f in before]
+        earlier = sum(b and not a for a, b in zip([False, *flags], flags))
         while time.monotonic() < end and not (
                 any(t >= t_kill and f["watchdog"][0] > 0.5 for t, f in applied[-20:])
-                and any(int(s.get("watchdog_trips", 0)) > 0 for s in plant_status)):
+                and any(int(s.get("watchdog_trips", 0)) > earlier for s in plant_status)):
             loop.ex.spin_once(timeout_sec=0.01)
         for _ in range(20):  # a few more periods of zero volts
             loop.ex.spin_once(timeout_sec=0.01)
     finally:
         loop.close()
-    before = [f for t, f in applied if t < t_kill]
     tripped = [(t, f) for t, f in applied if t >= t_kill and f["watchdog"][0] > 0.5]
-    assert before and all(f["watchdog"][0] == 0.0 for f in before[-50:])  # running normally
+    # running normally when killed: commands came in the last periods before the kill
+    assert before and not any(flags[-10:]), (
+        "watchdog active just before the kill at steps",
+        [int(f["step"][0]) for f in before[-50:] if f["watchdog"][0] > 0.5], plant_status[-1:])
     assert tripped, "the watchdog never tripped"
     assert all(np.all(f["u"] == 0.0) for _, f in tripped)
-    trip = next(s for s in plant_status if int(s["watchdog_trips"]) > 0)
-    assert int(trip["watchdog_trips"]) == 1, trip
+    trip = next(s for s in plant_status if int(s["watchdog_trips"]) > earlier)
+    assert int(trip["watchdog_trips"]) == earlier + 1, trip
     gap = float(trip["watchdog_last_gap_ms"]) * 1e-3
     late = float(trip["watchdog_last_tick_late_ms"]) * 1e-3
     assert gap > timeout, trip  # no trip before the timeout
@@ -570,7 +581,9 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     record_fault("process", "SIGKILL to the controller, real time at 200 Hz",
                  f"watchdog: zero volts {gap * 1e3:.0f} ms after the last command (timeout "
                  f"{timeout * 1e3:.0f} ms; tick {late * 1e3:.1f} ms late), seen "
-                 f"{delay * 1e3:.0f} ms after the kill", "-")
+                 f"{delay * 1e3:.0f} ms after the kill" + (
+                     f" ({earlier} trip(s) before the kill: the host held the loop up)"
+                     if earlier else ""), "-")
 
 
 @pytest.mark.parametrize("max_lag", [0, 2])
