@@ -225,7 +225,9 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
     from diagnostic_msgs.msg import DiagnosticArray
     from test_nodes_lockstep import Loop, _in_process
 
-    steps, kill_at = 3000, 400
+    # the degraded loop runs a step per 5-6 ms: 5000 steps leave a restart that is slow to
+    # come up (imports, compiled kernels; a loaded machine) 20 s, at little cost otherwise
+    steps, kill_at = 5000, 400
     loop = Loop("mmtla", steps, 155 + (os.getpid() + (victim == "bank")) % 4)
     seen = []  # the controller's /diagnostics while it runs
     last = {}  # every loop node's last status: message and values (to say what failed)
