@@ -172,33 +172,65 @@ def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch
 
 
 def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
+    """Gains set on the running controller: ``mmtla-tune`` with non-Hurwitz gains is
+    refused with the reason (exit 1) and changes nothing; good gains take effect at a
+    step the controller stamps on ``parameter_changes``: every command before it is the
+    untuned run's, the response after it differs. The good change goes through this
+    observer's parameter client, a few milliseconds after step 300: a lockstep loop runs
+    1-2 thousand steps a second, so a change sent by a second ``mmtla-tune`` process
+    (about a second to start, more under load) could land after the run's last step
+    (seen once in CI). The command line's successful set is tested in test_tuning."""
     import subprocess
 
-    steps = 4000
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from mmtla_control.nodes.topics import record_qos
+    from mmtla_control.tools.tune import parameter_of
+
+    steps, dt, good_gains = 4000, 1e-3, [30.0, 60.0, 30.0]
     loop = Loop("mmtla", steps, _domain(2))
     env = ros_env(loop.domain)
     tune = str(Path(sys.executable).parent / "mmtla-tune")
+    took_effect = []  # steps at which the controller applied a gains_yaw change
+
+    def on_change(ev) -> None:
+        if ev.node == "/trms/controller" and any(
+                p.name == "gains_yaw" for p in ev.changed_parameters):
+            took_effect.append(int(round((ev.stamp.sec + 1e-9 * ev.stamp.nanosec) / dt)))
+
+    loop.node.create_subscription(ParameterEvent, "parameter_changes", on_change,
+                                  record_qos())
+    client = AsyncParameterClient(loop.node, "/trms/controller")
     try:
+        assert client.wait_for_services(timeout_sec=120.0), "no parameter services"
         loop.start()
         loop.spin_until(300)
+        fut = client.set_parameters([parameter_of("gains_yaw", good_gains)])
+        deadline = time.monotonic() + 60.0
+        while not fut.done() and time.monotonic() < deadline:
+            loop.ex.spin_once(timeout_sec=0.01)
+        assert fut.done(), "the controller did not answer the parameter change"
         bad = subprocess.run([tune, "/trms/controller", "gains_yaw", "[1.0, -2.0, 3.0]"],
                              env=env, capture_output=True, text=True, timeout=60)
-        good = subprocess.run([tune, "/trms/controller", "gains_yaw", "[30.0, 60.0, 30.0]"],
-                              env=env, capture_output=True, text=True, timeout=60)
         got = subprocess.run([tune, "/trms/controller", "gains_yaw", "--get"],
                              env=env, capture_output=True, text=True, timeout=60)
-        k_changed = len(loop.cmds)
         loop.spin_until(steps)
+        deadline = time.monotonic() + 10.0
+        while not took_effect and time.monotonic() < deadline:  # the trace's last events
+            loop.ex.spin_once(timeout_sec=0.01)
     finally:
         codes = loop.close()
+    assert fut.result().results[0].successful, fut.result().results[0].reason
     assert bad.returncode == 1 and "not Hurwitz" in bad.stderr, bad.stderr
-    assert good.returncode == 0, good.stderr
-    assert "[30.0, 60.0, 30.0]" in got.stdout
-    assert k_changed < steps - 500, "the change came too late to be seen"
+    assert "[30.0, 60.0, 30.0]" in got.stdout, got.stdout  # the refused change left it
     assert all(c == 0 for c in codes.values()), codes
+    assert len(took_effect) == 1, took_effect  # the good change only
+    k = took_effect[0]
+    assert 300 <= k < steps - 500, f"the change took effect at step {k} of {steps}"
     u, ref = loop.u(), _in_process("mmtla", steps)
-    np.testing.assert_allclose(u[:300], ref[:300], rtol=0, atol=1e-9)  # before: identical
-    assert np.max(np.abs(u[-500:, 1] - ref[-500:, 1])) > 1e-3  # after: a different response
+    np.testing.assert_allclose(u[:k], ref[:k], rtol=0, atol=1e-9)  # before: identical
+    assert np.max(np.abs(u[k:, 1] - ref[k:, 1])) > 1e-3  # after: a different response
 
 
 def test_reference_settings_are_parameters_at_start_up_and_live():
