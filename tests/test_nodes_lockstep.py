@@ -235,8 +235,18 @@ def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
 
 def test_reference_settings_are_parameters_at_start_up_and_live():
     """reference.<output>.*: another type from the command line, live changes from the
-    next step, bad values and the read-only type refused with the reason."""
+    step the controller stamps on ``parameter_changes``, bad values and the read-only
+    type refused by ``mmtla-tune`` with the reason. The good changes go through this
+    observer's parameter client right after step 300 (a ``mmtla-tune`` process takes
+    about a second to start, and the 6000-step lockstep run can end first: seen in CI);
+    the refused ones through the tool, once the good ones are in."""
     import subprocess
+
+    from rcl_interfaces.msg import ParameterEvent
+    from rclpy.parameter_client import AsyncParameterClient
+
+    from mmtla_control.nodes.topics import record_qos
+    from mmtla_control.tools.tune import parameter_of
 
     steps, dt = 6000, 1e-3
     loop = Loop("mmtla", steps, _domain(7) + 60, record_reference=True, node_params={
@@ -244,25 +254,39 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
                        "reference.yaw.omega": "0.5"}})
     env = ros_env(loop.domain)
     tune = str(Path(sys.executable).parent / "mmtla-tune")
+    took_effect: dict[str, list[int]] = {}  # parameter -> steps the controller applied it
+
+    def on_change(ev) -> None:
+        if ev.node == "/trms/controller":
+            for prm in ev.changed_parameters:
+                took_effect.setdefault(prm.name, []).append(
+                    int(round((ev.stamp.sec + 1e-9 * ev.stamp.nanosec) / dt)))
+
+    loop.node.create_subscription(ParameterEvent, "parameter_changes", on_change,
+                                  record_qos())
+    client = AsyncParameterClient(loop.node, "/trms/controller")
 
     def run(*args):
         return subprocess.run([tune, "/trms/controller", *args], env=env, capture_output=True,
                               text=True, timeout=60)
 
-    def step_seen():  # commands seen here so far: <= the loop's step at this moment
-        loop.ex.spin_once(timeout_sec=0.01)
-        return loop.n_cmds
+    def set_now(name, value):
+        fut = client.set_parameters([parameter_of(name, value)])
+        deadline = time.monotonic() + 60.0
+        while not fut.done() and time.monotonic() < deadline:
+            loop.ex.spin_once(timeout_sec=0.01)
+        assert fut.done(), f"the controller did not answer the change of {name}"
+        return fut.result().results[0]
 
     try:
+        assert client.wait_for_services(timeout_sec=120.0), "no parameter services"
         loop.start()
         loop.spin_until(300)
+        good_pitch = set_now("reference.pitch.value", 0.3)
+        good_amp = set_now("reference.yaw.amp", 1.0)
         bad_nan = run("reference.pitch.value", ".nan")
         bad_type = run("reference.yaw.type", "step")
         bad_omega = run("reference.yaw.omega", "[1.0]")
-        k_pitch = step_seen()
-        good_pitch = run("reference.pitch.value", "0.3")
-        k_yaw = step_seen()
-        good_amp = run("reference.yaw.amp", "1")  # an integer, sent as a float
         loop.spin_until(steps)
         deadline = time.monotonic() + 10
         while len(loop.refs) < steps and time.monotonic() < deadline:
@@ -274,14 +298,18 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
         and "finite" in bad_nan.stderr, bad_nan.stderr
     assert bad_type.returncode == 1, bad_type.stderr  # structural: read-only
     assert bad_omega.returncode == 1, bad_omega.stderr  # wrong type
-    assert good_pitch.returncode == 0 and good_amp.returncode == 0, (good_pitch.stderr,
-                                                                     good_amp.stderr)
+    assert good_pitch.successful and good_amp.successful, (good_pitch.reason,
+                                                           good_amp.reason)
+    # each good change applied once, at a step of the run; the refused ones never
+    assert sorted(took_effect) == ["reference.pitch.value", "reference.yaw.amp"], took_effect
+    (k_pitch,), (k_yaw,) = took_effect["reference.pitch.value"], took_effect["reference.yaw.amp"]
+    assert 300 <= k_pitch <= k_yaw < steps, took_effect  # in call order
     assert sorted(loop.refs) == list(range(steps))
     yd = np.array([loop.refs[k] for k in range(steps)]).reshape(steps, 2, 4)
     t = np.arange(steps) * dt
-    # pitch: the scenario's step 0.5, then 0.3 from one step on, once
+    # pitch: the scenario's step 0.5, then 0.3 from the step the change took effect on
     switch = int(np.argmax(yd[:, 0, 0] < 0.4))
-    assert k_pitch <= switch < steps, (k_pitch, switch)  # applied after the call
+    assert switch == k_pitch, (k_pitch, switch)
     assert np.all(yd[:switch, 0, 0] == 0.5) and np.all(yd[switch:, 0, 0] == 0.3)
     assert np.all(yd[:, 0, 1:] == 0.0)
     # yaw: the sine set at start-up (value and derivatives), amplitude 1 after the change
@@ -293,7 +321,7 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
     after = misfit(1.0) < misfit(0.2)  # which amplitude each step used
     changed = int(np.argmax(after))
     assert after[-1] and np.all(after[changed:]) and not np.any(after[:changed])
-    assert max(k_yaw, switch) <= changed < steps, (k_yaw, switch, changed)  # in call order
+    assert changed == k_yaw, (k_yaw, changed)
     amp = np.where(after, 1.0, 0.2)
     for d in range(4):
         want = amp * 0.5**d * np.sin(0.5 * t + 0.5 * np.pi * d)
