@@ -171,6 +171,52 @@ def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch
     np.testing.assert_allclose(loop.u(), _in_process(scheme, STEPS), rtol=0, atol=1e-9)
 
 
+class LiveSetter:
+    """Live changes to the running controller through this observer's parameter client
+    (milliseconds, where a ``mmtla-tune`` process takes about a second to start while a
+    lockstep loop runs 1-2 thousand steps a second), and the steps at which the
+    controller applied each, as it stamps them on ``parameter_changes``."""
+
+    def __init__(self, loop: Loop, dt: float, node: str = "/trms/controller") -> None:
+        from rcl_interfaces.msg import ParameterEvent
+        from rclpy.parameter_client import AsyncParameterClient
+
+        from mmtla_control.nodes.topics import record_qos
+
+        self.loop, self.dt, self.name = loop, dt, node
+        self.took_effect: dict[str, list[int]] = {}  # parameter -> steps applied at
+        loop.node.create_subscription(ParameterEvent, "parameter_changes", self._on_change,
+                                      record_qos())
+        self.client = AsyncParameterClient(loop.node, node)
+
+    def _on_change(self, ev) -> None:
+        if ev.node == self.name:
+            for prm in ev.changed_parameters:
+                self.took_effect.setdefault(prm.name, []).append(
+                    int(round((ev.stamp.sec + 1e-9 * ev.stamp.nanosec) / self.dt)))
+
+    def wait_for_services(self) -> None:
+        assert self.client.wait_for_services(timeout_sec=120.0), "no parameter services"
+
+    def set_now(self, name: str, value):
+        """Set ``name`` and wait for the node's answer (its ``SetParametersResult``)."""
+        from mmtla_control.tools.tune import parameter_of
+
+        fut = self.client.set_parameters([parameter_of(name, value)])
+        deadline = time.monotonic() + 60.0
+        while not fut.done() and time.monotonic() < deadline:
+            self.loop.ex.spin_once(timeout_sec=0.01)
+        assert fut.done(), f"{self.name} did not answer the change of {name}"
+        return fut.result().results[0]
+
+    def wait_traced(self, names: list[str], timeout: float = 10.0) -> None:
+        """Spin until the trace has a step for each of ``names`` (its last events)."""
+        deadline = time.monotonic() + timeout
+        while (not all(n in self.took_effect for n in names)
+               and time.monotonic() < deadline):
+            self.loop.ex.spin_once(timeout_sec=0.01)
+
+
 def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
     """Gains set on the running controller: ``mmtla-tune`` with non-Hurwitz gains is
     refused with the reason (exit 1) and changes nothing; good gains take effect at a
@@ -182,51 +228,30 @@ def test_live_tuning_rejects_bad_gains_and_applies_good_ones():
     (seen once in CI). The command line's successful set is tested in test_tuning."""
     import subprocess
 
-    from rcl_interfaces.msg import ParameterEvent
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from mmtla_control.nodes.topics import record_qos
-    from mmtla_control.tools.tune import parameter_of
-
     steps, dt, good_gains = 4000, 1e-3, [30.0, 60.0, 30.0]
     loop = Loop("mmtla", steps, _domain(2))
     env = ros_env(loop.domain)
     tune = str(Path(sys.executable).parent / "mmtla-tune")
-    took_effect = []  # steps at which the controller applied a gains_yaw change
-
-    def on_change(ev) -> None:
-        if ev.node == "/trms/controller" and any(
-                p.name == "gains_yaw" for p in ev.changed_parameters):
-            took_effect.append(int(round((ev.stamp.sec + 1e-9 * ev.stamp.nanosec) / dt)))
-
-    loop.node.create_subscription(ParameterEvent, "parameter_changes", on_change,
-                                  record_qos())
-    client = AsyncParameterClient(loop.node, "/trms/controller")
+    live = LiveSetter(loop, dt)
     try:
-        assert client.wait_for_services(timeout_sec=120.0), "no parameter services"
+        live.wait_for_services()
         loop.start()
         loop.spin_until(300)
-        fut = client.set_parameters([parameter_of("gains_yaw", good_gains)])
-        deadline = time.monotonic() + 60.0
-        while not fut.done() and time.monotonic() < deadline:
-            loop.ex.spin_once(timeout_sec=0.01)
-        assert fut.done(), "the controller did not answer the parameter change"
+        good = live.set_now("gains_yaw", good_gains)
         bad = subprocess.run([tune, "/trms/controller", "gains_yaw", "[1.0, -2.0, 3.0]"],
                              env=env, capture_output=True, text=True, timeout=60)
         got = subprocess.run([tune, "/trms/controller", "gains_yaw", "--get"],
                              env=env, capture_output=True, text=True, timeout=60)
         loop.spin_until(steps)
-        deadline = time.monotonic() + 10.0
-        while not took_effect and time.monotonic() < deadline:  # the trace's last events
-            loop.ex.spin_once(timeout_sec=0.01)
+        live.wait_traced(["gains_yaw"])
     finally:
         codes = loop.close()
-    assert fut.result().results[0].successful, fut.result().results[0].reason
+    assert good.successful, good.reason
     assert bad.returncode == 1 and "not Hurwitz" in bad.stderr, bad.stderr
     assert "[30.0, 60.0, 30.0]" in got.stdout, got.stdout  # the refused change left it
     assert all(c == 0 for c in codes.values()), codes
-    assert len(took_effect) == 1, took_effect  # the good change only
-    k = took_effect[0]
+    assert list(live.took_effect) == ["gains_yaw"], live.took_effect
+    (k,) = live.took_effect["gains_yaw"]  # the good change only, once
     assert 300 <= k < steps - 500, f"the change took effect at step {k} of {steps}"
     u, ref = loop.u(), _in_process("mmtla", steps)
     np.testing.assert_allclose(u[:k], ref[:k], rtol=0, atol=1e-9)  # before: identical
@@ -242,48 +267,24 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
     the refused ones through the tool, once the good ones are in."""
     import subprocess
 
-    from rcl_interfaces.msg import ParameterEvent
-    from rclpy.parameter_client import AsyncParameterClient
-
-    from mmtla_control.nodes.topics import record_qos
-    from mmtla_control.tools.tune import parameter_of
-
     steps, dt = 6000, 1e-3
     loop = Loop("mmtla", steps, _domain(7) + 60, record_reference=True, node_params={
         "controller": {"reference.yaw.type": "sine", "reference.yaw.amp": "0.2",
                        "reference.yaw.omega": "0.5"}})
     env = ros_env(loop.domain)
     tune = str(Path(sys.executable).parent / "mmtla-tune")
-    took_effect: dict[str, list[int]] = {}  # parameter -> steps the controller applied it
-
-    def on_change(ev) -> None:
-        if ev.node == "/trms/controller":
-            for prm in ev.changed_parameters:
-                took_effect.setdefault(prm.name, []).append(
-                    int(round((ev.stamp.sec + 1e-9 * ev.stamp.nanosec) / dt)))
-
-    loop.node.create_subscription(ParameterEvent, "parameter_changes", on_change,
-                                  record_qos())
-    client = AsyncParameterClient(loop.node, "/trms/controller")
+    live = LiveSetter(loop, dt)
 
     def run(*args):
         return subprocess.run([tune, "/trms/controller", *args], env=env, capture_output=True,
                               text=True, timeout=60)
 
-    def set_now(name, value):
-        fut = client.set_parameters([parameter_of(name, value)])
-        deadline = time.monotonic() + 60.0
-        while not fut.done() and time.monotonic() < deadline:
-            loop.ex.spin_once(timeout_sec=0.01)
-        assert fut.done(), f"the controller did not answer the change of {name}"
-        return fut.result().results[0]
-
     try:
-        assert client.wait_for_services(timeout_sec=120.0), "no parameter services"
+        live.wait_for_services()
         loop.start()
         loop.spin_until(300)
-        good_pitch = set_now("reference.pitch.value", 0.3)
-        good_amp = set_now("reference.yaw.amp", 1.0)
+        good_pitch = live.set_now("reference.pitch.value", 0.3)
+        good_amp = live.set_now("reference.yaw.amp", 1.0)
         bad_nan = run("reference.pitch.value", ".nan")
         bad_type = run("reference.yaw.type", "step")
         bad_omega = run("reference.yaw.omega", "[1.0]")
@@ -291,6 +292,7 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
         deadline = time.monotonic() + 10
         while len(loop.refs) < steps and time.monotonic() < deadline:
             loop.ex.spin_once(timeout_sec=0.05)
+        live.wait_traced(["reference.pitch.value", "reference.yaw.amp"])
     finally:
         codes = loop.close()
     assert all(c == 0 for c in codes.values()), codes
@@ -301,6 +303,7 @@ def test_reference_settings_are_parameters_at_start_up_and_live():
     assert good_pitch.successful and good_amp.successful, (good_pitch.reason,
                                                            good_amp.reason)
     # each good change applied once, at a step of the run; the refused ones never
+    took_effect = live.took_effect
     assert sorted(took_effect) == ["reference.pitch.value", "reference.yaw.amp"], took_effect
     (k_pitch,), (k_yaw,) = took_effect["reference.pitch.value"], took_effect["reference.yaw.amp"]
     assert 300 <= k_pitch <= k_yaw < steps, took_effect  # in call order

@@ -180,7 +180,7 @@ print(calls)
 def test_a_nodes_first_warning_does_not_scan_every_module_after_warm_logging(tmp_path, mode):
     """rclpy's logger locates its caller with ``inspect``, whose first use maps every
     loaded module to its file: the plant's first watchdog warning stopped its tick for
-    23-42 ms (the first stall of a run then took 6-34 periods to recover). After
+    18-42 ms (the first stall of a run then took 6-34 periods to recover). After
     :func:`spin.warm_logging` (what every node runs before spinning) the first warning
     maps none; without it (the control) it maps hundreds. A fresh process each: this
     one's ``inspect`` caches are warm already; a script file, as a node's module is (the

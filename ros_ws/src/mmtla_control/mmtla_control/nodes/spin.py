@@ -97,7 +97,7 @@ def warm_logging(node: Node) -> None:
     rclpy's logger finds its caller with ``inspect.getframeinfo``, whose first call in a
     process maps every loaded module to its file (``inspect.getmodule``: one
     ``getabsfile`` per module, about a thousand here) and reads the caller's source
-    (``linecache``): 23-42 ms on the 2-core VM. The first warning of a real-time run,
+    (``linecache``): 18-42 ms on the 2-core VM. The first warning of a real-time run,
     the plant's watchdog trip after a stalled EKF or controller, stopped the plant's
     tick for that long (traced: samples 610-617 published together 42 ms late), so the
     first stall of a run took 6-34 periods to recover and the later ones 0. Done here
