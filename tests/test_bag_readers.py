@@ -167,3 +167,92 @@ def test_the_foxglove_layout_plots_topics_the_bags_have():
         assert tname is not None, f"{p}: the recorder does not write {rel!r}"
         assert not field or field.startswith(fields[tname]), f"{p}: {tname} has no {field!r}"
     assert plants == {"trms", "heli"}, plants
+
+
+def _record_with_a_signal_mid_write(tmp_path, name: str, handler) -> tuple[Path, bool]:
+    """Write steps 0-9 of ``cmd`` through the experiment's :class:`Recorder`, then step 10
+    with SIGTERM sent to this process inside rosbags' MCAP ``write`` (after it counted
+    the message, before it wrote the record), ``handler`` installed; close the bag.
+    Returns the bag and whether ``KeyboardInterrupt`` came out of the write."""
+    import signal
+
+    import numpy as np
+    import rosbags.rosbag2.storage_mcap as storage_mcap
+
+    from mmtla_control.tools.recorder import Recorder
+
+    class NoNode:  # the recorder's subscriptions are not under test
+        def create_subscription(self, *args, **kwargs):
+            return None
+
+    dt = 0.01
+    rec = Recorder(NoNode(), "/x", tmp_path / name / "bag", dt)
+    store = rec.typestore
+    Multi = store.types["std_msgs/msg/Float64MultiArray"]
+    Layout = store.types["std_msgs/msg/MultiArrayLayout"]
+
+    def raw(k: int) -> bytes:
+        msg = Multi(layout=Layout(dim=[], data_offset=0), data=np.array([k, 0.5]))
+        return bytes(store.serialize_cdr(msg, Multi.__msgtype__))
+
+    for k in range(10):
+        rec._on("cmd", Multi.__msgtype__, raw(k))
+    real = storage_mcap.write_record
+
+    def signalled(bio, op, record):
+        if op == 0x05:  # the message record: its statistics and index entry are counted
+            os.kill(os.getpid(), signal.SIGTERM)
+        real(bio, op, record)
+
+    old = {s: signal.getsignal(s) for s in (signal.SIGINT, signal.SIGTERM)}
+    interrupted = False
+    try:
+        handler()
+        storage_mcap.write_record = signalled
+        try:
+            rec._on("cmd", Multi.__msgtype__, raw(10))
+        except KeyboardInterrupt:
+            interrupted = True
+    finally:
+        storage_mcap.write_record = real
+        for s, h in old.items():
+            signal.signal(s, h)
+    rec.close()
+    return tmp_path / name / "bag", interrupted
+
+
+def test_a_stop_signal_inside_a_bag_write_waits_for_the_write(tmp_path):
+    """SIGTERM (or SIGINT) at any bytecode of the orchestrator: inside rosbags' MCAP
+    ``write`` it used to leave a summary time range and index entry naming a message the
+    file does not have (seen in CI: the summary ended after the last message either
+    reader found). With :data:`STOP` installed the write ends whole, then the stop is
+    raised, and the closed bag's summary range is exactly its messages' range."""
+    from mmtla_control.tools.interrupts import STOP
+
+    seen = len(STOP.received)
+    bag, interrupted = _record_with_a_signal_mid_write(tmp_path, "held", STOP.install)
+    assert interrupted, "the stop signal was not raised after the write"
+    assert STOP.terminated and len(STOP.received) == seen + 1
+    assert STOP.held == 0 and not STOP.pending
+    third, span = read_mcap(bag)
+    times = sorted(t for _, t, _ in third)
+    assert len(times) == 11 and times == sorted(t for _, t, _ in read_rosbags(bag))
+    assert span == (times[0], times[-1]) == (0, 100_000_000)
+    check_bag(bag)
+
+    # the control, as the orchestrator's SIGTERM handler was: raise right away
+    def raise_now(signum, frame):
+        raise KeyboardInterrupt
+
+    def plain():
+        import signal
+
+        signal.signal(signal.SIGTERM, raise_now)
+
+    bag, interrupted = _record_with_a_signal_mid_write(tmp_path, "control", plain)
+    assert interrupted
+    third, span = read_mcap(bag)
+    assert len(third) == 10 and span[1] == 100_000_000 > max(t for _, t, _ in third)
+    import shutil
+
+    shutil.rmtree(tmp_path / "control")  # not a bag for the after-test check

@@ -32,6 +32,7 @@ from typing import Any
 import yaml
 
 from ..core.metrics import METRIC_KEYS
+from .interrupts import STOP
 
 __all__ = ["LiveChange", "live_changes_section", "main", "parse_live_change",
            "run_experiment"]
@@ -447,25 +448,34 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     except (ExperimentError, KeyboardInterrupt) as exc:
         failure = exc
     finally:
+        # the clean-up runs whole: a stop signal meanwhile (a second Ctrl-C) ends the run
+        # after it, so no node is left running and the bag is closed (interrupts.py)
+        STOP.hold()
+        signals = len(STOP.received)
         try:
-            rec.close()  # the bag is closed and readable whatever happened
-        except OSError as exc:  # the index or metadata did not fit either
-            if failure is None:
-                failure = ExperimentError(f"closing the bag failed: {exc.strerror or exc}; "
-                                          f"{run_dir / 'bag'} is incomplete")
-        rnode.destroy_node()
-        rclpy.try_shutdown(context=ctx)
-        for p in procs.values():
-            if p.poll() is None:
-                p.send_signal(signal.SIGINT)
-        for n, p in procs.items():
             try:
-                codes[n] = p.wait(10.0)
-            except subprocess.TimeoutExpired:
-                p.kill()
-                codes[n] = -9
-        for f in logs.values():
-            f.close()
+                rec.close()  # the bag is closed and readable whatever happened
+            except OSError as exc:  # the index or metadata did not fit either
+                if failure is None:
+                    failure = ExperimentError(f"closing the bag failed: {exc.strerror or exc}; "
+                                              f"{run_dir / 'bag'} is incomplete")
+            rnode.destroy_node()
+            rclpy.try_shutdown(context=ctx)
+            for p in procs.values():
+                if p.poll() is None:
+                    p.send_signal(signal.SIGINT)
+            for n, p in procs.items():
+                try:
+                    codes[n] = p.wait(10.0)
+                except subprocess.TimeoutExpired:
+                    p.kill()
+                    codes[n] = -9
+            for f in logs.values():
+                f.close()
+        finally:
+            STOP.release(raise_pending=False)
+        if len(STOP.received) > signals and failure is None:
+            failure = KeyboardInterrupt()
     if failure is not None:
         raise failure
     bad = {n: c for n, c in codes.items() if c != 0}
@@ -643,17 +653,10 @@ def main(argv: list[str] | None = None) -> int:
                          "once the run has reached STEP, as mmtla-tune set would by hand "
                          "(repeatable; e.g. --set 5000 controller gains_yaw '[30, 60, 30]')")
     args = ap.parse_args(argv)
-    got: list[int] = []
-
-    def on_term(signum: int, frame: Any) -> None:  # SIGTERM: stop as cleanly as on SIGINT
-        got.append(signum)
-        raise KeyboardInterrupt
-
-    signal.signal(signal.SIGTERM, on_term)
-    # SIGINT stops the run even when this process was started with SIGINT ignored (as
-    # a shell does for a command started with & without job control, and so Python):
-    # the caller's SIGINT must still end it cleanly
-    signal.signal(signal.SIGINT, signal.default_int_handler)
+    # SIGTERM stops the run as cleanly as SIGINT, and SIGINT stops it even when this
+    # process was started with SIGINT ignored (as a shell does for a command started with
+    # & without job control, and so Python); neither lands inside a bag write
+    STOP.install()
     from ..scenario import ScenarioError, load_scenario, resolve_scenario
     from .sim_cli import format_table
 
@@ -695,7 +698,7 @@ def main(argv: list[str] | None = None) -> int:
         return 3
     except KeyboardInterrupt:
         print("mmtla-experiment: interrupted; nodes stopped, bag closed", file=sys.stderr)
-        return 143 if got else 130
+        return 143 if STOP.terminated else 130
     (out / "metrics.json").write_text(json.dumps(rows, indent=1))
     lines = [f"# {scn.title}", "", f"Fidelity `{args.fidelity}`; bags under `{out}/<scheme>/bag`.",
              ""]

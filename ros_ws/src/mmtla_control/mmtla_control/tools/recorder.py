@@ -20,6 +20,8 @@ from __future__ import annotations
 from pathlib import Path
 from typing import Any
 
+from .interrupts import STOP
+
 __all__ = ["ALSO_RECORDED", "RECORDED", "Recorder", "bag_bytes_estimate", "msgtype_of"]
 
 #: relative topic -> ROS type name, in the rosbags spelling
@@ -128,11 +130,16 @@ class Recorder:
         nothing more, so the bag has no gap, and never raise mid-spin."""
         if self.error is not None:
             return False
+        # a stop signal waits for the write to end: rosbags' MCAP writer counts a message
+        # in its statistics and index before it writes the record (interrupts.py)
+        STOP.held += 1
         try:
             self.writer.write(self.conns[rel], t_ns, raw)
         except OSError as exc:
             self.error = exc
             return False
+        finally:
+            STOP.release()
         return True
 
     def _on(self, rel: str, tname: str, raw: bytes) -> None:
@@ -150,7 +157,10 @@ class Recorder:
         self.steps[rel] = step
 
     def close(self) -> None:
-        self.writer.close()
+        """Close the bag (its summary, index and ``metadata.yaml``) whole: a stop signal
+        meanwhile is raised after it."""
+        with STOP.holding():
+            self.writer.close()
 
 
 def bag_bytes_estimate(steps: int, floats_per_step: int,
