@@ -230,10 +230,13 @@ def test_a_stop_signal_inside_a_bag_write_waits_for_the_write(tmp_path):
     from mmtla_control.tools.interrupts import STOP
 
     seen = len(STOP.received)
-    bag, interrupted = _record_with_a_signal_mid_write(tmp_path, "held", STOP.install)
-    assert interrupted, "the stop signal was not raised after the write"
-    assert STOP.terminated and len(STOP.received) == seen + 1
-    assert STOP.held == 0 and not STOP.pending
+    try:
+        bag, interrupted = _record_with_a_signal_mid_write(tmp_path, "held", STOP.install)
+        assert interrupted, "the stop signal was not raised after the write"
+        assert STOP.terminated and len(STOP.received) == seen + 1
+        assert STOP.held == 0 and not STOP.pending
+    finally:  # this process's later in-process experiments must not see it (STOP.check)
+        del STOP.received[seen:]
     third, span = read_mcap(bag)
     times = sorted(t for _, t, _ in third)
     assert len(times) == 11 and times == sorted(t for _, t, _ in read_rosbags(bag))

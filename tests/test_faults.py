@@ -164,6 +164,49 @@ def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path
                  f"all nodes stopped, bag closed with metadata, exit {code}", "0")
 
 
+def _group(pgid: int) -> list[str]:
+    """The running (not zombie) processes of a process group: ``pid name`` each."""
+    left = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            name, fields = stat.read_text().rsplit(")", 1)
+        except OSError:
+            continue
+        fields = fields.split()
+        if int(fields[2]) == pgid and fields[0] != "Z":
+            left.append(f"{stat.parent.name} {name.split('(', 1)[1]}")
+    return left
+
+
+def test_a_signal_while_the_nodes_start_leaves_no_node_running(tmp_path):
+    """SIGTERM as soon as the first node process exists (the orchestrator is starting the
+    others, or its recorder): it stops the ones started, exits 143 and says so. Before,
+    a stop there came before the clean-up's ``try`` and left the started nodes running
+    with no parent. Every process of the run's process group counts, so a node started
+    after the signal or already orphaned is seen too."""
+    out = tmp_path / "exp"
+    proc = _start_experiment(out, 50 + os.getpid() % 20 + 7)
+    try:
+        deadline = time.monotonic() + 120.0
+        while not _children(proc.pid) and proc.poll() is None and time.monotonic() < deadline:
+            time.sleep(0.002)
+        assert _children(proc.pid), "no node process started"
+        proc.send_signal(signal.SIGTERM)
+        err = proc.stderr.read()
+        proc.wait(timeout=60)
+        deadline = time.monotonic() + 5.0  # a node SIGKILLed at the end: reaped by now
+        while _group(proc.pid) and time.monotonic() < deadline:
+            time.sleep(0.05)
+        left = _group(proc.pid)
+    finally:
+        _cleanup(proc)
+    assert proc.returncode == 143, err
+    assert not left, f"processes left running: {left}; orchestrator said: {err}"
+    assert "interrupted" in err
+    record_fault("process", "SIGTERM to the orchestrator while the nodes start",
+                 "the started nodes stopped, exit 143", "0")
+
+
 STARTUP_CASES = [  # (executable, node name, parameter, bad value)
     ("mmtla-bank", "estimator_bank", "adaptation_gain", -1.0),
     ("mmtla-bank", "estimator_bank", "N", 5),

@@ -473,6 +473,34 @@ def test_a_node_whose_spin_loop_hangs_is_ended_with_its_traceback(executor, tmp_
     assert took < 20.0, took
 
 
+def test_a_stop_whose_interrupt_python_swallowed_still_stops_the_node(tmp_path):
+    """SIGTERM while a finalizer runs during start-up (``gc.collect`` before spinning, an
+    object's ``__del__``): the handler's KeyboardInterrupt is printed as "Exception
+    ignored" and dropped by Python. The node must stop all the same, exit 0, instead of
+    spinning on (seen in CI: a node given SIGTERM during start-up outlived 15 s)."""
+    import subprocess
+
+    script = tmp_path / "swallow_node.py"
+    script.write_text(
+        "import os, signal, sys\n"
+        "from mmtla_control.nodes.spin import run\n"
+        "class Finalized:\n"
+        "    def __del__(self):\n"
+        "        os.kill(os.getpid(), signal.SIGTERM)\n"
+        "        sum(range(10))  # Python code: the handler runs here, inside __del__\n"
+        "def make():\n"
+        "    import rclpy\n"
+        "    Finalized()  # dropped at once: its __del__ runs\n"
+        "    print('past the finalizer', flush=True)\n"
+        "    return rclpy.create_node('swallow')\n"
+        "sys.exit(run(make, sys.argv))\n")
+    p = subprocess.run([sys.executable, str(script)], env=ros_env(_domain(5) + 64),
+                       capture_output=True, text=True, timeout=60)
+    assert "past the finalizer" in p.stdout, (p.stdout, p.stderr[-800:])
+    assert "Exception ignored" in p.stderr and "KeyboardInterrupt" in p.stderr, p.stderr
+    assert p.returncode == 0, (p.returncode, p.stderr[-800:])
+
+
 def test_tunable_parameters_reject_bad_values_with_a_reason():
     """Covariances, adaptation gain, weight gain: bad values rejected, node unchanged."""
     import subprocess
@@ -562,4 +590,9 @@ def test_mmtla_nice_lowers_the_whole_process_or_refuses_a_bad_value(value, ok):
     finally:
         if p.poll() is None:
             p.terminate()
-            p.wait(timeout=15)
+            try:
+                p.wait(timeout=15)
+            except subprocess.TimeoutExpired:
+                p.kill()
+                out = p.communicate()[0]
+                pytest.fail(f"the node did not stop within 15 s of SIGTERM: {out[-2000:]}")

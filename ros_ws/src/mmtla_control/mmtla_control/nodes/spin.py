@@ -146,9 +146,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     outcome: int | None = None  # the exit code once decided (None: an error propagates)
 
     def on_stop(signum: int, frame: Any) -> None:
+        # noted first: a KeyboardInterrupt raised while a finalizer runs (gc.collect
+        # below, an object's __del__ during start-up) is printed and swallowed by Python,
+        # and the node must stop all the same (seen in CI: a node given SIGTERM during
+        # start-up spun on)
+        stop["asked"] = True
         if not stop["spinning"]:
             raise KeyboardInterrupt
-        stop["asked"] = True
 
     signal.signal(signal.SIGINT, on_stop)
     signal.signal(signal.SIGTERM, on_stop)

@@ -331,24 +331,29 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     os.environ.update({k: env[k] for k in ("ROS_AUTOMATIC_DISCOVERY_RANGE", "ROS_DOMAIN_ID")})
     procs: dict[str, subprocess.Popen[bytes]] = {}
     logs = {}
-    for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
-        logs[node] = open(run_dir / f"{node}.log", "wb")
-        cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
-               "--params-file", str(files[node])]
-        logs[node].write(f"# started: {' '.join(cmd)}\n".encode())
-        logs[node].flush()
-        procs[node] = subprocess.Popen(cmd, env=env, stdout=logs[node],
-                                       stderr=subprocess.STDOUT)
-    ctx = Context()
-    rclpy.init(context=ctx)
-    rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
-    ex = make_executor(context=ctx)
-    ex.add_node(rnode)
-    bag = run_dir / "bag"
-    rec = Recorder(rnode, ns, bag, dt, storage)
     codes: dict[str, int] = {}
     failure = None
-    try:
+    ctx = Context()
+    rnode = rec = None
+    bag = run_dir / "bag"
+    try:  # from the first process on: whatever happens, the clean-up below stops them
+        for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
+            logs[node] = open(run_dir / f"{node}.log", "wb")
+            cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
+                   "--params-file", str(files[node])]
+            logs[node].write(f"# started: {' '.join(cmd)}\n".encode())
+            logs[node].flush()
+            # whole, then registered: a stop inside Popen (after its fork) would leave
+            # the child running unknown to the clean-up (seen in the start-up test)
+            with STOP.holding():
+                procs[node] = subprocess.Popen(cmd, env=env, stdout=logs[node],
+                                               stderr=subprocess.STDOUT)
+        rclpy.init(context=ctx)
+        rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
+        ex = make_executor(context=ctx)
+        ex.add_node(rnode)
+        rec = Recorder(rnode, ns, bag, dt, storage)
+
         def dead() -> list[str]:
             return [n for n, p in procs.items() if p.poll() is not None]
 
@@ -376,6 +381,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 raise (ParamsError if refused else ExperimentError)(
                     f"node(s) {dead()} exited during start-up: {why} (logs in {run_dir})")
             ex.spin_once(timeout_sec=0.05)
+            STOP.check()  # a stop whose KeyboardInterrupt Python swallowed (interrupts.py)
             if client.service_is_ready() and not watch.missing():
                 break
             if time.monotonic() > deadline:
@@ -414,6 +420,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         last = 0
         while done() < K:
             ex.spin_once(timeout_sec=0.05)
+            STOP.check()
             setter.poll(done())
             if bar is not None and done() > last:
                 bar.update(done() - last)
@@ -454,12 +461,14 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         signals = len(STOP.received)
         try:
             try:
-                rec.close()  # the bag is closed and readable whatever happened
+                if rec is not None:
+                    rec.close()  # the bag is closed and readable whatever happened
             except OSError as exc:  # the index or metadata did not fit either
                 if failure is None:
                     failure = ExperimentError(f"closing the bag failed: {exc.strerror or exc}; "
                                               f"{run_dir / 'bag'} is incomplete")
-            rnode.destroy_node()
+            if rnode is not None:
+                rnode.destroy_node()
             rclpy.try_shutdown(context=ctx)
             for p in procs.values():
                 if p.poll() is None:

@@ -7,7 +7,10 @@ before it wrote the record, so the closed bag's summary names a time range (and 
 index entry) that no message has: Foxglove and the ``mcap`` readers then disagree with
 the messages. :data:`STOP` holds the interrupt while a write (or the close, or the
 clean-up after a stop) runs and raises it right after, so every message is written
-whole or not at all.
+whole or not at all; the same for each node process started (a stop inside ``Popen``,
+after its fork, would leave a child the clean-up does not know). Python drops a
+``KeyboardInterrupt`` raised while a finalizer runs, so loops also call
+:meth:`StopSignals.check`.
 
 A process that never calls :meth:`StopSignals.install` keeps Python's own handlers; the
 holds are then a counter nobody reads.
@@ -70,6 +73,14 @@ class StopSignals:
             yield
         finally:
             self.release(raise_pending)
+
+    def check(self) -> None:
+        """Raise ``KeyboardInterrupt`` if a stop signal came and is not held: a loop's
+        second chance when the handler's own raise was swallowed (Python prints and
+        drops an exception raised while a finalizer, ``__del__`` or a weakref callback,
+        runs)."""
+        if self.received and not self.held:
+            raise KeyboardInterrupt
 
     @property
     def terminated(self) -> bool:
