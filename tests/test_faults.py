@@ -16,6 +16,21 @@ pytest.importorskip("rclpy")
 BIN = Path(sys.executable).parent
 
 
+def _running() -> list[tuple[int, str, list[str]]]:
+    """Every running (not zombie) process: pid, name and the ``/proc/<pid>/stat`` fields
+    after the name (state first, then ppid, pgrp, ...); one that ends meanwhile is left."""
+    procs = []
+    for stat in Path("/proc").glob("[0-9]*/stat"):
+        try:
+            name, fields = stat.read_text().rsplit(")", 1)
+        except (OSError, ValueError):
+            continue
+        fields = fields.split()
+        if fields and fields[0] != "Z":
+            procs.append((int(stat.parent.name), name.split("(", 1)[1], fields))
+    return procs
+
+
 def _children(pid: int) -> dict[str, int]:
     """The node processes of an orchestrator, by console-script name.
 
@@ -23,19 +38,18 @@ def _children(pid: int) -> dict[str, int]:
     (``COLUMNS``), which under a long checkout path hides the script name.
     """
     kids = {}
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            fields = stat.read_text().rsplit(")", 1)[1].split()
-            cmdline = (stat.parent / "cmdline").read_bytes().split(b"\0")
-        except (OSError, IndexError):
-            continue  # the process ended while we looked
-        if int(fields[1]) != pid or fields[0] == "Z":
+    for child, _, fields in _running():
+        if int(fields[1]) != pid:
             continue
+        try:
+            cmdline = Path(f"/proc/{child}/cmdline").read_bytes().split(b"\0")
+        except OSError:
+            continue  # the process ended while we looked
         # console scripts run as "python /path/to/mmtla-controller --ros-args ..."
         names = [Path(tok.decode(errors="replace")).name for tok in cmdline if tok]
         exe = next((n for n in names if n.startswith("mmtla-") or n.endswith("-plant")), "")
         if exe:
-            kids[exe] = int(stat.parent.name)
+            kids[exe] = child
     return kids
 
 
@@ -166,16 +180,7 @@ def test_signal_to_the_orchestrator_stops_everything_and_closes_the_bag(tmp_path
 
 def _group(pgid: int) -> list[str]:
     """The running (not zombie) processes of a process group: ``pid name`` each."""
-    left = []
-    for stat in Path("/proc").glob("[0-9]*/stat"):
-        try:
-            name, fields = stat.read_text().rsplit(")", 1)
-        except OSError:
-            continue
-        fields = fields.split()
-        if int(fields[2]) == pgid and fields[0] != "Z":
-            left.append(f"{stat.parent.name} {name.split('(', 1)[1]}")
-    return left
+    return [f"{pid} {name}" for pid, name, fields in _running() if int(fields[2]) == pgid]
 
 
 def test_a_signal_while_the_nodes_start_leaves_no_node_running(tmp_path):
