@@ -6,12 +6,27 @@ reruns them and compares every number to a relative and absolute tolerance of 1e
 runs are deterministic: the same code gives the same bits; 1e-9 leaves room only for a
 reordered floating-point sum, never for a changed result). ``scripts/regen_golden.py``
 rewrites them, on purpose only, and prints what changed.
+
+The same bits need the same floating-point kernels, and OpenBLAS and NumPy choose theirs by
+CPU at run time: OpenBLAS's Haswell and SkylakeX kernels sum a small matrix product in
+different orders, and a row that switches among fixed models (case 3.2, 24 models) follows
+the last bit into another switching sequence (390 switches instead of 370, IAE 151 instead
+of 161). So the golden files are computed with reference kernels, which every x86-64 CPU
+with AVX2 and FMA has (x86-64-v3: Intel since Haswell, AMD since Zen): ``mmtla-sim`` runs
+in a child process with OpenBLAS told to use its Haswell kernels and NumPy's dispatch above
+x86-64-v3 turned off (:func:`reference_numerics`). Numba's kernels need no such setting:
+without fast-math LLVM neither reorders nor fuses floating-point operations, whatever the
+CPU it compiles for. docs/results.md, "Figures and the CPU", has the measurements.
 """
 
 from __future__ import annotations
 
 import json
 import math
+import os
+import platform
+import subprocess
+import sys
 from pathlib import Path
 from typing import Any
 
@@ -38,12 +53,53 @@ def strip(rows: list[dict[str, Any]]) -> list[dict[str, Any]]:
     return out
 
 
-def produce(stem: str, tmp: Path) -> list[dict[str, Any]]:
-    """Run ``mmtla-sim`` for one golden file and return its stripped rows."""
-    from mmtla_control.tools.sim_cli import main
+#: OpenBLAS's kernels for the golden files (``OPENBLAS_CORETYPE``)
+REFERENCE_BLAS_CORE = "Haswell"
+#: NumPy's dispatch targets at or below x86-64-v3, the reference (NumPy 2.4's names and the
+#: feature names of older releases); any other that the CPU has is turned off
+REFERENCE_NUMPY_TARGETS = frozenset({
+    "X86_V2", "X86_V3", "SSE", "SSE2", "SSE3", "SSSE3", "SSE41", "POPCNT", "SSE42", "AVX",
+    "F16C", "FMA3", "AVX2"})
 
+
+def reference_numerics() -> dict[str, str] | None:
+    """The environment that makes this machine compute with the golden files' kernels.
+
+    ``None`` where it cannot: not x86-64, or no AVX2 and FMA (OpenBLAS's Haswell kernels
+    would not run).
+    """
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return None
+    from numpy._core._multiarray_umath import __cpu_dispatch__, __cpu_features__
+
+    if not (__cpu_features__.get("AVX2") and __cpu_features__.get("FMA3")):
+        return None
+    beyond = [f for f in __cpu_dispatch__
+              if __cpu_features__.get(f) and f not in REFERENCE_NUMPY_TARGETS]
+    env = {"OPENBLAS_CORETYPE": REFERENCE_BLAS_CORE}
+    if beyond:
+        env["NPY_DISABLE_CPU_FEATURES"] = " ".join(beyond)
+    return env
+
+
+def no_reference_numerics_reason() -> str:
+    return (f"the golden files hold the figures of x86-64-v3 kernels (AVX2, FMA; OpenBLAS "
+            f"{REFERENCE_BLAS_CORE}), which this machine ({platform.machine()}) cannot run")
+
+
+def produce(stem: str, tmp: Path) -> list[dict[str, Any]]:
+    """Run ``mmtla-sim`` for one golden file with the reference kernels; its stripped rows."""
+    env = reference_numerics()
+    if env is None:
+        raise RuntimeError(no_reference_numerics_reason())
     out = tmp / f"{stem}.json"
-    assert main([*GOLDEN_RUNS[stem], "--json", str(out)]) == 0
+    cmd = [sys.executable, "-m", "mmtla_control.tools.sim_cli", *GOLDEN_RUNS[stem],
+           "--json", str(out)]
+    done = subprocess.run(cmd, env={**os.environ, **env}, capture_output=True, text=True,
+                          check=False)
+    if done.returncode != 0:
+        raise RuntimeError(f"{' '.join(cmd[2:])} exited with {done.returncode}:\n"
+                           f"{done.stderr[-4000:]}")
     return strip(json.loads(out.read_text()))
 
 
