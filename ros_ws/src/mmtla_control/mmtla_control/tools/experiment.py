@@ -119,24 +119,16 @@ def _bin(name: str) -> str:
 
 
 def _check_declared(rnode: Any, ex: Any, ns: str, overrides: dict[str, dict[str, Any]],
-                    timeout: float = 10.0) -> None:
+                    timeout: float = 60.0) -> None:
     """Every overridden parameter must be one the node declares (ROS ignores the others:
     a misspelt name would otherwise change nothing, silently)."""
     from rclpy.parameter_client import AsyncParameterClient
 
     for node, params in overrides.items():
         client = AsyncParameterClient(rnode, f"{ns}/{node}")
-        deadline = time.monotonic() + timeout
-        fut = None
-        while time.monotonic() < deadline:
-            if fut is None and client.services_are_ready():
-                fut = client.list_parameters()
-            if fut is not None and fut.done():
-                break
-            ex.spin_once(timeout_sec=0.05)
-        else:
-            raise ExperimentError(f"{node}: its parameter services did not answer")
-        declared = set(fut.result().result.names)
+        declared = set(_ask(lambda: ex.spin_once(timeout_sec=0.05), client,
+                            lambda cl: cl.list_parameters(), f"{ns}/{node}",
+                            timeout=timeout).result.names)
         unknown = sorted(set(params) - declared)
         if unknown:
             raise ParamsError(f"{node} has no parameter(s) {unknown}: misspelt, or not of "
@@ -174,13 +166,21 @@ def parse_live_change(step: str, node: str, name: str, value: str) -> LiveChange
     return LiveChange(k, node, name, v)
 
 
-def _wait(spin: Any, fut: Any, what: str, timeout: float = 10.0) -> Any:
+def _wait(spin: Any, fut: Any, what: str, timeout: float = 30.0) -> Any:
     deadline = time.monotonic() + timeout
     while not fut.done():
         spin()
         if time.monotonic() > deadline:
             raise ExperimentError(f"{what}: no answer within {timeout:g} s")
     return fut.result()
+
+
+def _ask(spin: Any, client: Any, call: Any, what: str, timeout: float = 60.0,
+         resend: float = 2.0) -> Any:
+    """:func:`.tune.ask` with the orchestrator's deadlines; ``ExperimentError`` on none."""
+    from .tune import ask
+
+    return ask(spin, client, call, what, timeout, resend, error=ExperimentError)
 
 
 class _LiveSetter:
@@ -195,16 +195,19 @@ class _LiveSetter:
         self.clients = {c.node: AsyncParameterClient(node, f"{ns}/{c.node}") for c in live}
 
     def prepare(self, spin: Any) -> None:
-        """Before the start: an integer given for a floating-point parameter becomes a
-        float (as ``mmtla-tune set`` sends it)."""
+        """Before the start: each change's parameter described (which also proves its node's
+        parameter services answer, so the change can be sent when its step comes), and an
+        integer given for a floating-point parameter made a float (as ``mmtla-tune set``
+        sends it)."""
         from rcl_interfaces.msg import ParameterType
 
         for i, c in enumerate(self.todo):
-            if isinstance(c.value, int) and not isinstance(c.value, bool):
-                d = _wait(spin, self.clients[c.node].describe_parameters([c.name]),
-                          f"{self.ns}/{c.node}").descriptors[0]
-                if d.type == ParameterType.PARAMETER_DOUBLE:
-                    self.todo[i] = LiveChange(c.step, c.node, c.name, float(c.value))
+            d = _ask(spin, self.clients[c.node],
+                     lambda cl, c=c: cl.describe_parameters([c.name]),
+                     f"{self.ns}/{c.node}").descriptors[0]
+            if (isinstance(c.value, int) and not isinstance(c.value, bool)
+                    and d.type == ParameterType.PARAMETER_DOUBLE):
+                self.todo[i] = LiveChange(c.step, c.node, c.name, float(c.value))
 
     def poll(self, step: int) -> None:
         from .tune import parameter_of
@@ -240,11 +243,13 @@ def _dump_tunables(node: Any, spin: Any, ns: str) -> str:
     for name in ("plant", *(n for n, _ in NODES)):
         target = f"{ns}/{name}"
         client = AsyncParameterClient(node, target)
-        names = [n for n in _wait(spin, client.list_parameters(), target).result.names
-                 if n not in NOT_DUMPED]
-        desc = _wait(spin, client.describe_parameters(names), target).descriptors
+        names = [n for n in _ask(spin, client, lambda cl: cl.list_parameters(),
+                                 target).result.names if n not in NOT_DUMPED]
+        desc = _ask(spin, client, lambda cl: cl.describe_parameters(names),
+                    target).descriptors
         names = [d.name for d in desc if not d.read_only]
-        got = _wait(spin, client.get_parameters(names), target).values if names else []
+        got = (_ask(spin, client, lambda cl: cl.get_parameters(names), target).values
+               if names else [])
         values[target] = {n: parameter_value_to_python(v) for n, v in zip(names, got)}
     return dump_document(values)
 

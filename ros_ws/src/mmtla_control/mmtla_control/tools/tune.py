@@ -95,6 +95,38 @@ def _describe(d: Any) -> str:
     return f"{d.name}  ({kind}{rng}, {access}){text}"
 
 
+def ask(spin: Any, client: Any, call: Any, what: str, timeout: float, resend: float = 2.0,
+        error: type[Exception] = TimeoutError) -> Any:
+    """The answer to a parameter query (``call(client)`` returns its future), asked once
+    ``client``'s services have matched and asked again every ``resend`` s without one.
+
+    Only for queries (list, describe, get): asking twice changes nothing. A request sent
+    before the service has matched is dropped, and one sent just after can be answered
+    into a reply channel that has not matched yet (ros2/rclpy#1181), so neither a fresh
+    client nor a single request can be trusted to get an answer. Raises ``error``,
+    naming ``what``, after ``timeout`` s.
+    """
+    deadline = time.monotonic() + timeout
+    while not client.services_are_ready():
+        if time.monotonic() > deadline:
+            raise error(f"{what}: its parameter services were not found within "
+                        f"{timeout:g} s")
+        spin()
+    futs = [call(client)]
+    asked = time.monotonic()
+    while True:
+        for fut in futs:
+            if fut.done():
+                return fut.result()
+        now = time.monotonic()
+        if now > deadline:
+            raise error(f"{what}: no answer within {timeout:g} s ({len(futs)} request(s))")
+        if now - asked > resend:
+            futs.append(call(client))
+            asked = now
+        spin()
+
+
 class _Client:
     """Parameter service calls to one node, each waited for with a deadline."""
 
@@ -117,8 +149,15 @@ class _Client:
                 raise TimeoutError(f"no answer from {self.target}")
         return fut.result()
 
+    def ask(self, call: Any) -> Any:
+        """A query (list, describe, get), asked again until answered (:func:`ask`)."""
+        import rclpy
+
+        return ask(lambda: rclpy.spin_once(self.node, timeout_sec=0.05), self.client, call,
+                   self.target, self.timeout)
+
     def names(self) -> list[str]:
-        return sorted(self.wait(self.client.list_parameters()).result.names)
+        return sorted(self.ask(lambda cl: cl.list_parameters()).result.names)
 
     def check(self, name: str) -> None:
         names = self.names()
@@ -126,13 +165,13 @@ class _Client:
             raise unknown_parameter(self.target, name, names)
 
     def describe(self, names: list[str]) -> list[Any]:
-        return list(self.wait(self.client.describe_parameters(names)).descriptors)
+        return list(self.ask(lambda cl: cl.describe_parameters(names)).descriptors)
 
     def get(self, names: list[str]) -> list[Any]:
         from rclpy.parameter import parameter_value_to_python
 
         return [parameter_value_to_python(v)
-                for v in self.wait(self.client.get_parameters(names)).values]
+                for v in self.ask(lambda cl: cl.get_parameters(names)).values]
 
     def set(self, name: str, value: Any) -> Any:
         return self.wait(self.client.set_parameters([parameter_of(name, value)])).results[0]
