@@ -30,10 +30,18 @@ import ctypes, json, re
 import numpy
 from numpy._core._multiarray_umath import __cpu_features__
 maps = open("/proc/self/maps").read()
-lib = re.search(r"(/\S*numpy\.libs/libscipy_openblas64_\S*\.so)", maps).group(1)
-core = ctypes.CDLL(lib).scipy_openblas_get_corename64_
-core.restype = ctypes.c_char_p
-print(json.dumps({"blas_core": core().decode(), "x86_v4": bool(__cpu_features__.get("X86_V4"))}))
+core = None
+for lib in sorted(set(re.findall(r"(/\S*lib\S*openblas\S*\.so\S*)", maps))):
+    for symbol in ("scipy_openblas_get_corename64_", "scipy_openblas_get_corename",
+                   "openblas_get_corename64_", "openblas_get_corename"):
+        f = getattr(ctypes.CDLL(lib), symbol, None)
+        if f is not None:
+            f.restype = ctypes.c_char_p
+            core = f().decode()
+            break
+    if core is not None:
+        break
+print(json.dumps({"blas_core": core, "x86_v4": bool(__cpu_features__.get("X86_V4"))}))
 """
 
 
@@ -52,11 +60,15 @@ def test_the_reference_kernels_are_in_force_in_the_child():
     if env is None:
         pytest.skip(no_reference_numerics_reason())
     got = _probe({**os.environ, **env})
+    if got["blas_core"] is None:
+        pytest.skip("this NumPy is not linked to OpenBLAS: its core cannot be asked (the "
+                    "pinned wheels are)")
     assert got == {"blas_core": REFERENCE_BLAS_CORE, "x86_v4": False}
     # the control: the probe reports the targets in force (this process's, without it)
     from numpy._core._multiarray_umath import __cpu_features__
 
     assert _probe(dict(os.environ))["x86_v4"] == bool(__cpu_features__.get("X86_V4"))
+
 
 @pytest.mark.parametrize("stem", sorted(GOLDEN_RUNS))
 def test_tables_equal_their_golden_file(stem, tmp_path):

@@ -4,15 +4,18 @@ A request sent before a node's parameter services have matched is dropped, and o
 just after can be answered into a reply channel not yet matched (ros2/rclpy#1181): in CI
 the run's closing dump of the tuned parameters once waited 10 s for an answer that never
 came. ``experiment._ask`` waits for the services, then asks again until one answer comes.
+A set is sent once and only waited for (``experiment._wait``), also with a deadline.
 """
 
 from __future__ import annotations
 
+import re
 import time
 
 import pytest
 
-from mmtla_control.tools.experiment import ExperimentError, _ask
+from mmtla_control.tools.experiment import ExperimentError, _ask, _wait
+from mmtla_control.tools.tune import _Client as TuneClient
 
 
 class _Future:
@@ -74,3 +77,28 @@ def test_gives_up_naming_the_node(match_after, lose, says):
         _ask(c.spin, c, lambda cl: cl.query(), "/ns/bank", timeout=0.3, resend=0.1)
     if match_after == 0:
         assert len(c.sent) >= 2  # it did ask again before giving up
+
+
+def test_a_set_is_waited_for_and_never_sent_again():
+    c = _Client(match_after=0, lose=0)
+    fut = c.query()
+    assert _wait(c.spin, fut, "live change controller.gains_yaw") == "answer 0"
+    assert len(c.sent) == 1
+    lost = _Client(match_after=0, lose=1)
+    with pytest.raises(ExperimentError,
+                       match=re.escape("live change controller.gains_yaw: no answer within 0.2 s")):
+        _wait(lost.spin, lost.query(), "live change controller.gains_yaw", timeout=0.2)
+    assert len(lost.sent) == 1
+
+
+def test_mmtla_tune_asks_and_waits_the_same_way():
+    """``mmtla-tune`` queries through the same resend loop (its errors: TimeoutError, exit 3)."""
+    c = _Client(match_after=0, lose=2)
+    tc = TuneClient.__new__(TuneClient)
+    tc.target, tc.timeout, tc.client = "/ns/bank", 10.0, c
+    tc._spin = c.spin
+    assert tc.ask(lambda cl: cl.query()) == "answer 2"  # resent every 2 s: about 4 s
+    tc.timeout = 0.3
+    lost = _Client(match_after=0, lose=1)
+    with pytest.raises(TimeoutError, match=re.escape("/ns/bank: no answer within 0.3 s")):
+        tc.wait(lost.query())

@@ -16,7 +16,6 @@ import sys
 import threading
 import time
 from collections.abc import Callable
-from typing import Any
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -25,6 +24,7 @@ from rclpy.node import Node
 from rclpy.signals import SignalHandlerOptions
 from rclpy.task import Future
 
+from ..tools.interrupts import STOP
 from . import trace
 from .executors import make_executor
 from .process import apply_settings
@@ -142,20 +142,13 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
     # real-time loop). Installed even if this process was started with SIGINT ignored (a
     # shell does that to a command started with & without job control, and Python then
     # keeps it ignored).
-    stop = {"spinning": False, "asked": False}
+    # The handler is the orchestrator's (``tools/interrupts.py``): a signal is noted
+    # before anything is raised, so one whose KeyboardInterrupt Python swallows (raised
+    # while a finalizer runs: gc.collect below, an object's __del__ during start-up) still
+    # stops the node (seen in CI: a node given SIGTERM during start-up spun on); the spin
+    # loop holds the signals and looks at them between slices.
     outcome: int | None = None  # the exit code once decided (None: an error propagates)
-
-    def on_stop(signum: int, frame: Any) -> None:
-        # noted first: a KeyboardInterrupt raised while a finalizer runs (gc.collect
-        # below, an object's __del__ during start-up) is printed and swallowed by Python,
-        # and the node must stop all the same (seen in CI: a node given SIGTERM during
-        # start-up spun on)
-        stop["asked"] = True
-        if not stop["spinning"]:
-            raise KeyboardInterrupt
-
-    signal.signal(signal.SIGINT, on_stop)
-    signal.signal(signal.SIGTERM, on_stop)
+    STOP.install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     prog = os.path.basename(args[0]) if args else "node"
     prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
@@ -200,8 +193,8 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         never = Future()
         spin = ((lambda: executor.spin_once(timeout_sec=0.1)) if isinstance(executor, Executor)
                 else (lambda: executor.spin_until_future_complete(never, timeout_sec=0.1)))
-        stop["spinning"] = True
-        while rclpy.ok() and not stop["asked"]:
+        STOP.hold()  # never released: the process ends from the finally clause
+        while rclpy.ok() and not STOP.received:
             faulthandler.dump_traceback_later(live, exit=True)
             try:
                 spin()

@@ -32,6 +32,7 @@ from typing import Any
 import yaml
 
 from ..core.metrics import METRIC_KEYS
+from . import param_queries
 from .interrupts import STOP
 
 __all__ = ["LiveChange", "live_changes_section", "main", "parse_live_change",
@@ -167,20 +168,14 @@ def parse_live_change(step: str, node: str, name: str, value: str) -> LiveChange
 
 
 def _wait(spin: Any, fut: Any, what: str, timeout: float = 30.0) -> Any:
-    deadline = time.monotonic() + timeout
-    while not fut.done():
-        spin()
-        if time.monotonic() > deadline:
-            raise ExperimentError(f"{what}: no answer within {timeout:g} s")
-    return fut.result()
+    """:func:`.param_queries.wait` with the orchestrator's deadline and error."""
+    return param_queries.wait(spin, fut, what, timeout, error=ExperimentError)
 
 
 def _ask(spin: Any, client: Any, call: Any, what: str, timeout: float = 60.0,
          resend: float = 2.0) -> Any:
-    """:func:`.tune.ask` with the orchestrator's deadlines; ``ExperimentError`` on none."""
-    from .tune import ask
-
-    return ask(spin, client, call, what, timeout, resend, error=ExperimentError)
+    """:func:`.param_queries.ask` with the orchestrator's deadline and error."""
+    return param_queries.ask(spin, client, call, what, timeout, resend, error=ExperimentError)
 
 
 class _LiveSetter:

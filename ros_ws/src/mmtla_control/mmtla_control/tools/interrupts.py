@@ -12,6 +12,10 @@ after its fork, would leave a child the clean-up does not know). Python drops a
 ``KeyboardInterrupt`` raised while a finalizer runs, so loops also call
 :meth:`StopSignals.check`.
 
+The node processes use the same handler (``nodes/spin.py``): a signal during start-up
+raises ``KeyboardInterrupt``; the spin loop holds the signals for its whole run and
+stops between two 0.1 s slices once :attr:`StopSignals.received` names one.
+
 A process that never calls :meth:`StopSignals.install` keeps Python's own handlers; the
 holds are then a counter nobody reads.
 """

@@ -25,8 +25,9 @@ from __future__ import annotations
 import argparse
 import difflib
 import sys
-import time
 from typing import Any
+
+from .param_queries import ask, wait
 
 __all__ = ["TuneError", "closest_names", "dump_document", "main", "parameter_of"]
 
@@ -95,38 +96,6 @@ def _describe(d: Any) -> str:
     return f"{d.name}  ({kind}{rng}, {access}){text}"
 
 
-def ask(spin: Any, client: Any, call: Any, what: str, timeout: float, resend: float = 2.0,
-        error: type[Exception] = TimeoutError) -> Any:
-    """The answer to a parameter query (``call(client)`` returns its future), asked once
-    ``client``'s services have matched and asked again every ``resend`` s without one.
-
-    Only for queries (list, describe, get): asking twice changes nothing. A request sent
-    before the service has matched is dropped, and one sent just after can be answered
-    into a reply channel that has not matched yet (ros2/rclpy#1181), so neither a fresh
-    client nor a single request can be trusted to get an answer. Raises ``error``,
-    naming ``what``, after ``timeout`` s.
-    """
-    deadline = time.monotonic() + timeout
-    while not client.services_are_ready():
-        if time.monotonic() > deadline:
-            raise error(f"{what}: its parameter services were not found within "
-                        f"{timeout:g} s")
-        spin()
-    futs = [call(client)]
-    asked = time.monotonic()
-    while True:
-        for fut in futs:
-            if fut.done():
-                return fut.result()
-        now = time.monotonic()
-        if now > deadline:
-            raise error(f"{what}: no answer within {timeout:g} s ({len(futs)} request(s))")
-        if now - asked > resend:
-            futs.append(call(client))
-            asked = now
-        spin()
-
-
 class _Client:
     """Parameter service calls to one node, each waited for with a deadline."""
 
@@ -135,26 +104,24 @@ class _Client:
 
         self.node, self.target, self.timeout = node, target, timeout
         self.client = AsyncParameterClient(node, target)
+        # found first, so that a node that is not there is bad input (exit 2), not "no answer"
         if not self.client.wait_for_services(timeout_sec=timeout):
             raise TuneError(f"node {target} not found (no parameter services within "
                             f"{timeout:g} s)")
 
-    def wait(self, fut: Any) -> Any:
+    def _spin(self) -> None:
         import rclpy
 
-        deadline = time.monotonic() + self.timeout
-        while not fut.done():
-            rclpy.spin_once(self.node, timeout_sec=0.05)
-            if time.monotonic() > deadline:
-                raise TimeoutError(f"no answer from {self.target}")
-        return fut.result()
+        rclpy.spin_once(self.node, timeout_sec=0.05)
+
+    def wait(self, fut: Any) -> Any:
+        """A call sent once (set), waited for (:func:`.param_queries.wait`)."""
+        return wait(self._spin, fut, self.target, self.timeout)
 
     def ask(self, call: Any) -> Any:
-        """A query (list, describe, get), asked again until answered (:func:`ask`)."""
-        import rclpy
-
-        return ask(lambda: rclpy.spin_once(self.node, timeout_sec=0.05), self.client, call,
-                   self.target, self.timeout)
+        """A query (list, describe, get), asked again until answered
+        (:func:`.param_queries.ask`)."""
+        return ask(self._spin, self.client, call, self.target, self.timeout)
 
     def names(self) -> list[str]:
         return sorted(self.ask(lambda cl: cl.list_parameters()).result.names)
