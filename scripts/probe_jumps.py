@@ -8,6 +8,11 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
     python scripts/probe_jumps.py case_3_1 --variants
     python scripts/probe_jumps.py case_3_1 --no-jump --noise 0.01 --horizon 100
     python scripts/probe_jumps.py case_3_1 --more --from 1   # around the variant it loses
+    python scripts/probe_jumps.py case_3_1 --more --oracle   # beside a bank of the true values
+
+``--oracle`` adds a row that knows the true parameter: the switching baseline's law over
+one fixed model per true value of the schedule (the exact value from the start, the new
+one within a few samples of each jump), with the scenario's controller gains.
 """
 
 from __future__ import annotations
@@ -58,8 +63,13 @@ MORE: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]]]] 
 }
 
 
-def run(scn: Scenario, name: str, jump: JumpSettings | None = None) -> dict[str, Any]:
+def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
+        oracle: bool = False) -> dict[str, Any]:
     spec = next(s for s in scn.schemes if s.name == name)
+    if oracle:
+        values = sorted({tuple(scn.theta0), *(tuple(v) for _, v in scn.theta_changes)})
+        spec = dataclasses.replace(spec, name="oracle", models={
+            "type": "list", "values": [list(v) for v in values]})
     if jump is not None:
         spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
     r = run_scheme(scn, spec)
@@ -89,6 +99,8 @@ def main(argv: list[str] | None = None) -> int:
                     help="a jump_aware setting")
     ap.add_argument("--only-jump", action="store_true", help="run only the jump-aware row")
     ap.add_argument("--baseline", default="cezayirli", help="the baseline scheme's name")
+    ap.add_argument("--oracle", action="store_true",
+                    help="also run the baseline's law over the true values only")
     a = ap.parse_args(argv)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -119,6 +131,8 @@ def main(argv: list[str] | None = None) -> int:
             if not a.only_jump:
                 out["mmtla"] = run(scn, "mmtla")
                 out[a.baseline] = run(scn, a.baseline)
+            if a.oracle:
+                out["oracle"] = run(scn, a.baseline, oracle=True)
             out["jump"] = run(scn, "mmtla", jump)
             c = out["jump"]["counters"]
             print(f"{base.name} {label}: " + "  ".join(
