@@ -9,6 +9,7 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
     python scripts/probe_jumps.py case_3_1 --no-jump --noise 0.01 --horizon 100
     python scripts/probe_jumps.py case_3_1 --more --from 1   # around the variant it loses
     python scripts/probe_jumps.py case_3_1 --more --oracle   # beside a bank of the true values
+    python scripts/probe_jumps.py case_3_1 --no-jump --oracle --start   # the start-up kick
 
 ``--oracle`` adds a row that knows the true parameter: the switching baseline's law over
 one fixed model per true value of the schedule (the exact value from the start, the new
@@ -76,8 +77,16 @@ def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
     met = r.metrics[scn.outputs[0]]
     res = r.result
     e = res.x[:, 0] - res.yd[:, 0]
+    u = np.asarray(res.u).reshape(len(res.t), -1)[:, 0]
+    early = (res.t >= 1.0) & (res.t < 5.0)
+    th = np.asarray(res.theta_c).reshape(len(res.t), -1)
+    moved = np.flatnonzero(np.any(th[1:] != th[0], axis=1))
+    first = (f"theta_c {th[0, 0]:g} until {res.t[moved[0] + 1]:g} s " if len(moved)
+             else f"theta_c {th[0, 0]:g} throughout ")
     return {"rmse": met["rmse"], "mp": met["mp"], "counters": res.counters,
-            "rms_from": float(np.sqrt(np.mean(e[res.t >= FROM[0]] ** 2)))}
+            "rms_from": float(np.sqrt(np.mean(e[res.t >= FROM[0]] ** 2))),
+            "start": first + f"u(0) {u[0]:.1f} e(0.1 s) {e[np.searchsorted(res.t, 0.1)]:.2f} "
+                     f"rms[1,5) {np.sqrt(np.mean(e[early] ** 2)):.3f}"}
 
 
 #: ``--from``: start of the window of the extra tracking-error RMS column (s).
@@ -99,6 +108,9 @@ def main(argv: list[str] | None = None) -> int:
                     help="a jump_aware setting")
     ap.add_argument("--only-jump", action="store_true", help="run only the jump-aware row")
     ap.add_argument("--baseline", default="cezayirli", help="the baseline scheme's name")
+    ap.add_argument("--start", action="store_true",
+                    help="also print the first theta_c and how long it held, u(0), the "
+                         "error at 0.1 s and its RMS over [1, 5) s")
     ap.add_argument("--oracle", action="store_true",
                     help="also run the baseline's law over the true values only")
     a = ap.parse_args(argv)
@@ -138,6 +150,7 @@ def main(argv: list[str] | None = None) -> int:
             print(f"{base.name} {label}: " + "  ".join(
                 f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}"
                 + (f" rms(t>={a.t_from:g}) {v['rms_from']:.4f}" if a.t_from is not None else "")
+                + (f" [{v['start']}]" if a.start else "")
                 for k, v in out.items())
                 + f"  | det {c['detections']} at {c['detection_times']} "
                   f"pruned {c['pruned']} added {c['added']}", flush=True)
