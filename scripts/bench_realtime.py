@@ -26,7 +26,7 @@ table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
-[--cpu-dma-latency 0] [--hops]``
+[--cpu-dma-latency 0] [--compose] [--hops]``
 """
 
 from __future__ import annotations
@@ -68,6 +68,10 @@ def main() -> None:
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
     add_process_options(ap)
+    ap.add_argument("--compose", action="store_true",
+                    help="run the EKF and the controller as two nodes of one process "
+                         "(ekf_controller, as mmtla-experiment --compose): one process "
+                         "wake-up fewer on the sample-to-command path")
     ap.add_argument("--hops", action="store_true",
                     help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
                          "goes, hop by hop, and what caused each missed period")
@@ -94,6 +98,7 @@ def main() -> None:
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
           + (f"; {args.busy} busy process(es)" if args.busy else "")
+          + ("; EKF and controller composed in one process" if args.compose else "")
           + settings + ")")
     with tempfile.TemporaryDirectory() as tmp:
         if args.hops:
@@ -106,7 +111,7 @@ def main() -> None:
                                   "stats_warmup": str(args.warmup)}, watch=args.watch,
                     node_params={n: {"mode": args.mode}
                                  for n in ("ekf", "bank", "weights", "controller")},
-                    node_env=node_env)
+                    node_env=node_env, compose=args.compose)
         status = watch_diagnostics(loop)
         busy: list[subprocess.Popen] = []
         ref = None
@@ -192,6 +197,9 @@ def main() -> None:
 
 #: The nodes in the order of the table's CPU column (the sample-to-command path first).
 USAGE_ORDER = ("plant", "ekf", "controller", "bank", "weights")
+#: ``--compose``: the process that holds the EKF and the controller (one CPU figure,
+#: in the table's EKF cell; its controller cell says where it went).
+COMPOSED = "ekf_controller"
 
 
 def cpu_ticks(pid: int) -> int | None:
@@ -240,12 +248,13 @@ def print_usage(usage: dict, dt: float) -> str:
     for name in c0:
         if c0[name] is not None and c1[name] is not None:
             per[name] = 1e3 * (c1[name] - c0[name]) / hz / periods
-    names = [n for n in USAGE_ORDER if n in per] + [n for n in per if n not in USAGE_ORDER]
+    order = USAGE_ORDER[:2] + (COMPOSED,) + USAGE_ORDER[2:]
+    names = [n for n in order if n in per] + [n for n in per if n not in order]
     print(f"CPU time per period over {t1 - t0:.1f} s ({periods:.0f} periods; /proc/<pid>/"
           f"stat, {1e3 / hz:g} ms ticks): " + ", ".join(
               f"{n} {per[n]:.3f} ms ({100.0 * per[n] * 1e-3 / dt:.1f} % of a core)"
               for n in names) + f"; the path (plant, EKF, controller) "
-          f"{sum(per.get(n, 0.0) for n in USAGE_ORDER[:3]):.3f} ms")
+          f"{sum(per.get(n, 0.0) for n in (*USAGE_ORDER[:3], COMPOSED)):.3f} ms")
     if s0 is None or s1 is None:
         steal = "not reported"
         print("host steal time: not reported (no steal column in /proc/stat)")
@@ -256,8 +265,11 @@ def print_usage(usage: dict, dt: float) -> str:
         print(f"host steal time over the window: {ms:.0f} ms of {1e3 * (h1 - h0) / hz:.0f} "
               f"ms of CPU time = {pct:.2g} % (the hypervisor ran something else on this "
               "host's CPUs then)")
-    return " / ".join(f"{per[n]:.3f}" if n in per else "-" for n in USAGE_ORDER) \
-        + f" | {steal}"
+    if COMPOSED in per:  # one process for two nodes: its figure in the EKF cell
+        per = {**per, "ekf": per[COMPOSED]}
+    return " / ".join(f"{per[n]:.3f}" if n in per else
+                      ("(in ekf)" if n == "controller" and COMPOSED in per else "-")
+                      for n in USAGE_ORDER) + f" | {steal}"
 
 
 def watch_diagnostics(loop) -> dict[str, dict[str, str]]:

@@ -134,7 +134,7 @@ def test_every_node_starts_from_the_colcon_install_and_stops_on_sigint(ws):
     scenario = {"trms_sim": "trms_step", "heli_sim": "heli_square"}
     tools = set(TOOLS)
     nodes = [(pkg, exe) for pkg in PACKAGES for exe in _entry_points(pkg) if exe not in tools]
-    assert len(nodes) == 12, nodes  # four loop nodes twice, two plants twice
+    assert len(nodes) == 14, nodes  # five loop executables twice, two plants twice
     domain = 90 + os.getpid() % 10
     run_env = {**env, **{k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")},
                "PYTHONUNBUFFERED": "1"}

@@ -195,30 +195,61 @@ def test_experiment_params_file_sets_node_parameters_and_refuses_bad_ones(tmp_pa
     assert unknown.returncode == 2 and "planner" in unknown.stderr
 
 
+def _lab_run(tmp_path, name: str, seed: int, *options: str) -> Path:
+    """A lab-fidelity lockstep run of mmtla (seeded encoder noise, quantization, delay)
+    through ``mmtla-experiment``; its output directory."""
+    scn = scenario_variant("trms_step", tmp_path, name=f"trms_step_seed{seed}", seed=seed)
+    out = tmp_path / name
+    proc = subprocess.run(
+        [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", str(scn),
+         "--scheme", "mmtla", "--fidelity", "lab", "--out", str(out), "--horizon",
+         str(HORIZON), "--no-progress", *options],
+        env=ros_env(38 + 2 * (os.getpid() % 20) + len(name) % 2), capture_output=True,
+        text=True, timeout=180)
+    assert proc.returncode == 0, proc.stdout + proc.stderr
+    return out / "mmtla"
+
+
+#: The loop's topics a lockstep run records, compared bit for bit between runs.
+LOOP_TOPICS = ("encoders", "debug/true_state", "debug/applied", "state_estimate",
+               "bank/models", "theta_s", "cmd", "reference", "clock")
+
+
+def _assert_same_messages(a: dict, b: dict) -> None:
+    steps = int(round(HORIZON / 1e-3))
+    for topic in LOOP_TOPICS:
+        assert len(a[topic]["t"]) >= steps // 10, topic
+        np.testing.assert_array_equal(a[topic]["t"], b[topic]["t"], err_msg=topic)
+        np.testing.assert_array_equal(a[topic]["data"], b[topic]["data"], err_msg=topic)
+
+
 def test_a_seeded_lockstep_run_records_the_same_bag_every_time(tmp_path):
     """Determinism: two lab-fidelity runs (seeded encoder noise, quantization, delay) with
     the same seed record the same messages on every loop topic, bit for bit and at the
     same stamps; another seed records other encoder readings."""
     from mmtla_control.tools.score import read_bag
 
-    def run(name: str, seed: int) -> dict:
-        scn = scenario_variant("trms_step", tmp_path, name=f"trms_step_seed{seed}", seed=seed)
-        out = tmp_path / name
-        proc = subprocess.run(
-            [str(BIN / "mmtla-experiment"), "--plant", "trms", "--scenario", str(scn),
-             "--scheme", "mmtla", "--fidelity", "lab", "--out", str(out), "--horizon",
-             str(HORIZON), "--no-progress"],
-            env=ros_env(38 + 2 * (os.getpid() % 20) + len(name) % 2), capture_output=True,
-            text=True, timeout=180)
-        assert proc.returncode == 0, proc.stdout + proc.stderr
-        return read_bag(out / "mmtla" / "bag")
-
-    a, b, c = run("a", 3), run("bb", 3), run("c", 4)
-    topics = ("encoders", "debug/true_state", "debug/applied", "state_estimate",
-              "bank/models", "theta_s", "cmd", "reference", "clock")
-    steps = int(round(HORIZON / 1e-3))
-    for topic in topics:
-        assert len(a[topic]["t"]) >= steps // 10, topic
-        np.testing.assert_array_equal(a[topic]["t"], b[topic]["t"], err_msg=topic)
-        np.testing.assert_array_equal(a[topic]["data"], b[topic]["data"], err_msg=topic)
+    a, b, c = (read_bag(_lab_run(tmp_path, name, seed) / "bag")
+               for name, seed in (("a", 3), ("bb", 3), ("c", 4)))
+    _assert_same_messages(a, b)
     assert not np.array_equal(a["encoders"]["data"], c["encoders"]["data"])
+
+
+def test_ekf_and_controller_composed_in_one_process_record_the_same_bag(tmp_path):
+    """``--compose``: the EKF and the controller run as two nodes of one process
+    (``ekf_controller``, started with both params files; no ekf or controller process of
+    their own), and the seeded lockstep run records the same messages on every loop topic
+    as with five processes; the rows say which process held which nodes."""
+    from mmtla_control.tools.score import read_bag
+
+    apart = _lab_run(tmp_path, "apart", 3)
+    together = _lab_run(tmp_path, "together", 3, "--compose")
+    _assert_same_messages(read_bag(apart / "bag"), read_bag(together / "bag"))
+    logs = sorted(f.name for f in together.glob("*.log"))
+    assert logs == ["ekf_controller.log", "estimator_bank.log", "plant.log",
+                    "second_level_weights.log"], logs
+    started = (together / "ekf_controller.log").read_text().splitlines()[0]
+    assert "mmtla-ekf-controller" in started and started.count("--params-file") == 2, started
+    rows = json.loads((together / "metrics.json").read_text())
+    assert rows[0]["extra"]["processes"]["ekf_controller"] == ["ekf", "controller"]
+    assert "processes" not in json.loads((apart / "metrics.json").read_text())[0]["extra"]

@@ -47,21 +47,31 @@ class Loop:
                  plant: str = "trms-plant", plant_params: dict[str, str] | None = None,
                  watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
                  record_reference: bool = False, sim_time: bool | None = None,
-                 node_env: dict[str, dict[str, str]] | None = None) -> None:
+                 node_env: dict[str, dict[str, str]] | None = None,
+                 compose: bool = False) -> None:
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
         self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})},
                          env=(node_env or {}).get("plant"))
-        for name, exe in (("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"),
-                          ("weights", "mmtla-weights"), ("controller", "mmtla-controller")):
+        node_params, node_env = node_params or {}, node_env or {}
+        loop = [("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"), ("weights", "mmtla-weights"),
+                ("controller", "mmtla-controller")]
+        if compose:  # the EKF and the controller as two nodes of one process
+            # its -p options apply to both nodes: they must not differ
+            assert node_params.get("ekf") == node_params.get("controller"), node_params
+            assert node_env.get("ekf") == node_env.get("controller"), node_env
+            loop = [("ekf_controller", "mmtla-ekf-controller"), *loop[1:3]]
+            node_params = {**node_params, "ekf_controller": node_params.get("ekf", {})}
+            node_env = {**node_env, "ekf_controller": node_env.get("ekf", {})}
+        for name, exe in loop:
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}
             if sim_time is None:  # lockstep: on the plant's /clock as mmtla-experiment
                 sim_time = (plant_params or {}).get("mode") != "realtime"  # runs them
             if sim_time:
                 extra["use_sim_time"] = "true"
-            self.procs.start(name, exe, {**extra, **(node_params or {}).get(name, {})},
-                             env=(node_env or {}).get(name))
+            self.procs.start(name, exe, {**extra, **node_params.get(name, {})},
+                             env=node_env.get(name) or None)
         from rclpy.context import Context
         from rclpy.executors import SingleThreadedExecutor
         from std_msgs.msg import Float64MultiArray
@@ -169,6 +179,47 @@ def test_lockstep_five_node_loop_equals_in_process(scheme, executor, monkeypatch
     # the same step functions on the same doubles (messages carry them bit for bit); as for
     # the golden files, 1e-9 leaves room only for a reordered floating-point sum
     np.testing.assert_allclose(loop.u(), _in_process(scheme, STEPS), rtol=0, atol=1e-9)
+
+
+def test_ekf_and_controller_composed_in_one_process_equal_the_in_process_run():
+    """``mmtla-ekf-controller``: the EKF and the controller as two nodes of one process,
+    one executor. Four processes make the loop; both nodes report on /diagnostics under
+    their own names, and the commands are the in-process run's to 1e-9, as with five."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    loop = Loop("mmtla", STEPS, _domain(8) + 60, compose=True)
+    seen: set[str] = set()
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics",
+                                  lambda m: seen.update(st.name for st in m.status), 50)
+    assert sorted(loop.procs.procs) == ["bank", "ekf_controller", "plant", "weights"]
+    try:
+        loop.start()
+        loop.spin_until(STEPS)
+        deadline = time.monotonic() + 10.0
+        while not {"/trms/ekf", "/trms/controller"} <= seen and time.monotonic() < deadline:
+            loop.ex.spin_once(timeout_sec=0.05)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), (
+        codes, {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0})
+    assert {"/trms/ekf", "/trms/controller"} <= seen, seen
+    np.testing.assert_allclose(loop.u(), _in_process("mmtla", STEPS), rtol=0, atol=1e-9)
+
+
+def test_a_composed_process_with_a_bad_parameter_starts_neither_node():
+    """A parameter one of the two nodes refuses: the process exits with code 2 and one
+    line naming that node's class, the parameter and the reason."""
+    import subprocess
+
+    p = subprocess.run([str(Path(sys.executable).parent / "mmtla-ekf-controller"),
+                        "--ros-args", "-p", "scenario:=trms_step", "-p", "scheme:=mmtla",
+                        "-p", "estimate_timeout:=-1.0"],
+                       env=ros_env(_domain(8) + 61), capture_output=True, text=True,
+                       timeout=120)
+    assert p.returncode == 2, p.stdout + p.stderr
+    line = p.stderr.strip().splitlines()[-1]
+    assert line.startswith("mmtla-ekf-controller: not started: ControllerNode: "), line
+    assert "estimate_timeout" in line, line
 
 
 class LiveSetter:

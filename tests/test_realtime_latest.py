@@ -114,7 +114,7 @@ RECOVERY = 3  # periods after SIGCONT by which the loop is back on the grid
 STALLS = 5
 
 
-def _timing_loop(tmp_path, domain: int, node_env=None):
+def _timing_loop(tmp_path, domain: int, node_env=None, compose: bool = False):
     from rosproc import scenario_variant
     from test_nodes_lockstep import Loop
 
@@ -126,7 +126,7 @@ def _timing_loop(tmp_path, domain: int, node_env=None):
                               "stats_warmup": "1.0"},
                 node_params={n: {"mode": "realtime"}
                              for n in ("ekf", "bank", "weights", "controller")},
-                watch="diagnostics", node_env=node_env)
+                watch="diagnostics", node_env=node_env, compose=compose)
     timing: list[tuple[int, float, float]] = []
     from std_msgs.msg import Float64MultiArray
 
@@ -188,7 +188,7 @@ def host_stalled(gaps: list[list[float]], start: float, end: float) -> bool:
     return any(woke - lag < end and woke > start for woke, lag in gaps)
 
 
-@pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank"])
+@pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank", "ekf_controller"])
 def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods(
         tmp_path, victim):
     """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, five times
@@ -205,10 +205,13 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
     0, 6, 0 with a burst of 4), and a stall in whose recovery the reference thread
     (tests/floor.py, sleeping to the same grid meanwhile) was itself kept from running a
     period or more is the host's; the median of the five must hold the 3 periods either
-    way, and on a quiet host (no burst) every recovery must."""
+    way, and on a quiet host (no burst) every recovery must. ``ekf_controller``: the
+    EKF and the controller composed in one process (``mmtla-ekf-controller``), stalled
+    together."""
     from floor import read_reference, start_reference
 
-    loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20)
+    loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20,
+                                compose=victim == "ekf_controller")
     pid = loop.procs.procs[victim].pid
     recoveries: list[tuple[int, float]] = []
     ref = None

@@ -34,10 +34,12 @@ setup(
             "estimator_bank = mmtla_control.nodes.bank_node:main",
             "second_level_weights = mmtla_control.nodes.weights_node:main",
             "controller = mmtla_control.nodes.controller_node:main",
+            "ekf_controller = mmtla_control.nodes.ekf_controller:main",
             "mmtla-ekf = mmtla_control.nodes.ekf_node:main",
             "mmtla-bank = mmtla_control.nodes.bank_node:main",
             "mmtla-weights = mmtla_control.nodes.weights_node:main",
             "mmtla-controller = mmtla_control.nodes.controller_node:main",
+            "mmtla-ekf-controller = mmtla_control.nodes.ekf_controller:main",
         ],
     },
 )

@@ -15,7 +15,7 @@ import signal
 import sys
 import threading
 import time
-from collections.abc import Callable
+from collections.abc import Callable, Sequence
 
 import rclpy
 from rclpy.exceptions import ParameterException
@@ -116,57 +116,65 @@ def warm_logging(node: Node) -> None:
         linecache.getlines(source)
 
 
-def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
+def run(make_node: Callable[[], Node] | Sequence[Callable[[], Node]],
+        args: list[str] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
     ``make_node()`` builds the node (a node class, as in ``main(args=None)`` of
-    ``demo_nodes_py/topics/talker.py``); ``args`` go to ``rclpy.init`` (None:
+    ``demo_nodes_py/topics/talker.py``); a sequence of them builds several nodes in this
+    process, spun by one executor (manual composition, as ``manual_composition`` of
+    ros2/demos' ``composition``: each node keeps its name, topics, parameters and
+    ``/diagnostics``; the process's ``--ros-args`` apply to every one of them, a params
+    file's entries to the node they name). ``args`` go to ``rclpy.init`` (None:
     ``sys.argv``), so ``--ros-args`` (remaps, params files) always works. Returns the
     exit code. A node whose parameters (command line or params file) or scenario are
-    invalid is not started: one line on stderr names the parameter and the reason,
-    exit code 2. Any other exception propagates, so the process exits non-zero and the
-    orchestrator sees the failure. A node stopped by SIGINT / SIGTERM (exit code 0) or
-    not started (2) ends the process from here without tearing anything down
-    (:func:`_exit_now` says why); ``MMTLA_TEARDOWN=destroy`` restores the ordered
-    teardown, to measure the hang it can meet (``scripts/stress_nodes.py --teardown``).
+    invalid is not started (nor are the others of its process): one line on stderr
+    names the parameter and the reason, exit code 2. Any other exception propagates, so
+    the process exits non-zero and the orchestrator sees the failure. A node stopped by
+    SIGINT / SIGTERM (exit code 0) or not started (2) ends the process from here without
+    tearing anything down (:func:`_exit_now` says why); ``MMTLA_TEARDOWN=destroy``
+    restores the ordered teardown, to measure the hang it can meet
+    (``scripts/stress_nodes.py --teardown``).
     """
     args = sys.argv if args is None else args
     apply_settings()  # before rclpy.init: the DDS threads inherit them
-    # SIGINT / SIGTERM are this function's alone (rclpy installs no handler): before the
-    # spin loop a KeyboardInterrupt (start-up stops at once); while spinning only a
-    # request that the loop sees within its 0.1 s slice, after which the node is torn
-    # down and the context shut down in order. Neither a KeyboardInterrupt raised inside
-    # a message callback nor rclpy's own handler, which shuts the context down at the
-    # signal while the executor may still be running callbacks that publish, can then
-    # make the executor log a FATAL callback exception (both seen at a Ctrl-C of a
-    # real-time loop). Installed even if this process was started with SIGINT ignored (a
-    # shell does that to a command started with & without job control, and Python then
-    # keeps it ignored).
-    # The handler is the orchestrator's (``tools/interrupts.py``): a signal is noted
-    # before anything is raised, so one whose KeyboardInterrupt Python swallows (raised
-    # while a finalizer runs: gc.collect below, an object's __del__ during start-up) still
-    # stops the node (seen in CI: a node given SIGTERM during start-up spun on); the spin
-    # loop holds the signals and looks at them between slices.
+    # SIGINT / SIGTERM are this function's alone (rclpy installs no handler), through
+    # the orchestrator's StopSignals (``tools/interrupts.py``), installed even if this
+    # process was started with SIGINT ignored (a shell does that to a command started
+    # with & without job control). A signal is noted before anything is raised: during
+    # start-up a KeyboardInterrupt (start-up stops at once; one that Python swallows,
+    # raised while a finalizer runs, is still seen: a node given SIGTERM during start-up
+    # spun on in CI before); while spinning the loop holds the signals and looks at them
+    # between its 0.1 s slices. So neither a KeyboardInterrupt inside a message callback
+    # nor rclpy's own handler, which shuts the context down while the executor may still
+    # run callbacks that publish, can make the executor log a FATAL callback exception
+    # (both seen at a Ctrl-C of a real-time loop).
     outcome: int | None = None  # the exit code once decided (None: an error propagates)
     STOP.install()
     rclpy.init(args=args, signal_handler_options=SignalHandlerOptions.NO)
     prog = os.path.basename(args[0]) if args else "node"
     prof_dir = os.environ.get("MMTLA_PROFILE_DIR")  # developer aid: cProfile per node
     profiler = None
-    tracer = trace.tracer_from_env()  # developer aid: MMTLA_TRACE_DIR, per-hop timing
-    node = None
+    makers = [make_node] if callable(make_node) else list(make_node)
+    nodes: list[Node] = []
+    tracers: list[trace.Tracer] = []  # developer aid: MMTLA_TRACE_DIR, per-hop timing
     try:
         executor = make_executor()
-        try:
-            node = make_node()
-        except (ParameterException, ValueError, OSError) as exc:
-            print(f"{prog}: not started: {exc}", file=sys.stderr, flush=True)
-            outcome = 2
-            return outcome
-        if tracer is not None:
-            tracer.install(node)
-        executor.add_node(node)
-        warm_logging(node)
+        for make in makers:
+            try:
+                nodes.append(make())
+            except (ParameterException, ValueError, OSError) as exc:
+                which = f"{getattr(make, '__name__', make)}: " if len(makers) > 1 else ""
+                print(f"{prog}: not started: {which}{exc}", file=sys.stderr, flush=True)
+                outcome = 2
+                return outcome
+        for node in nodes:
+            tracer = trace.tracer_from_env()
+            if tracer is not None:
+                tracer.install(node)
+                tracers.append(tracer)
+            executor.add_node(node)
+            warm_logging(node)
         # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand
         # objects that the cyclic GC's full collections would scan again mid-run: one
         # of them took 70-380 ms in a 60 s real-time run (gc.callbacks, every node).
@@ -222,10 +230,11 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
                 pass
         # the C watchdog ends the process (code 1, tracebacks) if what follows blocks
         faulthandler.dump_traceback_later(SHUTDOWN_GRACE + 3.0, exit=True)
-        if profiler is not None and node is not None:
+        if profiler is not None and nodes:
             profiler.disable()
-            profiler.dump_stats(os.path.join(prof_dir, f"{node.get_name()}.prof"))
-        if node is not None:
+            profiler.dump_stats(os.path.join(
+                prof_dir, "+".join(n.get_name() for n in nodes) + ".prof"))
+        for node, tracer in zip(nodes, tracers):
             trace.dump_from_env(tracer, node.get_name())
         if outcome is not None and os.environ.get("MMTLA_TEARDOWN", "") != "destroy":
             _exit_now(outcome)  # stopped as asked, or not started: no teardown (above)
@@ -233,7 +242,7 @@ def run(make_node: Callable[[], Node], args: list[str] | None = None) -> int:
         # scripts/stress_nodes.py): tear down in order, the traceback printed after it,
         # the Python guard ending the process after SHUTDOWN_GRACE if that hangs
         _bounded_shutdown(prog, code=1 if outcome is None else outcome)
-        if node is not None:
+        for node in nodes:
             try:
                 executor.remove_node(node)
             except Exception as exc:  # teardown goes on regardless

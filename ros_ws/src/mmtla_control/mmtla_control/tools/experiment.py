@@ -41,6 +41,22 @@ __all__ = ["LiveChange", "live_changes_section", "main", "parse_live_change",
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
          ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
+#: ``--compose``: the process that runs the EKF and the controller as two nodes of one
+#: executor (:mod:`..nodes.ekf_controller`), its executable, and the nodes it holds.
+COMPOSED = ("ekf_controller", "mmtla-ekf-controller", ("ekf", "controller"))
+
+
+def processes(plant: str, compose: bool = False) -> list[tuple[str, str, tuple[str, ...]]]:
+    """The node processes of one run, in start order: ``(process name, executable,
+    the nodes it holds)``; with ``compose`` the EKF and the controller share one."""
+    out = [("plant", EXECUTABLES[plant], ("plant",))]
+    for node, exe in NODES:
+        if compose and node in COMPOSED[2]:
+            if node == COMPOSED[2][0]:
+                out.append(COMPOSED)
+            continue
+        out.append((node, exe, (node,)))
+    return out
 
 
 class SpaceError(RuntimeError):
@@ -264,7 +280,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                    progress: bool = True, timeout: float = 600.0,
                    overrides: dict[str, dict[str, Any]] | None = None,
                    live: list[LiveChange] | None = None,
-                   mode: str = "lockstep") -> dict[str, Any]:
+                   mode: str = "lockstep", compose: bool = False) -> dict[str, Any]:
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
 
     ``mode="realtime"``: the plant on the wall clock (its ``mode: realtime``) and the loop
@@ -274,6 +290,12 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     The rows' ``extra.realtime`` holds the plant's latency figures and the accounting
     of every missed period by cause (:mod:`.experiment_realtime`), and the result's
     ``"realtime"`` the same with the nodes' skip counters.
+
+    ``compose``: the EKF and the controller run as two nodes of one process
+    (:data:`COMPOSED`; its log ``ekf_controller.log``), the rest as before: in lockstep
+    the same bag as with separate processes, in real time one process wake-up fewer
+    between a sample and its command. The rows' ``extra.processes`` lists the processes
+    and the nodes each held.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
@@ -336,17 +358,19 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     ctx = Context()
     rnode = rec = None
     bag = run_dir / "bag"
+    held = {name: members for name, _, members in processes(scn.plant, compose)}
     try:  # from the first process on: whatever happens, the clean-up below stops them
-        for node, exe in (("plant", EXECUTABLES[scn.plant]), *NODES):
-            logs[node] = open(run_dir / f"{node}.log", "wb")
-            cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock",
-                   "--params-file", str(files[node])]
-            logs[node].write(f"# started: {' '.join(cmd)}\n".encode())
-            logs[node].flush()
+        for name, exe, members in processes(scn.plant, compose):
+            logs[name] = open(run_dir / f"{name}.log", "wb")
+            cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock"]
+            for node in members:  # each entry names its node: both apply in a composed one
+                cmd += ["--params-file", str(files[node])]
+            logs[name].write(f"# started: {' '.join(cmd)}\n".encode())
+            logs[name].flush()
             # whole, then registered: a stop inside Popen (after its fork) would leave
             # the child running unknown to the clean-up (seen in the start-up test)
             with STOP.holding():
-                procs[node] = subprocess.Popen(cmd, env=env, stdout=logs[node],
+                procs[name] = subprocess.Popen(cmd, env=env, stdout=logs[name],
                                                stderr=subprocess.STDOUT)
         rclpy.init(context=ctx)
         rnode = rclpy.create_node("mmtla_recorder", namespace=ns, context=ctx)
@@ -369,8 +393,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                 settle = time.monotonic() + 60.0
 
                 def undecided() -> list[str]:
-                    return [n for n, p in procs.items()
-                            if p.poll() is None and f"{ns}/{n}" not in watch.status]
+                    return [n for n, p in procs.items() if p.poll() is None and any(
+                        f"{ns}/{m}" not in watch.status for m in held[n])]
 
                 while time.monotonic() < settle and undecided():
                     ex.spin_once(timeout_sec=0.05)
@@ -519,6 +543,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
                                "live_changes": changes, **bag_recovery(bag, scn, o),
+                               **({"processes": {n: list(m) for n, m in held.items()}}
+                                  if compose else {}),
                                **jump,
                                **({"mode": "realtime", "realtime": {
                                    "summary": rt["summary"], "accounting": rt["accounting"]}}
@@ -652,6 +678,11 @@ def main(argv: list[str] | None = None) -> int:
                          "loop nodes in real-time mode (the newest sample wins); the scores "
                          "then depend on timing, and the report prints the missed periods "
                          "by cause (docs/realtime.md)")
+    ap.add_argument("--compose", action="store_true",
+                    help="run the EKF and the controller as two nodes of one process "
+                         "(ekf_controller): one process wake-up fewer between a sample and "
+                         "its command, which real time on a busy host feels; lockstep "
+                         "records the same bag (a kill of that process stops both)")
     ap.add_argument("--params", metavar="FILE",
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
@@ -693,7 +724,7 @@ def main(argv: list[str] | None = None) -> int:
         for sch in schemes:
             res = run_experiment(args.scenario, sch, out, args.fidelity, args.horizon,
                                  args.storage, not args.no_progress, overrides=overrides,
-                                 live=live, mode=args.mode)
+                                 live=live, mode=args.mode, compose=args.compose)
             rows.extend(res["rows"])
             if "realtime" in res:
                 realtime[sch] = res["realtime"]
