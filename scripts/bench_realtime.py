@@ -16,7 +16,9 @@ printed beside them and as ratios. Targets: p99 latency <= 4 x the reference's p
 wake-up, missed periods <= 3 x the reference's rate. ``--busy N``: N more processes
 each keep a core busy for the run (a noisy host). The real-time configuration:
 ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on CPU 1,
-idle CPUs polling; docs/realtime.md has the figures). This process follows only
+idle CPUs polling; docs/realtime.md has the figures). The EKF and the controller run as
+two nodes of one process (``ekf_controller``), as ``mmtla-experiment --mode realtime``
+runs them; ``--no-compose``: five processes. This process follows only
 ``/diagnostics`` unless ``--watch cmd``. It prints every missed period by cause (the
 accounting of ``mmtla-experiment --mode realtime``), the p99 latency by minute, with
 ``--hops`` where the latency goes and where each lost command was lost (the traces
@@ -26,7 +28,7 @@ table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
-[--cpu-dma-latency 0] [--compose] [--hops]``
+[--cpu-dma-latency 0] [--no-compose] [--hops]``
 """
 
 from __future__ import annotations
@@ -68,10 +70,11 @@ def main() -> None:
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
     add_process_options(ap)
-    ap.add_argument("--compose", action="store_true",
+    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=None,
                     help="run the EKF and the controller as two nodes of one process "
-                         "(ekf_controller, as mmtla-experiment --compose): one process "
-                         "wake-up fewer on the sample-to-command path")
+                         "(ekf_controller), one process wake-up fewer on the sample-to-"
+                         "command path; default as mmtla-experiment: composed with the "
+                         "nodes in realtime mode, five processes with --mode lockstep")
     ap.add_argument("--hops", action="store_true",
                     help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
                          "goes, hop by hop, and what caused each missed period")
@@ -79,6 +82,8 @@ def main() -> None:
                     help="with --hops: keep the nodes' traces in DIR (default: a temporary "
                          "directory)")
     args = ap.parse_args()
+    if args.compose is None:
+        args.compose = args.mode == "realtime"
     node_env, settings = process_settings(ap, args)
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -88,6 +93,9 @@ def main() -> None:
     from test_nodes_lockstep import Loop  # the integration tests' harness
 
     from mmtla_control.nodes.executors import DEFAULT_EXECUTOR
+    from mmtla_control.tools.interrupts import STOP
+
+    STOP.install()  # SIGTERM as SIGINT: the clean-up below stops the node processes
 
     steps = int(round(args.seconds * args.rate))
     kind = os.environ.get("MMTLA_EXECUTOR") or DEFAULT_EXECUTOR
@@ -98,7 +106,8 @@ def main() -> None:
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
           + (f"; {args.busy} busy process(es)" if args.busy else "")
-          + ("; EKF and controller composed in one process" if args.compose else "")
+          + ("; EKF and controller composed in one process" if args.compose
+             else "; EKF and controller in processes of their own")
           + settings + ")")
     with tempfile.TemporaryDirectory() as tmp:
         if args.hops:

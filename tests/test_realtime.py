@@ -229,7 +229,8 @@ def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
 
 def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     """The README's by-hand real-time run: the five nodes started as a user starts them
-    (every node in real-time mode, the process settings of the real-time configuration),
+    (every node in real-time mode, the process settings of the real-time configuration,
+    the EKF and the controller in one process, ``mmtla-ekf-controller``),
     the run started with ``mmtla-start``, which waits for the loop to match (called with
     the plant alone it starts nothing and names what is missing, exit 2): commands come
     from the
@@ -270,9 +271,9 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         procs.stop()  # about to fail: the plant is not left running
     assert early.returncode == 2 and "the loop is not ready" in early.stderr, early.stderr
     assert "/byhand/controller" in early.stderr  # what is missing is named
-    for name, exe, cpu in (("ekf", "mmtla-ekf", path_cpu), ("bank", "mmtla-bank", second_cpu),
-                           ("weights", "mmtla-weights", second_cpu),
-                           ("controller", "mmtla-controller", path_cpu)):
+    for name, exe, cpu in (("ekf_controller", "mmtla-ekf-controller", path_cpu),
+                           ("bank", "mmtla-bank", second_cpu),
+                           ("weights", "mmtla-weights", second_cpu)):
         procs.start(name, exe, env={"MMTLA_CPUS": cpu})
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
     ctx = Context()
@@ -324,7 +325,7 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         codes = procs.stop()
-    assert codes == dict.fromkeys(("plant", "ekf", "bank", "weights", "controller"), 0), codes
+    assert codes == dict.fromkeys(("plant", "ekf_controller", "bank", "weights"), 0), codes
     for name in codes:  # stopped mid-run, between and inside callbacks: no traceback
         out = procs.output(name)
         assert "Traceback" not in out and "Exception in" not in out, (name, out[-2000:])

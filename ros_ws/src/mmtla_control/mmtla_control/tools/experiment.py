@@ -280,7 +280,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                    progress: bool = True, timeout: float = 600.0,
                    overrides: dict[str, dict[str, Any]] | None = None,
                    live: list[LiveChange] | None = None,
-                   mode: str = "lockstep", compose: bool = False) -> dict[str, Any]:
+                   mode: str = "lockstep", compose: bool | None = None) -> dict[str, Any]:
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
 
     ``mode="realtime"``: the plant on the wall clock (its ``mode: realtime``) and the loop
@@ -294,8 +294,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     ``compose``: the EKF and the controller run as two nodes of one process
     (:data:`COMPOSED`; its log ``ekf_controller.log``), the rest as before: in lockstep
     the same bag as with separate processes, in real time one process wake-up fewer
-    between a sample and its command. The rows' ``extra.processes`` lists the processes
-    and the nodes each held.
+    between a sample and its command (lower latency and fewer missed periods,
+    docs/realtime.md). None (the default): composed in real time, five processes in
+    lockstep. The rows' ``extra.processes`` lists the processes and the nodes each held
+    when composed.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
@@ -324,6 +326,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     if mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode: expected 'lockstep' or 'realtime', got {mode!r}")
     realtime = mode == "realtime"
+    compose = realtime if compose is None else compose
     dt = scn.control_period
     K = int(round((horizon or scn.horizon) / dt))
     ns = f"/{scn.plant}_{scheme}"
@@ -522,7 +525,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
         if summary is None:
             raise ExperimentError(f"no real-time summary in {run_dir / 'plant.log'}")
         rt = {"summary": summary, "nodes": nodes_status,
-              "accounting": accounting(summary, nodes_status)}
+              "accounting": accounting(summary, nodes_status),
+              "processes": {n: list(m) for n, m in held.items()}}
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     _, changes = live_changes(read_bag(bag), dt)
     # jump-aware rows: the second level's counters, as in process (extra.counters)
@@ -678,11 +682,12 @@ def main(argv: list[str] | None = None) -> int:
                          "loop nodes in real-time mode (the newest sample wins); the scores "
                          "then depend on timing, and the report prints the missed periods "
                          "by cause (docs/realtime.md)")
-    ap.add_argument("--compose", action="store_true",
+    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=None,
                     help="run the EKF and the controller as two nodes of one process "
                          "(ekf_controller): one process wake-up fewer between a sample and "
-                         "its command, which real time on a busy host feels; lockstep "
-                         "records the same bag (a kill of that process stops both)")
+                         "its command; lockstep records the same bag either way (a kill of "
+                         "that process stops both). Default: composed with --mode "
+                         "realtime, five processes in lockstep")
     ap.add_argument("--params", metavar="FILE",
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
@@ -766,6 +771,9 @@ def main(argv: list[str] | None = None) -> int:
             text = [f"{sch}: latency sample -> command p50 {sm.get('latency_p50_ms')} ms, "
                     f"p99 {sm.get('latency_p99_ms')} ms, max {sm.get('latency_max_ms')} ms; "
                     f"largest command applied {sm.get('u_max_abs')} V",
+                    "processes: " + ", ".join(
+                        n + (f" ({' + '.join(m)})" if m != [n] else "")
+                        for n, m in rt["processes"].items()),
                     *accounting_lines(rt["accounting"], rt["nodes"])]
             print("\n".join(text))
             print()
