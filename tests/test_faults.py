@@ -556,10 +556,13 @@ def test_the_ekf_rejects_stale_duplicate_and_off_grid_stamps_and_counts_them():
                  "rejected and counted (stale 2, rejected 1); estimates only in order", "0")
 
 
-def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeout(tmp_path):
+@pytest.mark.parametrize("victim", ["controller", "ekf_controller"])
+def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeout(
+        tmp_path, victim):
     """The five-node loop on the wall clock (200 Hz): SIGKILL to the controller, and the
     plant's watchdog applies zero volts within its timeout (plus a period) of the last
-    command it received, on the plant's own clock.
+    command it received, on the plant's own clock. ``ekf_controller``: the EKF and the
+    controller in one process (real time's default), killed together.
 
     The bound is on what the plant measured at the trip (``watchdog_last_gap_ms``, no
     command for this long, less ``watchdog_last_tick_late_ms``, how late that tick was
@@ -580,7 +583,8 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
                            control_period=dt)
     timeout = 0.05
     loop = Loop("mmtla", 1600, 146 + os.getpid() % 9, scenario=str(scn),
-                plant_params={"mode": "realtime", "watchdog_timeout": str(timeout)})
+                plant_params={"mode": "realtime", "watchdog_timeout": str(timeout)},
+                compose=victim == "ekf_controller")
     applied = []
     plant_status: list[dict[str, str]] = []
     loop.node.create_subscription(
@@ -597,7 +601,7 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
         loop.start()
         loop.spin_until(300, timeout=60)
         t_kill = time.monotonic()
-        loop.procs.procs["controller"].kill()
+        loop.procs.procs[victim].kill()
         # until the plant has reported its trip on /diagnostics (once a second) and this
         # observer has the zero-volt periods (a loaded observer may take a while)
         end = t_kill + 60.0
@@ -628,7 +632,8 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     assert gap > timeout, trip  # no trip before the timeout
     assert gap - late <= timeout + 1.1 * dt + 1e-4, trip  # the first tick after it
     delay = tripped[0][0] - t_kill
-    record_fault("process", "SIGKILL to the controller, real time at 200 Hz",
+    record_fault("process", f"SIGKILL to the {victim.replace('_', ' + ')} process, real "
+                 "time at 200 Hz",
                  f"watchdog: zero volts {gap * 1e3:.0f} ms after the last command (timeout "
                  f"{timeout * 1e3:.0f} ms; tick {late * 1e3:.1f} ms late), seen "
                  f"{delay * 1e3:.0f} ms after the kill" + (
