@@ -5,8 +5,9 @@ Example::
     mmtla-experiment --plant trms --scenario trms_step --scheme compare --out out/exp
 
 For each scheme it writes a params file per node, starts the plant, EKF,
-estimator-bank, weights and controller nodes as separate processes under the
-namespace ``/<plant>_<scheme>``, waits for the graph (every link matched, the
+estimator-bank, weights and controller nodes as separate processes (in real time the
+EKF and the controller as two nodes of one, ``--compose``) under the namespace
+``/<plant>_<scheme>``, waits for the graph (every link matched, the
 ``start`` service up: no fixed sleep), starts the lockstep run, records every
 topic into ``DIR/<scheme>/bag`` (MCAP; ``--storage sqlite3``), stops the nodes
 with SIGINT and checks their exit codes, then scores from the bag:
