@@ -38,7 +38,7 @@ from rclpy.node import Node
 from std_msgs.msg import Float64MultiArray
 
 from .. import messages as msgs
-from .diagnostics import add_diagnostics, level_of
+from .diagnostics import add_diagnostics, level_of, publish_diagnostics
 from .event_handlers import WithoutEventHandlers
 from .parameter_trace import ParameterTrace
 from .params import (
@@ -210,6 +210,11 @@ class EstimatorBankNode(WithoutEventHandlers, Node):
             self.err = self.bank.errors(self.xh)
             self.reseeds += 1
             self.restarted += int(mask.sum())
+            # reported at once, as the second level reports its verdicts: a recorder sees
+            # every restart however soon the run ends after it (a lockstep run can end
+            # within the 1 s of the periodic report; seen in CI: the bag's last status
+            # of the bank predated the re-seeding it had applied)
+            publish_diagnostics(self)
         self.verdict_step = k
         cmd = self.held_cmds.pop(k, None)
         if cmd is not None:
