@@ -206,9 +206,6 @@ def main() -> None:
 
 #: The nodes in the order of the table's CPU column (the sample-to-command path first).
 USAGE_ORDER = ("plant", "ekf", "controller", "bank", "weights")
-#: ``--compose``: the process that holds the EKF and the controller (one CPU figure,
-#: in the table's EKF cell; its controller cell says where it went).
-COMPOSED = "ekf_controller"
 
 
 def cpu_ticks(pid: int) -> int | None:
@@ -246,7 +243,12 @@ def sample_usage(pids: dict[str, int], t_from: float, t_to: float, out: dict) ->
 
 def print_usage(usage: dict, dt: float) -> str:
     """Print each node's CPU time per period and the host's steal over the window; the
-    table's cells (``plant / ekf / controller / bank / weights`` ms, steal ms (%))."""
+    table's cells (``plant / ekf / controller / bank / weights`` ms, steal ms (%)); with
+    ``--compose`` the process holding the EKF and the controller has one figure, in the
+    EKF cell."""
+    from mmtla_control.tools.experiment import COMPOSED
+
+    composed = COMPOSED[0]  # the process's name
     if "last" not in usage:
         print("CPU per period: not measured (the run ended before the window did)")
         return "- | -"
@@ -257,13 +259,13 @@ def print_usage(usage: dict, dt: float) -> str:
     for name in c0:
         if c0[name] is not None and c1[name] is not None:
             per[name] = 1e3 * (c1[name] - c0[name]) / hz / periods
-    order = USAGE_ORDER[:2] + (COMPOSED,) + USAGE_ORDER[2:]
+    order = USAGE_ORDER[:2] + (composed,) + USAGE_ORDER[2:]
     names = [n for n in order if n in per] + [n for n in per if n not in order]
     print(f"CPU time per period over {t1 - t0:.1f} s ({periods:.0f} periods; /proc/<pid>/"
           f"stat, {1e3 / hz:g} ms ticks): " + ", ".join(
               f"{n} {per[n]:.3f} ms ({100.0 * per[n] * 1e-3 / dt:.1f} % of a core)"
               for n in names) + f"; the path (plant, EKF, controller) "
-          f"{sum(per.get(n, 0.0) for n in (*USAGE_ORDER[:3], COMPOSED)):.3f} ms")
+          f"{sum(per.get(n, 0.0) for n in (*USAGE_ORDER[:3], composed)):.3f} ms")
     if s0 is None or s1 is None:
         steal = "not reported"
         print("host steal time: not reported (no steal column in /proc/stat)")
@@ -274,10 +276,10 @@ def print_usage(usage: dict, dt: float) -> str:
         print(f"host steal time over the window: {ms:.0f} ms of {1e3 * (h1 - h0) / hz:.0f} "
               f"ms of CPU time = {pct:.2g} % (the hypervisor ran something else on this "
               "host's CPUs then)")
-    if COMPOSED in per:  # one process for two nodes: its figure in the EKF cell
-        per = {**per, "ekf": per[COMPOSED]}
+    if composed in per:  # one process for two nodes: its figure in the EKF cell
+        per = {**per, "ekf": per[composed]}
     return " / ".join(f"{per[n]:.3f}" if n in per else
-                      ("(in ekf)" if n == "controller" and COMPOSED in per else "-")
+                      ("(in ekf)" if n == "controller" and composed in per else "-")
                       for n in USAGE_ORDER) + f" | {steal}"
 
 

@@ -61,9 +61,11 @@ class Loop:
             # its -p options apply to both nodes: they must not differ
             assert node_params.get("ekf") == node_params.get("controller"), node_params
             assert node_env.get("ekf") == node_env.get("controller"), node_env
-            loop = [("ekf_controller", "mmtla-ekf-controller"), *loop[1:3]]
-            node_params = {**node_params, "ekf_controller": node_params.get("ekf", {})}
-            node_env = {**node_env, "ekf_controller": node_env.get("ekf", {})}
+            from mmtla_control.tools.experiment import COMPOSED  # the orchestrator's
+
+            loop = [COMPOSED[:2], *loop[1:3]]
+            node_params = {**node_params, COMPOSED[0]: node_params.get("ekf", {})}
+            node_env = {**node_env, COMPOSED[0]: node_env.get("ekf", {})}
         for name, exe in loop:
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}
             if sim_time is None:  # lockstep: on the plant's /clock as mmtla-experiment

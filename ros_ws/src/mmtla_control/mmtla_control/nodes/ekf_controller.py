@@ -10,8 +10,9 @@ processes. What changes is the path from a sample to its command: the EKF's
 ``state_estimate`` reaches the controller inside the process (the executor runs the
 controller's callback right after the EKF's, no process wake-up between them, Fast
 DDS delivering within the participant), one hop of three fewer for the scheduler of
-a busy host (``mmtla-experiment --compose``; ``scripts/bench_realtime.py --compose``
-measures it, docs/realtime.md). The cost: the two fail together (a crash or a kill of
+a busy host: the default of real-time runs (``mmtla-experiment --mode realtime``;
+``--compose`` in lockstep; ``scripts/bench_realtime.py`` against ``--no-compose``,
+docs/realtime.md). The cost: the two fail together (a crash or a kill of
 the process stops both; the plant's watchdog and the controller's degraded mode then
 act as for a dead controller).
 

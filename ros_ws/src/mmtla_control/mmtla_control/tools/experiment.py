@@ -362,9 +362,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     ctx = Context()
     rnode = rec = None
     bag = run_dir / "bag"
-    held = {name: members for name, _, members in processes(scn.plant, compose)}
+    started = processes(scn.plant, compose)
+    held = {name: list(members) for name, _, members in started}  # for the rows too
     try:  # from the first process on: whatever happens, the clean-up below stops them
-        for name, exe, members in processes(scn.plant, compose):
+        for name, exe, members in started:
             logs[name] = open(run_dir / f"{name}.log", "wb")
             cmd = [_bin(exe), "--ros-args", "-r", f"__ns:={ns}", "-r", f"/clock:={ns}/clock"]
             for node in members:  # each entry names its node: both apply in a composed one
@@ -527,7 +528,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
             raise ExperimentError(f"no real-time summary in {run_dir / 'plant.log'}")
         rt = {"summary": summary, "nodes": nodes_status,
               "accounting": accounting(summary, nodes_status),
-              "processes": {n: list(m) for n, m in held.items()}}
+              "processes": held}
     metrics = score_bag(bag, band=scn.band, outputs=scn.outputs)
     _, changes = live_changes(read_bag(bag), dt)
     # jump-aware rows: the second level's counters, as in process (extra.counters)
@@ -548,8 +549,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
                                "live_changes": changes, **bag_recovery(bag, scn, o),
-                               **({"processes": {n: list(m) for n, m in held.items()}}
-                                  if compose else {}),
+                               **({"processes": held} if compose else {}),
                                **jump,
                                **({"mode": "realtime", "realtime": {
                                    "summary": rt["summary"], "accounting": rt["accounting"]}}
