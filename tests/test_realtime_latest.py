@@ -265,3 +265,48 @@ def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time()
     gaps = [[10.0, 0.006]]  # the reference woke at 10 s, 6 ms late
     assert host_stalled(gaps, 9.99, 10.02) and host_stalled(gaps, 9.9, 9.995)
     assert not host_stalled(gaps, 10.001, 10.1) and not host_stalled(gaps, 9.9, 9.99)
+
+
+def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
+        tmp_path, monkeypatch):
+    """``ekf_controller`` in real time: the controller takes every estimate from the EKF
+    by a call inside the EKF's callback, before the estimate is published (traces:
+    the controller has each step's estimate before the EKF's publication of it, as
+    many estimates as the EKF made, no hop between them), says so on /diagnostics
+    (``handoff``), and no command is lost between the two nodes."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from mmtla_control.nodes import trace
+
+    traces = tmp_path / "traces"
+    traces.mkdir()
+    monkeypatch.setenv(trace.ENV, str(traces))
+    loop, timing = _timing_loop(tmp_path, 180 + os.getpid() % 20, compose=True)
+    status: dict[str, str] = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            if st.name == "/trms/controller":
+                status.update({kv.key: kv.value for kv in st.values})
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    try:
+        loop.start()
+        _wait(loop, timing, lambda: len(timing) >= 400 and "handoff" in status,
+              time.monotonic() + 60.0)
+    finally:
+        codes = loop.close()
+    assert all(c == 0 for c in codes.values()), codes
+    assert status["handoff"] == "True", status
+    tr = trace.load_traces(traces)
+    assert {"plant", "ekf", "controller"} <= set(tr), sorted(tr)
+    taken = trace._series(tr, "controller", "in:state_estimate")
+    published = trace._series(tr, "ekf", "out:state_estimate")
+    assert len(taken) == len(published) > 300, (len(taken), len(published))
+    assert np.all(taken <= published)  # computed before it was published
+    path = trace.critical_path(tr, DT)
+    done = np.isfinite(path["latency"])
+    assert done.sum() > 300
+    assert np.all(path["EKF -> controller"][done] == 0.0)
+    m = trace.attribute_misses(path, DT)
+    assert m["lost_at"]["estimate never reached the controller"] == 0, m

@@ -195,3 +195,25 @@ def test_step_keys_are_read_from_serialized_messages():
     assert round(trace.step_key(enc, stamped=True) / DT) == 17
     assert trace.step_key(msgs.pack([("step", [5]), ("x", [1.0, 2.0])])) == 5.0
     assert np.isnan(trace.step_key(b"\x00\x01"))
+
+
+def test_an_estimate_handed_to_the_controller_in_process_ends_the_ekf_hop():
+    """``ekf_controller`` in real time: the controller takes the estimate inside the
+    EKF's callback, before the EKF publishes it; the EKF's hop ends at the hand-off,
+    the next hop is 0 and the hops still sum to the latency."""
+    K = 6
+    hops = np.tile([0.2, 0.15, 0.0, 0.0, 0.2, 0.3], (K, 1))
+    tr = synthetic(hops, np.zeros(K))
+    # the publication after the controller's command: 0.25 ms after the hand-off
+    tr["ekf"]["out:/trms/state_estimate"] = tr["controller"]["out:/trms/cmd"] + 0.05e-3
+    for dt in (None, DT):
+        if dt is not None:  # the same with step keys
+            for series in tr.values():
+                for key in [k for k in series if not k.startswith(("step@", "out:/diag"))]:
+                    series["step@" + key] = np.arange(K) * (DT if "encoders" in key else 1.0)
+        path = trace.critical_path(tr, dt)
+        np.testing.assert_allclose(path["EKF"], 0.15e-3, atol=1e-12)
+        np.testing.assert_allclose(path["EKF -> controller"], 0.0, atol=1e-12)
+        np.testing.assert_allclose(sum(path[h] for h in trace.HOPS), path["latency"],
+                                   atol=1e-12)
+        np.testing.assert_allclose(path["latency"], 0.85e-3, atol=1e-12)

@@ -33,6 +33,9 @@ estimate is older than ``estimate_timeout`` seconds (WARN, as above), and ends w
 fresh one comes. Not even the first estimate waits: until a combined estimate comes the
 controller uses that of step 0, the scheme's initial models combined with its initial
 weights, as the second level publishes it (a switching scheme's first estimate waits).
+Composed with the EKF in one process (``ekf_controller``), a real-time controller takes
+each estimate from the EKF by a call instead of the topic (``handoff`` true on
+``/diagnostics``).
 """
 
 from __future__ import annotations
@@ -137,12 +140,13 @@ class ControllerNode(WithoutEventHandlers, Node):
         self.initial_theta = (parts.scheme.theta_control() if self.realtime
                               and parts.scheme.selector is None else None)
         self.stale = self.skipped = self.theta_behind = 0
+        self.handoff = False  # estimates handed over in the process (ekf_controller)
         q = lockstep_qos()
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
         self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
         sub_q = loop_qos(self.realtime)
-        self.create_subscription(Float64MultiArray, TOPICS["state_estimate"],
-                                 self.on_estimate, sub_q, raw=True)
+        self.sub_estimate = self.create_subscription(
+            Float64MultiArray, TOPICS["state_estimate"], self.on_estimate, sub_q, raw=True)
         self.create_subscription(Float64MultiArray, TOPICS["theta_s"], self.on_theta,
                                  sub_q, raw=True)
         add_diagnostics(self, self.diagnose)
@@ -165,7 +169,8 @@ class ControllerNode(WithoutEventHandlers, Node):
             why = (f"degraded: no fresh combined estimate, holding the one of step "
                    f"{self.held_from} ({self.degraded_steps} steps so far); " + why)
         rt = ({"stale": self.stale, "skipped": self.skipped,
-               "theta_behind": self.theta_behind} if self.realtime else {})
+               "theta_behind": self.theta_behind, "handoff": self.handoff}
+              if self.realtime else {})
         return level, why, {"mode": "realtime" if self.realtime else "lockstep", **rt,
                             "saturated": info.saturated,
                             "near_singular": info.near_singular,

@@ -6,13 +6,15 @@ the two nodes are the same classes as the ``ekf`` and ``controller`` executables
 with its own name, topics, parameters (a params file's ``<ns>/ekf`` and
 ``<ns>/controller`` entries; ``-p`` and remaps apply to both) and ``/diagnostics``, so
 the rest of the graph, ``mmtla-tune`` and the bags cannot tell them from two
-processes. What changes is the path from a sample to its command: the EKF's
-``state_estimate`` reaches the controller inside the process (the executor runs the
-controller's callback right after the EKF's, no process wake-up between them, Fast
-DDS delivering within the participant), one hop of three fewer for the scheduler of
-a busy host: the default of real-time runs (``mmtla-experiment --mode realtime``;
-``--compose`` in lockstep; ``scripts/bench_realtime.py`` against ``--no-compose``,
-docs/realtime.md). The cost: the two fail together (a crash or a kill of
+processes. What changes is the path from a sample to its command, one process
+wake-up of three fewer for the scheduler of a busy host. In real time (``mode:
+realtime``, the default of real-time runs: ``mmtla-experiment --mode realtime``,
+``scripts/bench_realtime.py`` against ``--no-compose``) the EKF hands each estimate to
+the controller by a call (:func:`connect`), so the sample's command is computed and
+sent before the estimate is published to the bank and the bag: no delivery between the
+two nodes, and no estimate the controller could miss. In lockstep (``--compose``) the
+estimate goes over the topic within the process, as between two processes (the same
+bag, bit for bit; docs/realtime.md). The cost: the two fail together (a crash or a kill of
 the process stops both; the plant's watchdog and the controller's degraded mode then
 act as for a dead controller).
 
@@ -22,6 +24,8 @@ scenario:=trms_step -p scheme:=mmtla`` (``mmtla-ekf-controller`` in a venv).
 
 from __future__ import annotations
 
+from rclpy.node import Node
+
 from .controller_node import ControllerNode
 from .ekf_node import EkfNode
 from .spin import run
@@ -29,6 +33,29 @@ from .spin import run
 __all__ = ["main"]
 
 
+def _ignore(msg: bytes) -> None:
+    """The DDS copy of an estimate the controller already had by the hand-off."""
+
+
+def connect(nodes: list[Node]) -> None:
+    """Real time: the EKF hands each estimate to the controller by a call.
+
+    The controller's ``state_estimate`` subscription is destroyed and its callback (as
+    traced, ``MMTLA_TRACE_DIR``) called by the EKF with the estimate's bytes right
+    after its correction, before the EKF publishes them, so the command of the sample
+    goes out before the estimate's publication to the bank and the bag. In lockstep
+    the two nodes talk over the topic as two processes do (the same bag, bit for bit).
+    """
+    ekf, ctl = nodes
+    assert isinstance(ekf, EkfNode) and isinstance(ctl, ControllerNode)
+    if not (ekf.realtime and ctl.realtime):
+        return
+    sub = ctl.sub_estimate
+    ekf.handoff = sub.callback
+    sub.callback = _ignore  # still subscribed: the graph is that of two processes
+    ctl.handoff = True
+
+
 def main(args: list[str] | None = None) -> int:
     """Run both nodes until SIGINT / SIGTERM (:func:`.spin.run`); the exit code."""
-    return run((EkfNode, ControllerNode), args)
+    return run((EkfNode, ControllerNode), args, connect=connect)

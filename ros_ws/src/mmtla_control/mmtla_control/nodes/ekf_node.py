@@ -14,6 +14,7 @@ on ``/diagnostics`` (``skipped`` samples, ``held`` and ``late`` commands).
 
 from __future__ import annotations
 
+from collections.abc import Callable
 from typing import Any
 
 import numpy as np
@@ -47,6 +48,9 @@ class EkfNode(WithoutEventHandlers, Node):
         self.joints = self.scn.spec.joints
         self.dt = self.scn.control_period
         self.rejected = 0
+        # in-process hand-off (``ekf_controller`` in real time): called with each
+        # estimate's bytes before they are published
+        self.handoff: Callable[[bytes], None] | None = None
         vals = declare(self, [
             MODE,
             MAX_LAG,
@@ -119,7 +123,10 @@ class EkfNode(WithoutEventHandlers, Node):
     def _correct(self, k: int, y: Any) -> None:
         self.trace.step(k)
         self.ekf.update(y)
-        self.pub.publish(self.est.encode_flat([k, *self.ekf.x_view().tolist()]))
+        raw = self.est.encode_flat([k, *self.ekf.x_view().tolist()])
+        if self.handoff is not None:
+            self.handoff(raw)
+        self.pub.publish(raw)
 
     def _predict(self, k: int, u: Any) -> None:
         if u is None:  # real time, command late: the plant holds the last one too

@@ -117,7 +117,8 @@ def warm_logging(node: Node) -> None:
 
 
 def run(make_node: Callable[[], Node] | Sequence[Callable[[], Node]],
-        args: list[str] | None = None) -> int:
+        args: list[str] | None = None,
+        connect: Callable[[list[Node]], None] | None = None) -> int:
     """The rclpy ``main()`` skeleton: init, build, spin, clean shutdown on SIGINT/SIGTERM.
 
     ``make_node()`` builds the node (a node class, as in ``main(args=None)`` of
@@ -134,7 +135,9 @@ def run(make_node: Callable[[], Node] | Sequence[Callable[[], Node]],
     SIGINT / SIGTERM (exit code 0) or not started (2) ends the process from here without
     tearing anything down (:func:`_exit_now` says why); ``MMTLA_TEARDOWN=destroy``
     restores the ordered teardown, to measure the hang it can meet
-    (``scripts/stress_nodes.py --teardown``).
+    (``scripts/stress_nodes.py --teardown``). ``connect(nodes)``, if given, wires the
+    nodes of the process to each other once they are built (and traced) and before
+    they spin (``ekf_controller``'s in-process hand-off).
     """
     args = sys.argv if args is None else args
     apply_settings()  # before rclpy.init: the DDS threads inherit them
@@ -173,6 +176,9 @@ def run(make_node: Callable[[], Node] | Sequence[Callable[[], Node]],
             if tracer is not None:
                 tracer.install(node)
                 tracers.append(tracer)
+        if connect is not None:
+            connect(nodes)
+        for node in nodes:
             executor.add_node(node)
             warm_logging(node)
         # Start-up (imports, scenario, compiled kernels) leaves a few hundred thousand

@@ -194,7 +194,8 @@ def critical_path(traces: dict[str, dict[str, np.ndarray]],
     -1 for a complete path) for every sample the plant sent (``step``).
 
     The hops: delivery of the encoders to the EKF; the EKF from taking them to
-    publishing the estimate (waiting, if it must, for the command of step k - 1); its
+    publishing the estimate (waiting, if it must, for the command of step k - 1), or to
+    handing it to the controller in the process (then the next hop is 0); its
     delivery to the controller; the controller waiting for the combined estimate of
     step k after the state estimate is there (0 if it came first); the controller from
     having both to publishing the command; the command's delivery to the plant.
@@ -213,9 +214,18 @@ def critical_path(traces: dict[str, dict[str, np.ndarray]],
     n = min(map(len, (sample, ekf_in, ekf_out, ctl_x, ctl_th, ctl_out, plant_in)))
     s, a, b, c, th, d, e = (v[:n] for v in (sample, ekf_in, ekf_out, ctl_x, ctl_th,
                                             ctl_out, plant_in))
+    b = _handed_off(b, c)
     ready = np.maximum(c, th)
     hops = dict(zip(HOPS, (a - s, b - a, c - b, ready - c, d - ready, e - d)))
     return {"sample": s, **hops, "latency": e - s}
+
+
+def _handed_off(ekf_out: np.ndarray, ctl_in: np.ndarray) -> np.ndarray:
+    """The end of the EKF's hop: its publication, or the controller's taking the
+    estimate where that came first (``ekf_controller``'s hand-off in real time: the
+    controller runs inside the EKF's callback, before the estimate is published)."""
+    with np.errstate(invalid="ignore"):
+        return np.where(ctl_in < ekf_out, ctl_in, ekf_out)
 
 
 _PATH = (("plant", "out:encoders"), ("ekf", "in:encoders"), ("ekf", "out:state_estimate"),
@@ -227,6 +237,7 @@ def _critical_path_by_step(keyed: list[dict[int, float]]) -> dict[str, np.ndarra
     """:func:`critical_path` from ``{step: time}`` series in :data:`_PATH` order."""
     steps = np.array(sorted(keyed[0]), dtype=int)
     s, a, b, c, th, d, e = (np.array([m.get(int(k), np.nan) for k in steps]) for m in keyed)
+    b = _handed_off(b, c)
     # the controller waited for theta_s of step k only if it came before the command
     # (in real time it never waits: a later one was not waited for)
     waited = np.isfinite(th) & (th <= d)
