@@ -40,11 +40,13 @@ def _ignore(msg: bytes) -> None:
 def connect(nodes: list[Node]) -> None:
     """Real time: the EKF hands each estimate to the controller by a call.
 
-    The controller's ``state_estimate`` subscription is destroyed and its callback (as
-    traced, ``MMTLA_TRACE_DIR``) called by the EKF with the estimate's bytes right
-    after its correction, before the EKF publishes them, so the command of the sample
-    goes out before the estimate's publication to the bank and the bag. In lockstep
-    the two nodes talk over the topic as two processes do (the same bag, bit for bit).
+    The callback of the controller's ``state_estimate`` subscription (as traced,
+    ``MMTLA_TRACE_DIR``) is called by the EKF with the estimate's bytes right after its
+    correction, before the EKF publishes them, so the command of the sample goes out
+    before the estimate's publication to the bank and the bag. The subscription stays
+    (the graph shows the two nodes as two processes would) and ignores the copies DDS
+    still delivers. In lockstep the two nodes talk over the topic as two processes do
+    (the same bag, bit for bit).
     """
     ekf, ctl = nodes
     assert isinstance(ekf, EkfNode) and isinstance(ctl, ControllerNode)

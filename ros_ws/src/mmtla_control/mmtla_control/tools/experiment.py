@@ -295,10 +295,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     ``compose``: the EKF and the controller run as two nodes of one process
     (:data:`COMPOSED`; its log ``ekf_controller.log``), the rest as before: in lockstep
     the same bag as with separate processes, in real time one process wake-up fewer
-    between a sample and its command (lower latency and fewer missed periods,
-    docs/realtime.md). None (the default): composed in real time, five processes in
-    lockstep. The rows' ``extra.processes`` lists the processes and the nodes each held
-    when composed.
+    between a sample and its command, the EKF handing each estimate to the controller
+    by a call (lower latency and fewer missed periods, docs/realtime.md). None (the
+    default): composed in real time, five processes in lockstep. The rows'
+    ``extra.processes`` lists the processes and the nodes each held when composed.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
