@@ -83,7 +83,8 @@ def main() -> None:
                          "directory)")
     args = ap.parse_args()
     if args.compose is None:
-        args.compose = args.mode == "realtime"
+        from mmtla_control.tools.experiment import composed_by_default
+        args.compose = composed_by_default(args.mode)
     node_env, settings = process_settings(ap, args)
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor

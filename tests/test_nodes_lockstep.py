@@ -210,7 +210,7 @@ def test_ekf_and_controller_composed_in_one_process_equal_the_in_process_run():
 
 def test_a_composed_process_with_a_bad_parameter_starts_neither_node():
     """A parameter one of the two nodes refuses: the process exits with code 2 and one
-    line naming that node's class, the parameter and the reason."""
+    line naming that node (its ROS name), the parameter and the reason."""
     import subprocess
 
     p = subprocess.run([str(Path(sys.executable).parent / "mmtla-ekf-controller"),
@@ -220,7 +220,7 @@ def test_a_composed_process_with_a_bad_parameter_starts_neither_node():
                        timeout=120)
     assert p.returncode == 2, p.stdout + p.stderr
     line = p.stderr.strip().splitlines()[-1]
-    assert line.startswith("mmtla-ekf-controller: not started: ControllerNode: "), line
+    assert line.startswith("mmtla-ekf-controller: not started: controller: "), line
     assert "estimate_timeout" in line, line
 
 

@@ -94,9 +94,7 @@ def test_a_set_is_waited_for_and_never_sent_again():
 def test_mmtla_tune_asks_and_waits_the_same_way():
     """``mmtla-tune`` queries through the same resend loop (its errors: TimeoutError, exit 3)."""
     c = _Client(match_after=0, lose=2)
-    tc = TuneClient.__new__(TuneClient)
-    tc.target, tc.timeout, tc.client = "/ns/bank", 10.0, c
-    tc._spin = c.spin
+    tc = TuneClient(c, c.spin, "/ns/bank", 10.0)
     assert tc.ask(lambda cl: cl.query()) == "answer 2"  # resent every 2 s: about 4 s
     tc.timeout = 0.3
     lost = _Client(match_after=0, lose=1)

@@ -31,7 +31,7 @@ step k + 1 as re-seeded (zero for a restarted model), as in process.
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from rclpy.node import Node
@@ -62,8 +62,11 @@ __all__ = ["EstimatorBankNode", "main"]
 class EstimatorBankNode(WithoutEventHandlers, Node):
     """The first level (eq. 5.20-5.22): the bank of N identification models."""
 
+    #: The node's name (before remapping), also in start-up errors of a composed process.
+    NODE_NAME: ClassVar[str] = "estimator_bank"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("estimator_bank", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.scn, parts = load_parts(self)
         self.scheme = parts.scheme
         self.bank = parts.scheme.bank

@@ -42,7 +42,7 @@ from __future__ import annotations
 
 import math
 import time
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -74,8 +74,11 @@ __all__ = ["ControllerNode", "main"]
 class ControllerNode(WithoutEventHandlers, Node):
     """Reference and feedback-linearizing control of the loop, with degraded mode."""
 
+    #: The node's name (before remapping), also in start-up errors of a composed process.
+    NODE_NAME: ClassVar[str] = "controller"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("controller", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.scn, parts = load_parts(self)
         self.ctl = parts.controller
         self.reference = self._declare_reference(parts.reference)

@@ -30,7 +30,7 @@ from .controller_node import ControllerNode
 from .ekf_node import EkfNode
 from .spin import run
 
-__all__ = ["main"]
+__all__ = ["connect", "main"]
 
 
 def _ignore(msg: bytes) -> None:

@@ -15,7 +15,7 @@ on ``/diagnostics`` (``skipped`` samples, ``held`` and ``late`` commands).
 from __future__ import annotations
 
 from collections.abc import Callable
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from rclpy.node import Node
@@ -38,8 +38,11 @@ __all__ = ["EkfNode", "main"]
 class EkfNode(WithoutEventHandlers, Node):
     """The EKF of the loop (Appendix A.4): corrects on encoders(k), predicts on cmd(k)."""
 
+    #: The node's name (before remapping), also in start-up errors of a composed process.
+    NODE_NAME: ClassVar[str] = "ekf"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("ekf", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.scn, parts = load_parts(self)
         self.ekf = parts.observer
         self.nominal = np.asarray(parts.nominal, dtype=float)  # converted once

@@ -33,7 +33,7 @@ import time
 from collections import deque
 from collections.abc import Callable
 from itertools import islice
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from rclpy.node import Node
@@ -110,8 +110,11 @@ class PlantNode(WithoutEventHandlers, Node):
     ``heli_sim.make_plant``); each simulator package's ``plant_node.main`` builds it.
     """
 
+    #: The node's name (before remapping), also in start-up errors of a composed process.
+    NODE_NAME: ClassVar[str] = "plant"
+
     def __init__(self, make_plant: Callable[..., Any], **kwargs: Any) -> None:
-        super().__init__("plant", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         vals = declare(self, [
             Param("scenario", "trms_step", "MIMO scenario file or shipped name",
                   read_only=True),

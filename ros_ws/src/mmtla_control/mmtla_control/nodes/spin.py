@@ -167,7 +167,8 @@ def run(make_node: Callable[[], Node] | Sequence[Callable[[], Node]],
             try:
                 nodes.append(make())
             except (ParameterException, ValueError, OSError) as exc:
-                which = f"{getattr(make, '__name__', make)}: " if len(makers) > 1 else ""
+                name = getattr(make, "NODE_NAME", getattr(make, "__name__", make))
+                which = f"{name}: " if len(makers) > 1 else ""  # which node of the process
                 print(f"{prog}: not started: {which}{exc}", file=sys.stderr, flush=True)
                 outcome = 2
                 return outcome

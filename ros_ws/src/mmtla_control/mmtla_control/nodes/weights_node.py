@@ -18,7 +18,7 @@ models only, the steps between counted in ``skipped``.
 from __future__ import annotations
 
 import json
-from typing import Any
+from typing import Any, ClassVar
 
 import numpy as np
 from rcl_interfaces.msg import SetParametersResult
@@ -84,8 +84,11 @@ def jump_settings(vals: dict[str, Any]) -> Any:
 class SecondLevelWeightsNode(WithoutEventHandlers, Node):
     """The second level (eq. 3.57-3.61): weights and the combined estimate theta_s."""
 
+    #: The node's name (before remapping), also in start-up errors of a composed process.
+    NODE_NAME: ClassVar[str] = "second_level_weights"
+
     def __init__(self, **kwargs: Any) -> None:
-        super().__init__("second_level_weights", **kwargs)
+        super().__init__(self.NODE_NAME, **kwargs)
         self.scn, parts = load_parts(self)
         bank = parts.scheme.bank
         self.N, self.p, self.n = bank.N, bank.p, bank.n

@@ -36,8 +36,8 @@ from ..core.metrics import METRIC_KEYS
 from . import param_queries
 from .interrupts import STOP
 
-__all__ = ["LiveChange", "live_changes_section", "main", "parse_live_change",
-           "run_experiment"]
+__all__ = ["COMPOSED", "LiveChange", "composed_by_default", "live_changes_section", "main",
+           "parse_live_change", "run_experiment"]
 
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
@@ -45,6 +45,13 @@ NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
 #: ``--compose``: the process that runs the EKF and the controller as two nodes of one
 #: executor (:mod:`..nodes.ekf_controller`), its executable, and the nodes it holds.
 COMPOSED = ("ekf_controller", "mmtla-ekf-controller", ("ekf", "controller"))
+
+
+def composed_by_default(mode: str) -> bool:
+    """Whether a run of ``mode`` composes the EKF and the controller when not told:
+    in real time, where the in-process hand-off takes a delivery off the
+    sample-to-command path; five processes in lockstep (the same bag either way)."""
+    return mode == "realtime"
 
 
 def processes(plant: str, compose: bool = False) -> list[tuple[str, str, tuple[str, ...]]]:
@@ -327,7 +334,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     if mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode: expected 'lockstep' or 'realtime', got {mode!r}")
     realtime = mode == "realtime"
-    compose = realtime if compose is None else compose
+    compose = composed_by_default(mode) if compose is None else compose
     dt = scn.control_period
     K = int(round((horizon or scn.horizon) / dt))
     ns = f"/{scn.plant}_{scheme}"

@@ -17,7 +17,8 @@ node and the closest names it has. The older forms ``mmtla-tune NODE NAME VALUE`
 ``mmtla-tune NODE NAME --get`` and ``mmtla-tune NODE --list`` still work.
 
 Exit codes: 0 done, 1 refused by the node, 2 bad input (no such node or parameter),
-3 no answer.
+3 the node did not answer within ``--timeout`` (a list, describe or get is asked again
+every 2 s; a set is sent once).
 """
 
 from __future__ import annotations
@@ -97,22 +98,27 @@ def _describe(d: Any) -> str:
 
 
 class _Client:
-    """Parameter service calls to one node, each waited for with a deadline."""
+    """Parameter service calls to one node, each waited for with a deadline.
 
-    def __init__(self, node: Any, target: str, timeout: float) -> None:
+    ``client`` is an ``AsyncParameterClient`` of ``target`` and ``spin`` spins the node
+    that owns it once; :meth:`found` builds one for a node that is there.
+    """
+
+    def __init__(self, client: Any, spin: Any, target: str, timeout: float) -> None:
+        self.client, self._spin, self.target, self.timeout = client, spin, target, timeout
+
+    @classmethod
+    def found(cls, node: Any, target: str, timeout: float) -> _Client:
+        """The client of ``target``'s parameter services, once they are found: a node
+        that is not there is bad input (TuneError, exit 2), not an unanswered query."""
+        import rclpy
         from rclpy.parameter_client import AsyncParameterClient
 
-        self.node, self.target, self.timeout = node, target, timeout
-        self.client = AsyncParameterClient(node, target)
-        # found first, so that a node that is not there is bad input (exit 2), not "no answer"
-        if not self.client.wait_for_services(timeout_sec=timeout):
+        client = AsyncParameterClient(node, target)
+        if not client.wait_for_services(timeout_sec=timeout):
             raise TuneError(f"node {target} not found (no parameter services within "
                             f"{timeout:g} s)")
-
-    def _spin(self) -> None:
-        import rclpy
-
-        rclpy.spin_once(self.node, timeout_sec=0.05)
+        return cls(client, lambda: rclpy.spin_once(node, timeout_sec=0.05), target, timeout)
 
     def wait(self, fut: Any) -> Any:
         """A call sent once (set), waited for (:func:`.param_queries.wait`)."""
@@ -194,7 +200,7 @@ def _run(args: argparse.Namespace, node: Any) -> int:
     if args.cmd == "dump":
         values: dict[str, dict[str, Any]] = {}
         for target in args.nodes:
-            c = _Client(node, target, args.timeout)
+            c = _Client.found(node, target, args.timeout)
             names = [n for n in c.names() if n not in NOT_DUMPED]
             if not args.all:
                 names = [d.name for d in c.describe(names) if not d.read_only]
@@ -206,7 +212,7 @@ def _run(args: argparse.Namespace, node: Any) -> int:
         else:
             sys.stdout.write(text)
         return 0
-    c = _Client(node, args.node, args.timeout)
+    c = _Client.found(node, args.node, args.timeout)
     if args.cmd == "list":
         for d in c.describe(c.names()):
             print(_describe(d))
