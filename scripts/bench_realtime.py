@@ -18,7 +18,9 @@ each keep a core busy for the run (a noisy host). The real-time configuration:
 ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on CPU 1,
 idle CPUs polling; docs/realtime.md has the figures). The EKF and the controller run as
 two nodes of one process (``ekf_controller``), as ``mmtla-experiment --mode realtime``
-runs them; ``--no-compose``: five processes. This process follows only
+runs them; ``--no-compose``: five processes; ``--compose rig``: the plant, the EKF and
+the controller in one (``plant_loop``: sample and command handed on by calls, as
+ros2_control runs hardware and controllers in one loop). This process follows only
 ``/diagnostics`` unless ``--watch cmd``. It prints every missed period by cause (the
 accounting of ``mmtla-experiment --mode realtime``), the p99 latency by minute, with
 ``--hops`` where the latency goes and where each lost command was lost (the traces
@@ -28,7 +30,7 @@ table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
-[--cpu-dma-latency 0] [--no-compose] [--hops]``
+[--cpu-dma-latency 0] [--no-compose | --compose rig] [--hops]``
 """
 
 from __future__ import annotations
@@ -70,11 +72,17 @@ def main() -> None:
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
     add_process_options(ap)
-    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=None,
-                    help="run the EKF and the controller as two nodes of one process "
+    ap.add_argument("--compose", nargs="?", const="path", choices=["path", "rig"],
+                    default=None,
+                    help="several nodes in one process, as mmtla-experiment --compose: "
+                         "'path' (the value when none is given) the EKF and the controller "
                          "(ekf_controller), one process wake-up fewer on the sample-to-"
-                         "command path; default as mmtla-experiment: composed with the "
-                         "nodes in realtime mode, five processes with --mode lockstep")
+                         "command path; 'rig' the plant with them (plant_loop): no delivery "
+                         "between a sample and its command. Default as mmtla-experiment: "
+                         "path with the nodes in realtime mode, five processes with --mode "
+                         "lockstep")
+    ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
+                    help="five processes")
     ap.add_argument("--hops", action="store_true",
                     help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
                          "goes, hop by hop, and what caused each missed period")
@@ -82,9 +90,9 @@ def main() -> None:
                     help="with --hops: keep the nodes' traces in DIR (default: a temporary "
                          "directory)")
     args = ap.parse_args()
-    if args.compose is None:
-        from mmtla_control.tools.experiment import composed_by_default
-        args.compose = composed_by_default(args.mode)
+    from mmtla_control.tools.experiment import composition
+
+    args.compose = composition(args.mode, args.compose)
     node_env, settings = process_settings(ap, args)
     if args.executor:
         os.environ["MMTLA_EXECUTOR"] = args.executor
@@ -107,8 +115,9 @@ def main() -> None:
           f"{args.warmup:g} s left out of the statistics"
           + (f"; SCHED_FIFO priority {args.rt_priority}" if args.rt_priority else "")
           + (f"; {args.busy} busy process(es)" if args.busy else "")
-          + ("; EKF and controller composed in one process" if args.compose
-             else "; EKF and controller in processes of their own")
+          + {"path": "; EKF and controller composed in one process",
+             "rig": "; plant, EKF and controller composed in one process",
+             "none": "; EKF and controller in processes of their own"}[args.compose]
           + settings + ")")
     with tempfile.TemporaryDirectory() as tmp:
         if args.hops:
@@ -154,7 +163,7 @@ def main() -> None:
                 sampler.join(timeout=1.0)  # done unless the run ended early
             reference = read_reference(ref) if ref else None
             codes = loop.close()
-        log = loop.procs.output("plant")
+        log = loop.procs.output(next(n for n in loop.procs.procs if n.startswith("plant")))
         # a node that did not exit cleanly: its last words, printed at the end
         failed_logs = {n: loop.procs.output(n)[-3000:] for n, c in codes.items() if c != 0}
         if args.hops:
@@ -246,10 +255,11 @@ def print_usage(usage: dict, dt: float) -> str:
     """Print each node's CPU time per period and the host's steal over the window; the
     table's cells (``plant / ekf / controller / bank / weights`` ms, steal ms (%)); with
     ``--compose`` the process holding the EKF and the controller has one figure, in the
-    EKF cell."""
-    from mmtla_control.tools.experiment import COMPOSED
+    EKF cell (``rig``: the process holding the plant too, in the plant cell)."""
+    from mmtla_control.tools.experiment import COMPOSED, RIG
 
-    composed = COMPOSED[0]  # the process's name
+    rig = RIG["trms"][0]
+    composed = rig if rig in usage.get("first", (0, {}))[1] else COMPOSED[0]
     if "last" not in usage:
         print("CPU per period: not measured (the run ended before the window did)")
         return "- | -"
@@ -277,10 +287,12 @@ def print_usage(usage: dict, dt: float) -> str:
         print(f"host steal time over the window: {ms:.0f} ms of {1e3 * (h1 - h0) / hz:.0f} "
               f"ms of CPU time = {pct:.2g} % (the hypervisor ran something else on this "
               "host's CPUs then)")
-    if composed in per:  # one process for two nodes: its figure in the EKF cell
-        per = {**per, "ekf": per[composed]}
+    cell = "plant" if composed == rig else "ekf"  # one process for several nodes: its
+    held = ("plant", "ekf", "controller") if composed == rig else ("ekf", "controller")
+    if composed in per:  # figure in the cell of the first
+        per = {**per, cell: per[composed]}
     return " / ".join(f"{per[n]:.3f}" if n in per else
-                      ("(in ekf)" if n == "controller" and composed in per else "-")
+                      (f"(in {cell})" if n in held[1:] and composed in per else "-")
                       for n in USAGE_ORDER) + f" | {steal}"
 
 

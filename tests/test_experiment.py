@@ -235,21 +235,27 @@ def test_a_seeded_lockstep_run_records_the_same_bag_every_time(tmp_path):
     assert not np.array_equal(a["encoders"]["data"], c["encoders"]["data"])
 
 
-def test_ekf_and_controller_composed_in_one_process_record_the_same_bag(tmp_path):
-    """``--compose``: the EKF and the controller run as two nodes of one process
+@pytest.mark.parametrize("how", ["path", "rig"])
+def test_nodes_composed_in_one_process_record_the_same_bag(tmp_path, how):
+    """``--compose`` (``path``): the EKF and the controller run as two nodes of one process
     (``ekf_controller``, started with both params files; no ekf or controller process of
-    their own), and the seeded lockstep run records the same messages on every loop topic
-    as with five processes; the rows say which process held which nodes."""
+    their own); ``--compose rig``: the plant with them (``plant_loop``, three params
+    files). The seeded lockstep run records the same messages on every loop topic as
+    with five processes; the rows say which process held which nodes."""
     from mmtla_control.tools.score import read_bag
 
     apart = _lab_run(tmp_path, "apart", 3)
-    together = _lab_run(tmp_path, "together", 3, "--compose")
+    together = _lab_run(tmp_path, "together", 3, "--compose", how)
     _assert_same_messages(read_bag(apart / "bag"), read_bag(together / "bag"))
+    name, exe, held = {"path": ("ekf_controller", "mmtla-ekf-controller",
+                                ["ekf", "controller"]),
+                       "rig": ("plant_loop", "trms-plant-loop",
+                               ["plant", "ekf", "controller"])}[how]
     logs = sorted(f.name for f in together.glob("*.log"))
-    assert logs == ["ekf_controller.log", "estimator_bank.log", "plant.log",
-                    "second_level_weights.log"], logs
-    started = (together / "ekf_controller.log").read_text().splitlines()[0]
-    assert "mmtla-ekf-controller" in started and started.count("--params-file") == 2, started
+    assert logs == sorted([f"{name}.log", "estimator_bank.log", "second_level_weights.log",
+                           *(["plant.log"] if how == "path" else [])]), logs
+    started = (together / f"{name}.log").read_text().splitlines()[0]
+    assert exe in started and started.count("--params-file") == len(held), started
     rows = json.loads((together / "metrics.json").read_text())
-    assert rows[0]["extra"]["processes"]["ekf_controller"] == ["ekf", "controller"]
+    assert rows[0]["extra"]["processes"][name] == held
     assert "processes" not in json.loads((apart / "metrics.json").read_text())[0]["extra"]

@@ -48,24 +48,32 @@ class Loop:
                  watch: str = "cmd", node_params: dict[str, dict[str, str]] | None = None,
                  record_reference: bool = False, sim_time: bool | None = None,
                  node_env: dict[str, dict[str, str]] | None = None,
-                 compose: bool = False) -> None:
+                 compose: bool | str = False) -> None:
+        from mmtla_control.tools.experiment import COMPOSED, RIG, composition
+
+        how = composition("lockstep", compose)  # the orchestrator's arrangements
         self.domain, self.steps, self.ns = domain, steps, "/trms"
         os.environ.update({k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")})
         self.procs = NodeProcesses(domain, self.ns, {"scenario": scenario, "scheme": scheme})
-        self.procs.start("plant", plant, {"horizon_steps": str(steps), **(plant_params or {})},
-                         env=(node_env or {}).get("plant"))
         node_params, node_env = node_params or {}, node_env or {}
+        plant_params = {"horizon_steps": str(steps), **(plant_params or {})}
         loop = [("ekf", "mmtla-ekf"), ("bank", "mmtla-bank"), ("weights", "mmtla-weights"),
                 ("controller", "mmtla-controller")]
-        if compose:  # the EKF and the controller as two nodes of one process
-            # its -p options apply to both nodes: they must not differ
+        if how != "none":  # several nodes of one process
+            # its -p options apply to every node it holds: they must not differ
             assert node_params.get("ekf") == node_params.get("controller"), node_params
             assert node_env.get("ekf") == node_env.get("controller"), node_env
-            from mmtla_control.tools.experiment import COMPOSED  # the orchestrator's
-
-            loop = [COMPOSED[:2], *loop[1:3]]
-            node_params = {**node_params, COMPOSED[0]: node_params.get("ekf", {})}
-            node_env = {**node_env, COMPOSED[0]: node_env.get("ekf", {})}
+            together = COMPOSED if how == "path" else RIG["trms"]
+            loop = [together[:2], *loop[1:3]]
+            node_params = {**node_params, together[0]: node_params.get("ekf", {})}
+            node_env = {**node_env, together[0]: node_env.get("ekf", {})}
+        if how == "rig":  # the plant's parameters too (each node reads its own)
+            assert plant_params.get("mode") == "realtime", "the rig composition runs " \
+                "in real time here (lockstep: mmtla-experiment --compose rig)"
+            assert node_env.get("plant") in (None, node_env.get("ekf")), node_env
+            node_params[together[0]] = {**plant_params, **node_params[together[0]]}
+        else:
+            self.procs.start("plant", plant, plant_params, env=node_env.get("plant"))
         for name, exe in loop:
             extra = {"horizon_steps": str(steps)} if name == "bank" else {}
             if sim_time is None:  # lockstep: on the plant's /clock as mmtla-experiment

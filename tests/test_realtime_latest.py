@@ -114,7 +114,7 @@ RECOVERY = 3  # periods after SIGCONT by which the loop is back on the grid
 STALLS = 5
 
 
-def _timing_loop(tmp_path, domain: int, node_env=None, compose: bool = False):
+def _timing_loop(tmp_path, domain: int, node_env=None, compose: bool | str = False):
     from rosproc import scenario_variant
     from test_nodes_lockstep import Loop
 
@@ -188,7 +188,8 @@ def host_stalled(gaps: list[list[float]], start: float, end: float) -> bool:
     return any(woke - lag < end and woke > start for woke, lag in gaps)
 
 
-@pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank", "ekf_controller"])
+@pytest.mark.parametrize("victim", ["ekf", "controller", "plant", "bank", "ekf_controller",
+                                    "plant_loop"])
 def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods(
         tmp_path, victim):
     """SIGSTOP for 50 ms to one node of the real-time loop, then SIGCONT, five times
@@ -207,11 +208,13 @@ def test_after_a_stall_of_one_node_the_loop_is_back_on_the_grid_within_3_periods
     period or more is the host's; the median of the five must hold the 3 periods either
     way, and on a quiet host (no burst) every recovery must. ``ekf_controller``: the
     EKF and the controller composed in one process (``mmtla-ekf-controller``), stalled
-    together."""
+    together; ``plant_loop``: the plant with them (``trms-plant-loop``), the rig's tick
+    stalled with its controller."""
     from floor import read_reference, start_reference
 
     loop, timing = _timing_loop(tmp_path, 160 + os.getpid() % 20,
-                                compose=victim == "ekf_controller")
+                                compose={"ekf_controller": "path",
+                                         "plant_loop": "rig"}.get(victim, "none"))
     pid = loop.procs.procs[victim].pid
     recoveries: list[tuple[int, float]] = []
     ref = None
@@ -311,3 +314,57 @@ def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
     assert np.all(path["EKF -> controller"][done] == 0.0)
     m = trace.attribute_misses(path, DT)
     assert m["lost_at"]["estimate never reached the controller"] == 0, m
+
+
+def test_composed_with_the_plant_in_real_time_sample_and_command_are_handed_on(
+        tmp_path, monkeypatch):
+    """``plant_loop`` in real time: the EKF takes each newest sample from the plant by a
+    call before the plant publishes it, and the plant takes each command from the
+    controller before the controller publishes it (traces: every sample the EKF took
+    and every command the plant took came before its publication, no delivery hop on
+    the path), and no command is lost between the controller and the plant; the
+    plant's latency is then the computation alone, well within the period."""
+    from diagnostic_msgs.msg import DiagnosticArray
+
+    from mmtla_control.nodes import trace
+
+    traces = tmp_path / "traces"
+    traces.mkdir()
+    monkeypatch.setenv(trace.ENV, str(traces))
+    loop, timing = _timing_loop(tmp_path, 140 + os.getpid() % 20, compose="rig")
+    status: dict[str, str] = {}
+
+    def on_diag(msg) -> None:
+        for st in msg.status:
+            if st.name == "/trms/controller":
+                status.update({kv.key: kv.value for kv in st.values})
+
+    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
+    try:
+        loop.start()
+        _wait(loop, timing, lambda: len(timing) >= 400 and "handoff" in status,
+              time.monotonic() + 60.0)
+    finally:
+        codes = loop.close()
+    assert codes == {"plant_loop": 0, "bank": 0, "weights": 0}, codes
+    assert status["handoff"] == "True", status
+    tr = trace.load_traces(traces)
+    assert {"plant", "ekf", "controller"} <= set(tr), sorted(tr)
+    by_step = {key: trace._by_step(tr, node, key, DT) for node, key in (
+        ("plant", "out:encoders"), ("ekf", "in:encoders"), ("controller", "out:cmd"),
+        ("plant", "in:cmd"))}
+    took, sent = by_step["in:encoders"], by_step["out:encoders"]
+    assert len(took) > 100 and set(took) <= set(sent), (len(took), len(sent))
+    assert all(took[k] <= sent[k] for k in took)  # handed over before its publication
+    cmd_in, cmd_out = by_step["in:cmd"], by_step["out:cmd"]
+    assert set(cmd_in) == set(cmd_out) and len(cmd_in) > 100  # none lost between them
+    assert all(cmd_in[k] <= cmd_out[k] for k in cmd_in)
+    path = trace.critical_path(tr, DT)
+    done = np.isfinite(path["latency"])
+    assert done.sum() > 100
+    for hop in ("sample -> EKF", "EKF -> controller", "controller -> plant"):
+        assert np.all(path[hop][done] == 0.0), hop
+    # the computation alone: EKF, bank-free control law, a few tenths of a millisecond
+    # on the 2-core VM; half the period leaves room for a loaded host's preemptions
+    lat = np.array([a - s for _, s, a in timing if np.isfinite(a)])
+    assert lat.size > 300 and np.median(lat) < DT / 2, np.median(lat)

@@ -19,5 +19,7 @@ setup(
     entry_points={"console_scripts": [
         "plant = heli_sim.plant_node:main",
         "heli-plant = heli_sim.plant_node:main",
+        "plant_loop = heli_sim.plant_loop:main",
+        "heli-plant-loop = heli_sim.plant_loop:main",
     ]},
 )

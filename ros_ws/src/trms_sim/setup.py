@@ -19,5 +19,7 @@ setup(
     entry_points={"console_scripts": [
         "plant = trms_sim.plant_node:main",
         "trms-plant = trms_sim.plant_node:main",
+        "plant_loop = trms_sim.plant_loop:main",
+        "trms-plant-loop = trms_sim.plant_loop:main",
     ]},
 )

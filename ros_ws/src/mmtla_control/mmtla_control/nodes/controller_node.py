@@ -35,13 +35,15 @@ controller uses that of step 0, the scheme's initial models combined with its in
 weights, as the second level publishes it (a switching scheme's first estimate waits).
 Composed with the EKF in one process (``ekf_controller``), a real-time controller takes
 each estimate from the EKF by a call instead of the topic (``handoff`` true on
-``/diagnostics``).
+``/diagnostics``); composed with the plant as well (``plant_loop``), it hands each
+command to the plant by a call before publishing it.
 """
 
 from __future__ import annotations
 
 import math
 import time
+from collections.abc import Callable
 from typing import Any, ClassVar
 
 import numpy as np
@@ -144,6 +146,9 @@ class ControllerNode(WithoutEventHandlers, Node):
                               and parts.scheme.selector is None else None)
         self.stale = self.skipped = self.theta_behind = 0
         self.handoff = False  # estimates handed over in the process (ekf_controller)
+        # commands handed to the plant in the process (plant_loop): called with each
+        # command's bytes before they are published
+        self.cmd_handoff: Callable[[bytes], None] | None = None
         q = lockstep_qos()
         self.pub_cmd = self.create_publisher(Float64MultiArray, TOPICS["cmd"], q)
         self.pub_ref = self.create_publisher(Float64MultiArray, TOPICS["reference"], q)
@@ -435,7 +440,10 @@ class ControllerNode(WithoutEventHandlers, Node):
         yd = self.reference.derivatives(k * self.dt, self.order)
         u = self.ctl(x, theta, yd)
         sat = 1.0 if getattr(self.ctl, "saturated_now", False) else 0.0
-        self.pub_cmd.publish(self.cmd_codec.encode_flat([k, *np.ravel(u).tolist(), sat]))
+        raw = self.cmd_codec.encode_flat([k, *np.ravel(u).tolist(), sat])
+        if self.cmd_handoff is not None:
+            self.cmd_handoff(raw)  # to the plant of this process (plant_loop)
+        self.pub_cmd.publish(raw)
         self.pub_ref.publish(self.ref_codec.encode_flat([k, *np.ravel(yd).tolist()]))
 
 

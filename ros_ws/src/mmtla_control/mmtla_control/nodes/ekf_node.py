@@ -78,8 +78,8 @@ class EkfNode(WithoutEventHandlers, Node):
         self.est = msgs.codec(msgs.layout("state_estimate", xhat=self.n))
         self.u0 = np.zeros(self.m)  # before the first command (as the plant applies)
         q = loop_qos(self.realtime)
-        self.create_subscription(JointState, TOPICS["encoders"], self.on_encoders, q,
-                                 raw=True)
+        self.sub_encoders = self.create_subscription(
+            JointState, TOPICS["encoders"], self.on_encoders, q, raw=True)
         self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd, q,
                                  raw=True)
         add_diagnostics(self, lambda: (

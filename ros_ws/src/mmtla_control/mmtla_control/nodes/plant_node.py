@@ -189,8 +189,12 @@ class PlantNode(WithoutEventHandlers, Node):
         self.pub_clock = self.create_publisher(Clock, "/clock", q)
         if self.realtime and self.timing:
             self.pub_timing = self.create_publisher(Float64MultiArray, "debug/timing", q)
-        self.create_subscription(Float64MultiArray, TOPICS["cmd"], self.on_cmd,
-                                 loop_qos(self.realtime), raw=True)
+        self.sub_cmd = self.create_subscription(Float64MultiArray, TOPICS["cmd"],
+                                                self.on_cmd, loop_qos(self.realtime),
+                                                raw=True)
+        # in-process hand-off (``plant_loop`` in real time): called with the newest
+        # sample's bytes before they are published
+        self.handoff: Callable[[bytes], None] | None = None
         self.create_service(Trigger, "start", self.on_start)
         add_diagnostics(self, lambda: (
             level_of(self.rejected > 0 or self.trips > 0)[0],
@@ -217,15 +221,22 @@ class PlantNode(WithoutEventHandlers, Node):
     def publish_step(self, debug: bool = True) -> None:
         """The sample of step k first (it starts the loop's step), then the
         debug topics and the clock, which no loop node waits for (``debug`` False:
-        the sample only, for one a late tick sends behind the newest)."""
+        the sample only, for one a late tick sends behind the newest). In real time with
+        a hand-off (``plant_loop``) the newest sample goes to the EKF by a call before its
+        publication, so its command has come back when this returns."""
         t = self.k * self.dt
-        self.pub_enc.publish(self.enc.encode(self.plant.measure(), t))
-        if self.realtime:
+        raw = self.enc.encode(self.plant.measure(), t)
+        if not self.realtime:
+            self.pub_enc.publish(raw)
+        else:
             self.sent_at[self.k] = time.monotonic()
             while len(self.sent_at) > 1000:  # commands that never came
                 del self.sent_at[next(iter(self.sent_at))]
             if self.timing:
                 self.timing_sent[self.k] = self.sent_at[self.k]
+            if debug and self.handoff is not None:
+                self.handoff(raw)  # the newest sample, to the EKF of this process
+            self.pub_enc.publish(raw)
         if not debug:
             return
         self.pub_true.publish(self.true_codec.encode_flat(

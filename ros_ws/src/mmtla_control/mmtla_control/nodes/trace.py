@@ -193,12 +193,15 @@ def critical_path(traces: dict[str, dict[str, np.ndarray]],
     first missing series on, ``lost_at`` the index of that series in :data:`LOST_AT`,
     -1 for a complete path) for every sample the plant sent (``step``).
 
-    The hops: delivery of the encoders to the EKF; the EKF from taking them to
+    The hops: delivery of the encoders to the EKF (0 when the plant hands the sample
+    over in the process, ``plant_loop``: then the sample's time is the EKF's taking it,
+    before its publication); the EKF from taking them to
     publishing the estimate (waiting, if it must, for the command of step k - 1), or to
     handing it to the controller in the process (then the next hop is 0); its
     delivery to the controller; the controller waiting for the combined estimate of
     step k after the state estimate is there (0 if it came first); the controller from
-    having both to publishing the command; the command's delivery to the plant.
+    having both to publishing the command (or handing it to the plant in the process);
+    the command's delivery to the plant.
     """
     if dt is not None:
         keyed = [_by_step(traces, n, k, dt) for n, k in _PATH]
@@ -214,18 +217,18 @@ def critical_path(traces: dict[str, dict[str, np.ndarray]],
     n = min(map(len, (sample, ekf_in, ekf_out, ctl_x, ctl_th, ctl_out, plant_in)))
     s, a, b, c, th, d, e = (v[:n] for v in (sample, ekf_in, ekf_out, ctl_x, ctl_th,
                                             ctl_out, plant_in))
-    b = _handed_off(b, c)
+    s, b, d = _handed_off(s, a), _handed_off(b, c), _handed_off(d, e)
     ready = np.maximum(c, th)
     hops = dict(zip(HOPS, (a - s, b - a, c - b, ready - c, d - ready, e - d)))
     return {"sample": s, **hops, "latency": e - s}
 
 
-def _handed_off(ekf_out: np.ndarray, ctl_in: np.ndarray) -> np.ndarray:
-    """The end of the EKF's hop: its publication, or the controller's taking the
-    estimate where that came first (``ekf_controller``'s hand-off in real time: the
-    controller runs inside the EKF's callback, before the estimate is published)."""
+def _handed_off(sent: np.ndarray, taken: np.ndarray) -> np.ndarray:
+    """The end of a node's hop: its publication, or the next node's taking the message
+    where that came first (a hand-off in real time, ``ekf_controller``, ``plant_loop``:
+    the next node runs inside the sender's call, before the message is published)."""
     with np.errstate(invalid="ignore"):
-        return np.where(ctl_in < ekf_out, ctl_in, ekf_out)
+        return np.where(taken < sent, taken, sent)
 
 
 _PATH = (("plant", "out:encoders"), ("ekf", "in:encoders"), ("ekf", "out:state_estimate"),
@@ -237,7 +240,7 @@ def _critical_path_by_step(keyed: list[dict[int, float]]) -> dict[str, np.ndarra
     """:func:`critical_path` from ``{step: time}`` series in :data:`_PATH` order."""
     steps = np.array(sorted(keyed[0]), dtype=int)
     s, a, b, c, th, d, e = (np.array([m.get(int(k), np.nan) for k in steps]) for m in keyed)
-    b = _handed_off(b, c)
+    s, b, d = _handed_off(s, a), _handed_off(b, c), _handed_off(d, e)
     # the controller waited for theta_s of step k only if it came before the command
     # (in real time it never waits: a later one was not waited for)
     waited = np.isfinite(th) & (th <= d)

@@ -6,7 +6,8 @@ Example::
 
 For each scheme it writes a params file per node, starts the plant, EKF,
 estimator-bank, weights and controller nodes as separate processes (in real time the
-EKF and the controller as two nodes of one, ``--compose``) under the namespace
+EKF and the controller as two nodes of one, ``--compose``; ``--compose rig`` the plant
+with them) under the namespace
 ``/<plant>_<scheme>``, waits for the graph (every link matched, the
 ``start`` service up: no fixed sleep), starts the lockstep run, records every
 topic into ``DIR/<scheme>/bag`` (MCAP; ``--storage sqlite3``), stops the nodes
@@ -36,32 +37,50 @@ from ..core.metrics import METRIC_KEYS
 from . import param_queries
 from .interrupts import STOP
 
-__all__ = ["COMPOSED", "LiveChange", "composed_by_default", "live_changes_section", "main",
-           "parse_live_change", "run_experiment"]
+__all__ = ["COMPOSED", "COMPOSITIONS", "RIG", "LiveChange", "composition",
+           "live_changes_section", "main", "parse_live_change", "run_experiment"]
 
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
          ("second_level_weights", "mmtla-weights"), ("controller", "mmtla-controller"))
-#: ``--compose``: the process that runs the EKF and the controller as two nodes of one
-#: executor (:mod:`..nodes.ekf_controller`), its executable, and the nodes it holds.
+#: ``--compose path``: the process that runs the EKF and the controller as two nodes of
+#: one executor (:mod:`..nodes.ekf_controller`), its executable, and the nodes it holds.
 COMPOSED = ("ekf_controller", "mmtla-ekf-controller", ("ekf", "controller"))
+#: ``--compose rig``: the process that runs the plant, the EKF and the controller as
+#: three nodes of one executor (:mod:`..nodes.plant_loop`), by plant.
+RIG = {plant: ("plant_loop", f"{exe}-loop", ("plant", "ekf", "controller"))
+       for plant, exe in EXECUTABLES.items()}
+#: The arrangements of a run's nodes in processes (``--compose``): five processes, the
+#: EKF and the controller in one (``path``), the plant with them (``rig``).
+COMPOSITIONS = ("none", "path", "rig")
 
 
-def composed_by_default(mode: str) -> bool:
-    """Whether a run of ``mode`` composes the EKF and the controller when not told:
-    in real time, where the in-process hand-off takes a delivery off the
-    sample-to-command path; five processes in lockstep (the same bag either way)."""
-    return mode == "realtime"
+def composition(mode: str, compose: bool | str | None = None) -> str:
+    """The arrangement of :data:`COMPOSITIONS` a run of ``mode`` uses: ``compose`` as
+    given (True: ``path``, False: ``none``), or when not told (None) ``path`` in real time,
+    where the in-process hand-off takes a delivery off the sample-to-command path, and
+    five processes in lockstep (the same bag either way)."""
+    if compose is None:
+        return "path" if mode == "realtime" else "none"
+    if isinstance(compose, bool):
+        return "path" if compose else "none"
+    if compose not in COMPOSITIONS:
+        raise ValueError(f"compose: expected one of {', '.join(COMPOSITIONS)}, got "
+                         f"{compose!r}")
+    return compose
 
 
-def processes(plant: str, compose: bool = False) -> list[tuple[str, str, tuple[str, ...]]]:
+def processes(plant: str, compose: bool | str = False) -> list[tuple[str, str, tuple[str, ...]]]:
     """The node processes of one run, in start order: ``(process name, executable,
-    the nodes it holds)``; with ``compose`` the EKF and the controller share one."""
-    out = [("plant", EXECUTABLES[plant], ("plant",))]
-    for node, exe in NODES:
-        if compose and node in COMPOSED[2]:
-            if node == COMPOSED[2][0]:
-                out.append(COMPOSED)
+    the nodes it holds)``; ``compose`` as for :func:`composition` (``path``: the EKF and
+    the controller share one, ``rig``: the plant, the EKF and the controller)."""
+    how = composition("lockstep", compose)
+    together = {"none": None, "path": COMPOSED, "rig": RIG[plant]}[how]
+    out = []
+    for node, exe in (("plant", EXECUTABLES[plant]), *NODES):
+        if together is not None and node in together[2]:
+            if node == together[2][0]:
+                out.append(together)
             continue
         out.append((node, exe, (node,)))
     return out
@@ -288,7 +307,8 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                    progress: bool = True, timeout: float = 600.0,
                    overrides: dict[str, dict[str, Any]] | None = None,
                    live: list[LiveChange] | None = None,
-                   mode: str = "lockstep", compose: bool | None = None) -> dict[str, Any]:
+                   mode: str = "lockstep",
+                   compose: bool | str | None = None) -> dict[str, Any]:
     """One scheme over ROS nodes; returns ``{"rows", "bag", "codes"}``.
 
     ``mode="realtime"``: the plant on the wall clock (its ``mode: realtime``) and the loop
@@ -299,13 +319,16 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     of every missed period by cause (:mod:`.experiment_realtime`), and the result's
     ``"realtime"`` the same with the nodes' skip counters.
 
-    ``compose``: the EKF and the controller run as two nodes of one process
-    (:data:`COMPOSED`; its log ``ekf_controller.log``), the rest as before: in lockstep
-    the same bag as with separate processes, in real time one process wake-up fewer
-    between a sample and its command, the EKF handing each estimate to the controller
-    by a call (lower latency and fewer missed periods, docs/realtime.md). None (the
-    default): composed in real time, five processes in lockstep. The rows'
-    ``extra.processes`` lists the processes and the nodes each held when composed.
+    ``compose`` (:func:`composition`): ``"path"`` (or True): the EKF and the controller
+    run as two nodes of one process (:data:`COMPOSED`; its log ``ekf_controller.log``),
+    the rest as before: in lockstep the same bag as with separate processes, in real
+    time one process wake-up fewer between a sample and its command, the EKF handing
+    each estimate to the controller by a call (lower latency and fewer missed periods,
+    docs/realtime.md). ``"rig"``: the plant joins them (:data:`RIG`, ``plant_loop.log``),
+    sample and command handed on by calls as well. ``"none"`` (or False): five
+    processes. None (the default): ``path`` in real time, five processes in lockstep.
+    The rows' ``extra.processes`` lists the processes and the nodes each held when
+    composed.
 
     ``overrides`` (:func:`load_overrides`) go into the nodes' params files; ``live``
     changes are set while the run goes on, each once the run has reached its step. With
@@ -334,7 +357,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     if mode not in ("lockstep", "realtime"):
         raise ValueError(f"mode: expected 'lockstep' or 'realtime', got {mode!r}")
     realtime = mode == "realtime"
-    compose = composed_by_default(mode) if compose is None else compose
+    compose = composition(mode, compose)
     dt = scn.control_period
     K = int(round((horizon or scn.horizon) / dt))
     ns = f"/{scn.plant}_{scheme}"
@@ -530,9 +553,10 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     if realtime:
         from .experiment_realtime import accounting, parse_summary
 
-        summary = parse_summary((run_dir / "plant.log").read_text(errors="replace"))
+        plant_log = run_dir / f"{next(n for n, m in held.items() if 'plant' in m)}.log"
+        summary = parse_summary(plant_log.read_text(errors="replace"))
         if summary is None:
-            raise ExperimentError(f"no real-time summary in {run_dir / 'plant.log'}")
+            raise ExperimentError(f"no real-time summary in {plant_log}")
         rt = {"summary": summary, "nodes": nodes_status,
               "accounting": accounting(summary, nodes_status),
               "processes": held}
@@ -556,7 +580,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
                      "metrics": {k: metrics[o][k] for k in METRIC_KEYS}, "thesis": th,
                      "extra": {"bag": str(bag), "steps": K, "counts": dict(rec.counts),
                                "live_changes": changes, **bag_recovery(bag, scn, o),
-                               **({"processes": held} if compose else {}),
+                               **({"processes": held} if compose != "none" else {}),
                                **jump,
                                **({"mode": "realtime", "realtime": {
                                    "summary": rt["summary"], "accounting": rt["accounting"]}}
@@ -690,12 +714,18 @@ def main(argv: list[str] | None = None) -> int:
                          "loop nodes in real-time mode (the newest sample wins); the scores "
                          "then depend on timing, and the report prints the missed periods "
                          "by cause (docs/realtime.md)")
-    ap.add_argument("--compose", action=argparse.BooleanOptionalAction, default=None,
-                    help="run the EKF and the controller as two nodes of one process "
-                         "(ekf_controller): one process wake-up fewer between a sample and "
-                         "its command; lockstep records the same bag either way (a kill of "
-                         "that process stops both). Default: composed with --mode "
+    ap.add_argument("--compose", nargs="?", const="path", choices=COMPOSITIONS[1:],
+                    default=None,
+                    help="several nodes in one process: 'path' (the value when none is "
+                         "given) the EKF and the controller (ekf_controller), one process "
+                         "wake-up fewer between a sample and its command; 'rig' the plant "
+                         "with them (plant_loop, as ros2_control runs the hardware and its "
+                         "controllers): no delivery between a sample and its command. "
+                         "Lockstep records the same bag either way; a kill of such a "
+                         "process stops all it holds. Default: path with --mode "
                          "realtime, five processes in lockstep")
+    ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
+                    help="five processes, also in real time")
     ap.add_argument("--params", metavar="FILE",
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
