@@ -16,11 +16,12 @@ printed beside them and as ratios. Targets: p99 latency <= 4 x the reference's p
 wake-up, missed periods <= 3 x the reference's rate. ``--busy N``: N more processes
 each keep a core busy for the run (a noisy host). The real-time configuration:
 ``--cpus 0:1 --cpu-dma-latency 0`` (the path on CPU 0, the bank and weights on CPU 1,
-idle CPUs polling; docs/realtime.md has the figures). The EKF and the controller run as
-two nodes of one process (``ekf_controller``), as ``mmtla-experiment --mode realtime``
-runs them; ``--no-compose``: five processes; ``--compose rig``: the plant, the EKF and
-the controller in one (``plant_loop``: sample and command handed on by calls, as
-ros2_control runs hardware and controllers in one loop). This process follows only
+idle CPUs polling; docs/realtime.md has the figures). The plant, the EKF and the
+controller run as three nodes of one process (``plant_loop``: sample and command handed
+on by calls, as ros2_control runs hardware and controllers in one loop), as
+``mmtla-experiment --mode realtime`` runs them; ``--compose path``: the EKF and the
+controller in one (``ekf_controller``), the plant in its own; ``--no-compose``: five
+processes. This process follows only
 ``/diagnostics`` unless ``--watch cmd``. It prints every missed period by cause (the
 accounting of ``mmtla-experiment --mode realtime``), the p99 latency by minute, with
 ``--hops`` where the latency goes and where each lost command was lost (the traces
@@ -30,7 +31,7 @@ table in docs/realtime.md.
 
 Usage: ``python scripts/bench_realtime.py [--seconds 60] [--rate 200] [--busy 1]
 [--mode realtime|lockstep] [--executor events|single] [--cpus 0:1]
-[--cpu-dma-latency 0] [--no-compose | --compose rig] [--hops]``
+[--cpu-dma-latency 0] [--no-compose | --compose path] [--hops]``
 """
 
 from __future__ import annotations
@@ -79,7 +80,7 @@ def main() -> None:
                          "(ekf_controller), one process wake-up fewer on the sample-to-"
                          "command path; 'rig' the plant with them (plant_loop): no delivery "
                          "between a sample and its command. Default as mmtla-experiment: "
-                         "path with the nodes in realtime mode, five processes with --mode "
+                         "rig with the nodes in realtime mode, five processes with --mode "
                          "lockstep")
     ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
                     help="five processes")

@@ -74,9 +74,10 @@ def test_a_realtime_experiment_records_scores_and_accounts_for_every_missed_peri
     assert "## Real time" in report and "depend on the timing" in report
     assert "missed periods unaccounted for: 0" in report
     assert "controller: skipped" in report and "ekf: skipped" in report
-    # real time runs the EKF and the controller as two nodes of one process by default
+    # real time runs the plant, the EKF and the controller as three nodes of one process
+    # by default
     assert rows[0]["extra"]["processes"] == {
-        "plant": ["plant"], "ekf_controller": ["ekf", "controller"],
+        "plant_loop": ["plant", "ekf", "controller"],
         "estimator_bank": ["estimator_bank"],
         "second_level_weights": ["second_level_weights"]}, rows[0]["extra"]["processes"]
-    assert "processes: plant, ekf_controller (ekf + controller), estimator_bank" in report
+    assert "processes: plant_loop (plant + ekf + controller), estimator_bank" in report

@@ -562,7 +562,7 @@ def test_realtime_loop_with_a_killed_controller_gets_zero_volts_within_the_timeo
     """The five-node loop on the wall clock (200 Hz): SIGKILL to the controller, and the
     plant's watchdog applies zero volts within its timeout (plus a period) of the last
     command it received, on the plant's own clock. ``ekf_controller``: the EKF and the
-    controller in one process (real time's default), killed together.
+    controller in one process (``--compose path``), killed together.
 
     The bound is on what the plant measured at the trip (``watchdog_last_gap_ms``, no
     command for this long, less ``watchdog_last_tick_late_ms``, how late that tick was

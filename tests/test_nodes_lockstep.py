@@ -70,7 +70,9 @@ class Loop:
         if how == "rig":  # the plant's parameters too (each node reads its own)
             assert plant_params.get("mode") == "realtime", "the rig composition runs " \
                 "in real time here (lockstep: mmtla-experiment --compose rig)"
-            assert node_env.get("plant") in (None, node_env.get("ekf")), node_env
+            plant_env, path_env = node_env.get("plant") or {}, node_env[together[0]]
+            assert all(path_env.get(k, v) == v for k, v in plant_env.items()), node_env
+            node_env[together[0]] = {**path_env, **plant_env}  # e.g. the DMA latency
             node_params[together[0]] = {**plant_params, **node_params[together[0]]}
         else:
             self.procs.start("plant", plant, plant_params, env=node_env.get("plant"))

@@ -230,11 +230,10 @@ def test_mmtla_cpu_dma_latency_refuses_a_bad_value():
 def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
     """The README's by-hand real-time run: the five nodes started as a user starts them
     (every node in real-time mode, the process settings of the real-time configuration,
-    the EKF and the controller in one process, ``mmtla-ekf-controller``),
-    the run started with ``mmtla-start``, which waits for the loop to match (called with
-    the plant alone it starts nothing and names what is missing, exit 2): commands come
-    from the
-    controller at the plant's rate, with no watchdog trip at the start, a second
+    the plant, the EKF and the controller in one process, ``trms-plant-loop``), the run
+    started with ``mmtla-start``, which waits for the loop to match (called with that
+    process alone it starts nothing and names what is missing, exit 2): commands come
+    from the controller at the plant's rate, with no watchdog trip at the start, a second
     ``mmtla-start`` is refused (exit 1, the plant's reason), a wrong service name gives
     exit 2, and every node stops on SIGINT with exit code 0 and no traceback."""
     import subprocess
@@ -255,11 +254,11 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
                            control_period=0.005)
     procs = NodeProcesses(domain, "/byhand", {"scenario": str(scn), "scheme": "mmtla",
                                               "mode": "realtime"})  # every node real time
-    procs.start("plant", "trms-plant", {},
+    procs.start("plant_loop", "trms-plant-loop", {},
                 env={"MMTLA_CPUS": path_cpu, "MMTLA_CPU_DMA_LATENCY": "0"})
     env = ros_env(domain)
     start = [str(Path(sys.executable).parent / "mmtla-start")]
-    # the plant alone: its service is there, the loop is not, so nothing is started
+    # the rig alone: its service is there, the bank and weights are not: nothing starts
     try:
         early = subprocess.run(start + ["/byhand/start", "--timeout", "20"], env=env,
                                capture_output=True, text=True, timeout=60)
@@ -267,12 +266,12 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         procs.stop()  # the plant is not left running
         raise
     if not (early.returncode == 2 and "the loop is not ready" in early.stderr
-            and "/byhand/controller" in early.stderr):
+            and "/byhand/estimator_bank" in early.stderr):
         procs.stop()  # about to fail: the plant is not left running
     assert early.returncode == 2 and "the loop is not ready" in early.stderr, early.stderr
-    assert "/byhand/controller" in early.stderr  # what is missing is named
-    for name, exe, cpu in (("ekf_controller", "mmtla-ekf-controller", path_cpu),
-                           ("bank", "mmtla-bank", second_cpu),
+    assert "/byhand/estimator_bank" in early.stderr  # what is missing is named
+    assert "/byhand/controller:" not in early.stderr  # it is there, in the rig's process
+    for name, exe, cpu in (("bank", "mmtla-bank", second_cpu),
                            ("weights", "mmtla-weights", second_cpu)):
         procs.start(name, exe, env={"MMTLA_CPUS": cpu})
     os.environ.update({k: v for k, v in env.items() if k.startswith("ROS_")})
@@ -325,7 +324,7 @@ def test_a_real_time_loop_started_by_hand_runs_after_mmtla_start(tmp_path):
         node.destroy_node()
         rclpy.try_shutdown(context=ctx)
         codes = procs.stop()
-    assert codes == dict.fromkeys(("plant", "ekf_controller", "bank", "weights"), 0), codes
+    assert codes == dict.fromkeys(("plant_loop", "bank", "weights"), 0), codes
     for name in codes:  # stopped mid-run, between and inside callbacks: no traceback
         out = procs.output(name)
         assert "Traceback" not in out and "Exception in" not in out, (name, out[-2000:])

@@ -6,8 +6,8 @@ Example::
 
 For each scheme it writes a params file per node, starts the plant, EKF,
 estimator-bank, weights and controller nodes as separate processes (in real time the
-EKF and the controller as two nodes of one, ``--compose``; ``--compose rig`` the plant
-with them) under the namespace
+plant, the EKF and the controller as three nodes of one, ``--compose rig``; ``--compose``
+the EKF and the controller alone) under the namespace
 ``/<plant>_<scheme>``, waits for the graph (every link matched, the
 ``start`` service up: no fixed sleep), starts the lockstep run, records every
 topic into ``DIR/<scheme>/bag`` (MCAP; ``--storage sqlite3``), stops the nodes
@@ -57,11 +57,11 @@ COMPOSITIONS = ("none", "path", "rig")
 
 def composition(mode: str, compose: bool | str | None = None) -> str:
     """The arrangement of :data:`COMPOSITIONS` a run of ``mode`` uses: ``compose`` as
-    given (True: ``path``, False: ``none``), or when not told (None) ``path`` in real time,
-    where the in-process hand-off takes a delivery off the sample-to-command path, and
-    five processes in lockstep (the same bag either way)."""
+    given (True: ``path``, False: ``none``), or when not told (None) ``rig`` in real time,
+    where sample and command are handed on by calls (no delivery between a sample and its
+    command, docs/realtime.md), and five processes in lockstep (the same bag either way)."""
     if compose is None:
-        return "path" if mode == "realtime" else "none"
+        return "rig" if mode == "realtime" else "none"
     if isinstance(compose, bool):
         return "path" if compose else "none"
     if compose not in COMPOSITIONS:
@@ -326,7 +326,7 @@ def run_experiment(scenario: str, scheme: str, out: Path, fidelity: str = "thesi
     each estimate to the controller by a call (lower latency and fewer missed periods,
     docs/realtime.md). ``"rig"``: the plant joins them (:data:`RIG`, ``plant_loop.log``),
     sample and command handed on by calls as well. ``"none"`` (or False): five
-    processes. None (the default): ``path`` in real time, five processes in lockstep.
+    processes. None (the default): ``rig`` in real time, five processes in lockstep.
     The rows' ``extra.processes`` lists the processes and the nodes each held when
     composed.
 
@@ -722,7 +722,7 @@ def main(argv: list[str] | None = None) -> int:
                          "with them (plant_loop, as ros2_control runs the hardware and its "
                          "controllers): no delivery between a sample and its command. "
                          "Lockstep records the same bag either way; a kill of such a "
-                         "process stops all it holds. Default: path with --mode "
+                         "process stops all it holds. Default: rig with --mode "
                          "realtime, five processes in lockstep")
     ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
                     help="five processes, also in real time")
