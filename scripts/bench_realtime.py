@@ -186,6 +186,10 @@ def main() -> None:
     print(f"missed periods: {missed} of {periods} = {100.0 * rate:.3f} %; "
           + (f"commands received by the observer {len(loop.cmds)}; "
              if args.watch == "cmd" else "") + f"exit codes {codes}")
+    grid99 = float(vals.get("grid_latency_p99_ms", "nan"))
+    print(f"grid point -> command (the tick's lateness and the latency): p50 "
+          f"{float(vals.get('grid_latency_p50_ms', 'nan')):.3f} ms, p99 {grid99:.3f} ms, max "
+          f"{float(vals.get('grid_latency_max_ms', 'nan')):.3f} ms")
     if "latency_p99_by_window_ms" in vals:
         print(f"p99 latency by minute (ms): {vals['latency_p99_by_window_ms']}")
     if reference:
@@ -198,7 +202,8 @@ def main() -> None:
         ratio_miss = rate / r_rate if r_rate > 0 else (0.0 if missed == 0 else np.inf)
         print(f"ratios loop / floor: p99 {ratio_p99:.2f} (target <= 4), missed periods "
               f"{ratio_miss:.2f}" + (" (the floor missed none)" if r_rate == 0 else "")
-              + " (target <= 3)")
+              + f" (target <= 3); from the grid point, p99 "
+              f"{grid99 / reference['wake_p99_ms']:.2f}")
     print_accounting(vals, status, loop.ns, float(vals["u_max_abs"]), str(scn_limit(args)))
     cpu_cells = print_usage(usage, 1.0 / args.rate)
     if reference:

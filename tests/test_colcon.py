@@ -134,7 +134,9 @@ def test_every_node_starts_from_the_colcon_install_and_stops_on_sigint(ws):
     scenario = {"trms_sim": "trms_step", "heli_sim": "heli_square"}
     tools = set(TOOLS)
     nodes = [(pkg, exe) for pkg in PACKAGES for exe in _entry_points(pkg) if exe not in tools]
-    assert len(nodes) == 14, nodes  # five loop executables twice, two plants twice
+    # the four loop nodes, ekf_controller and the two plants and two plant_loops, each
+    # under its ros2 run name and its venv alias
+    assert len(nodes) == 18, nodes
     domain = 90 + os.getpid() % 10
     run_env = {**env, **{k: v for k, v in ros_env(domain).items() if k.startswith("ROS_")},
                "PYTHONUNBUFFERED": "1"}

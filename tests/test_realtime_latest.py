@@ -96,12 +96,17 @@ def test_realtime_stats_windows_and_tick_lateness():
     from mmtla_control.nodes.plant_node import RealtimeStats
 
     st = RealtimeStats(keep=1000, window=100)
-    for k in range(300):  # 1 ms, then 2 ms, then 3 ms
-        st.add((1 + k // 100) * 1e-3, k)
+    assert "grid_latency_p99_ms" not in st.summary()  # no grid times given: no figure
+    for k in range(300):  # 1 ms, then 2 ms, then 3 ms; from the grid 0.5 ms more
+        st.add((1 + k // 100) * 1e-3, k, (1.5 + k // 100) * 1e-3)
         st.tick(0.5e-3)
     s = st.summary()
     assert s["latency_p99_by_window_ms"] == "1.000,2.000,3.000"
     assert s["tick_late_p99_ms"] == pytest.approx(0.5)
+    # 100 each of 1.5, 2.5, 3.5 ms: the median 2.5, the p99 at rank 0.99 * 299 = 296.01
+    assert s["grid_latency_p50_ms"] == pytest.approx(2.5)
+    assert s["grid_latency_p99_ms"] == pytest.approx(3.5)
+    assert s["grid_latency_max_ms"] == pytest.approx(3.5)
 
 
 # -- the loop's recovery after a stalled node -----------------------------------------

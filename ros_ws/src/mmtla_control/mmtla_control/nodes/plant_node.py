@@ -57,11 +57,13 @@ __all__ = ["PlantNode", "RealtimeStats"]
 class RealtimeStats:
     """Latency from a sample's publication to its command's arrival, and missed periods.
 
-    ``add(seconds, step)`` records a latency; ``tick(seconds)`` how late the plant's
-    own timer fired after its grid point (the loop's share of the machine's wake-up
-    floor). ``window`` steps per row of ``latency_p99_by_window_ms`` (the p99 of each
-    window of that many steps, in step order: a latency that grows over a run shows
-    there); 0: no rows. ``summary(last)`` over the last ``last`` entries only, without
+    ``add(seconds, step, from_grid)`` records a latency and, when given, the time from
+    the sample's grid point to its command's arrival (the tick's lateness and the
+    latency together: what the machine's wake-up floor is compared with end to end);
+    ``tick(seconds)`` how late the plant's own timer fired after its grid point (the
+    loop's share of the floor). ``window`` steps per row of ``latency_p99_by_window_ms``
+    (the p99 of each window of that many steps, in step order: a latency that grows over
+    a run shows there); 0: no rows. ``summary(last)`` over the last ``last`` entries only, without
     the rows (cheap enough for a periodic status: the full one over 60000 latencies costs
     the plant milliseconds).
     """
@@ -70,13 +72,16 @@ class RealtimeStats:
         self.samples: deque[float] = deque(maxlen=keep)
         self.steps: deque[int] = deque(maxlen=keep)
         self.ticks: deque[float] = deque(maxlen=keep)
+        self.grid: deque[float] = deque(maxlen=keep)
         self.window = int(window)
         self.periods = 0
         self.missed = 0
 
-    def add(self, seconds: float, step: int = 0) -> None:
+    def add(self, seconds: float, step: int = 0, from_grid: float | None = None) -> None:
         self.samples.append(seconds)
         self.steps.append(step)
+        if from_grid is not None:
+            self.grid.append(from_grid)
 
     def tick(self, seconds: float) -> None:
         self.ticks.append(seconds)
@@ -90,6 +95,12 @@ class RealtimeStats:
             "latency_p50_ms": round(p50, 4), "latency_p99_ms": round(p99, 4),
             "latency_max_ms": round(mx, 4), "commands_timed": int(lat.size),
             "periods": self.periods, "missed_periods": self.missed}
+        if self.grid:
+            gr = np.asarray(pick(self.grid), dtype=float) * 1e3
+            g50, g99 = np.percentile(gr, [50, 99]).tolist()
+            out.update({"grid_latency_p50_ms": round(g50, 4),
+                        "grid_latency_p99_ms": round(g99, 4),
+                        "grid_latency_max_ms": round(float(gr.max()), 4)})
         if self.ticks:
             tk = np.asarray(pick(self.ticks), dtype=float) * 1e3
             out["tick_late_p99_ms"] = round(float(np.percentile(tk, 99)), 4)
@@ -339,8 +350,9 @@ class PlantNode(WithoutEventHandlers, Node):
             now = time.monotonic()
             step = int(f["step"][0])
             sent = self.sent_at.pop(step, None)
-            if sent is not None and step >= self.warmup_steps:
-                self.latency.add(now - sent, step)
+            if sent is not None and step >= self.warmup_steps:  # from the sample's
+                self.latency.add(now - sent, step,  # publication, and from its grid point
+                                 now - (self.t0 + step * self.dt))
             if sent is not None and step < self.k:
                 self.totals["late_total"] += 1  # its period ended without it
             elif self.timing:
