@@ -8,8 +8,9 @@ with its own name, topics, parameters (a params file's ``<ns>/ekf`` and
 the rest of the graph, ``mmtla-tune`` and the bags cannot tell them from two
 processes. What changes is the path from a sample to its command, one process
 wake-up of three fewer for the scheduler of a busy host. In real time (``mode:
-realtime``, the default of real-time runs: ``mmtla-experiment --mode realtime``,
-``scripts/bench_realtime.py`` against ``--no-compose``) the EKF hands each estimate to
+realtime``; ``mmtla-experiment --mode realtime --compose path``,
+``scripts/bench_realtime.py --compose path``; real time's default, :mod:`.plant_loop`,
+adds the plant to these two) the EKF hands each estimate to
 the controller by a call (:func:`connect`), so the sample's command is computed and
 sent before the estimate is published to the bank and the bag: no delivery between the
 two nodes, and no estimate the controller could miss. In lockstep (``--compose``) the
