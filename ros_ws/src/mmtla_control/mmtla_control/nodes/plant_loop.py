@@ -9,9 +9,9 @@ node classes, names, topics, parameters and ``/diagnostics``; a params file's
 ``<ns>/plant``, ``<ns>/ekf`` and ``<ns>/controller`` entries); the estimator bank and
 the second level stay processes of their own, on the topics. In real time (``mode:
 realtime``; real time's default: ``mmtla-experiment --mode realtime``,
-``scripts/bench_realtime.py``, the README's run by hand) the plant hands its newest sample to the EKF by a call, the EKF its
-estimate to the controller (:func:`.ekf_controller.connect`) and the controller its
-command to the plant: no DDS delivery and no other thread's wake-up between a sample
+``scripts/bench_realtime.py``, the README's run by hand) the plant hands its newest
+sample to the EKF by a call, the EKF its estimate to the controller
+(:func:`.ekf_controller.connect`) and the controller its command to the plant: no DDS delivery and no other thread's wake-up between a sample
 and its command, which the plant still times from the sample's publication to the
 command's arrival (its latency figures then measure the computation). Everything is
 published as before, for the bank, the weights, the bags and ``mmtla-tune``. In lockstep
