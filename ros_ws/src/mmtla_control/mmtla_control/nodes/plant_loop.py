@@ -11,14 +11,15 @@ the second level stay processes of their own, on the topics. In real time (``mod
 realtime``; real time's default: ``mmtla-experiment --mode realtime``,
 ``scripts/bench_realtime.py``, the README's run by hand) the plant hands its newest
 sample to the EKF by a call, the EKF its estimate to the controller
-(:func:`.ekf_controller.connect`) and the controller its command to the plant: no DDS delivery and no other thread's wake-up between a sample
-and its command, which the plant still times from the sample's publication to the
-command's arrival (its latency figures then measure the computation). Everything is
-published as before, for the bank, the weights, the bags and ``mmtla-tune``. In lockstep
-the three nodes talk over the topics within the process (the same bag, bit for bit).
-The cost: the rig and its controller fail together (a crash or a kill of the process
-stops all three), and a stall of the computation is a stall of the rig's tick, which
-then integrates every period due (``late_samples_total``), as for a stalled plant.
+(:func:`.ekf_controller.connect`) and the controller its command to the plant: no DDS
+delivery and no other thread's wake-up between a sample and its command, which the plant
+still times from the sample's publication to the command's arrival (its latency figures
+then measure the computation). Everything is published as before, for the bank, the
+weights, the bags and ``mmtla-tune``. In lockstep the three nodes talk over the topics
+within the process (the same bag, bit for bit). The cost: the rig and its controller
+fail together (a crash or a kill of the process stops all three), and a stall of the
+computation is a stall of the rig's tick, which then integrates every period due
+(``late_samples_total``), as for a stalled plant.
 
 Usage: ``ros2 run trms_sim plant_loop --ros-args -r __ns:=/trms -p
 scenario:=trms_step -p scheme:=mmtla -p mode:=realtime`` (``trms-plant-loop`` in a venv;
