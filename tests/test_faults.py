@@ -308,8 +308,13 @@ def test_restarting_the_second_level_or_the_bank_degrades_and_then_resumes(victi
                             if msg.startswith("degraded")), seen[-5:]  # WARN, with the reason
     assert "holding the one of step" in degraded[0]
     m = re.search(r"left degraded mode after (\d+) steps", log)
-    assert m, ("restarted node's output:", loop.procs.output(victim)[:1500],
-               "last status of each node:", last, "controller:", log[-1000:])
+    node = {"bank": "estimator_bank", "weights": "second_level_weights"}[victim]
+    # what to read first when it fails: the restarted node's last status (a status from
+    # the new process or none), its output, then the others' and the controller's log
+    assert m, (f"restarted {node}: last status {last.get(node)}; output "
+               f"{loop.procs.output(victim)[:800]!r}; the others: "
+               f"{ {n: v for n, v in last.items() if n != node} }; commands {len(loop.cmds)}"
+               f" of {steps}, killed at {k_dead}; controller: {log[-800:]}")
     held = int(m.group(1))
     assert 300 <= held < steps - k_dead, held  # resumed well before the end
     # up to the fault the run is the undisturbed lockstep run
