@@ -55,6 +55,8 @@ from rosproc import add_process_options, process_settings
 
 
 def main() -> None:
+    from mmtla_control.tools.experiment import add_compose_options, composition
+
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--seconds", type=float, default=60.0)
     ap.add_argument("--rate", type=float, default=200.0)
@@ -73,17 +75,7 @@ def main() -> None:
                          "(default: no sixth process woken by every command), or also "
                          "every command (as the integration tests do)")
     add_process_options(ap)
-    ap.add_argument("--compose", nargs="?", const="path", choices=["path", "rig"],
-                    default=None,
-                    help="several nodes in one process, as mmtla-experiment --compose: "
-                         "'path' (the value when none is given) the EKF and the controller "
-                         "(ekf_controller), one process wake-up fewer on the sample-to-"
-                         "command path; 'rig' the plant with them (plant_loop): no delivery "
-                         "between a sample and its command. Default as mmtla-experiment: "
-                         "rig with the nodes in realtime mode, five processes with --mode "
-                         "lockstep")
-    ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
-                    help="five processes")
+    add_compose_options(ap)  # as mmtla-experiment's
     ap.add_argument("--hops", action="store_true",
                     help="trace every node (MMTLA_TRACE_DIR) and print where the latency "
                          "goes, hop by hop, and what caused each missed period")
@@ -91,8 +83,6 @@ def main() -> None:
                     help="with --hops: keep the nodes' traces in DIR (default: a temporary "
                          "directory)")
     args = ap.parse_args()
-    from mmtla_control.tools.experiment import composition
-
     args.compose = composition(args.mode, args.compose)
     node_env, settings = process_settings(ap, args)
     if args.executor:

@@ -275,13 +275,10 @@ def test_recovery_is_counted_from_sigcont_to_the_first_period_answered_in_time()
     assert not host_stalled(gaps, 10.001, 10.1) and not host_stalled(gaps, 9.9, 9.99)
 
 
-def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
-        tmp_path, monkeypatch):
-    """``ekf_controller`` in real time: the controller takes every estimate from the EKF
-    by a call inside the EKF's callback, before the estimate is published (traces:
-    the controller has each step's estimate before the EKF's publication of it, as
-    many estimates as the EKF made, no hop between them), says so on /diagnostics
-    (``handoff``), and no command is lost between the two nodes."""
+def _traced_composed_run(tmp_path, monkeypatch, domain: int, compose: str):
+    """A traced real-time run of 400 periods or more with ``compose``; the exit codes,
+    the controller's last ``/diagnostics`` values (once ``handoff`` is among them), the
+    nodes' traces and the plant's timing."""
     from diagnostic_msgs.msg import DiagnosticArray
 
     from mmtla_control.nodes import trace
@@ -289,7 +286,7 @@ def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
     traces = tmp_path / "traces"
     traces.mkdir()
     monkeypatch.setenv(trace.ENV, str(traces))
-    loop, timing = _timing_loop(tmp_path, 180 + os.getpid() % 20, compose=True)
+    loop, timing = _timing_loop(tmp_path, domain, compose=compose)
     status: dict[str, str] = {}
 
     def on_diag(msg) -> None:
@@ -304,9 +301,22 @@ def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
               time.monotonic() + 60.0)
     finally:
         codes = loop.close()
+    return codes, status, trace.load_traces(traces), timing
+
+
+def test_composed_in_real_time_the_ekf_hands_each_estimate_to_the_controller(
+        tmp_path, monkeypatch):
+    """``ekf_controller`` in real time: the controller takes every estimate from the EKF
+    by a call inside the EKF's callback, before the estimate is published (traces:
+    the controller has each step's estimate before the EKF's publication of it, as
+    many estimates as the EKF made, no hop between them), says so on /diagnostics
+    (``handoff``), and no command is lost between the two nodes."""
+    from mmtla_control.nodes import trace
+
+    codes, status, tr, _timing = _traced_composed_run(tmp_path, monkeypatch,
+                                                     180 + os.getpid() % 20, "path")
     assert all(c == 0 for c in codes.values()), codes
     assert status["handoff"] == "True", status
-    tr = trace.load_traces(traces)
     assert {"plant", "ekf", "controller"} <= set(tr), sorted(tr)
     taken = trace._series(tr, "controller", "in:state_estimate")
     published = trace._series(tr, "ekf", "out:state_estimate")
@@ -329,31 +339,12 @@ def test_composed_with_the_plant_in_real_time_sample_and_command_are_handed_on(
     and every command the plant took came before its publication, no delivery hop on
     the path), and no command is lost between the controller and the plant; the
     plant's latency is then the computation alone, well within the period."""
-    from diagnostic_msgs.msg import DiagnosticArray
-
     from mmtla_control.nodes import trace
 
-    traces = tmp_path / "traces"
-    traces.mkdir()
-    monkeypatch.setenv(trace.ENV, str(traces))
-    loop, timing = _timing_loop(tmp_path, 140 + os.getpid() % 20, compose="rig")
-    status: dict[str, str] = {}
-
-    def on_diag(msg) -> None:
-        for st in msg.status:
-            if st.name == "/trms/controller":
-                status.update({kv.key: kv.value for kv in st.values})
-
-    loop.node.create_subscription(DiagnosticArray, "/diagnostics", on_diag, 50)
-    try:
-        loop.start()
-        _wait(loop, timing, lambda: len(timing) >= 400 and "handoff" in status,
-              time.monotonic() + 60.0)
-    finally:
-        codes = loop.close()
+    codes, status, tr, timing = _traced_composed_run(tmp_path, monkeypatch,
+                                                     140 + os.getpid() % 20, "rig")
     assert codes == {"plant_loop": 0, "bank": 0, "weights": 0}, codes
     assert status["handoff"] == "True", status
-    tr = trace.load_traces(traces)
     assert {"plant", "ekf", "controller"} <= set(tr), sorted(tr)
     by_step = {key: trace._by_step(tr, node, key, DT) for node, key in (
         ("plant", "out:encoders"), ("ekf", "in:encoders"), ("controller", "out:cmd"),

@@ -37,8 +37,9 @@ from ..core.metrics import METRIC_KEYS
 from . import param_queries
 from .interrupts import STOP
 
-__all__ = ["COMPOSED", "COMPOSITIONS", "RIG", "LiveChange", "composition",
-           "live_changes_section", "main", "parse_live_change", "run_experiment"]
+__all__ = ["COMPOSED", "COMPOSITIONS", "RIG", "LiveChange", "add_compose_options",
+           "composition", "live_changes_section", "main", "parse_live_change",
+           "run_experiment"]
 
 EXECUTABLES = {"trms": "trms-plant", "heli": "heli-plant"}
 NODES = (("ekf", "mmtla-ekf"), ("estimator_bank", "mmtla-bank"),
@@ -68,6 +69,23 @@ def composition(mode: str, compose: bool | str | None = None) -> str:
         raise ValueError(f"compose: expected one of {', '.join(COMPOSITIONS)}, got "
                          f"{compose!r}")
     return compose
+
+
+def add_compose_options(ap: argparse.ArgumentParser) -> None:
+    """``--compose [path|rig]`` and ``--no-compose`` (:data:`COMPOSITIONS`, resolved by
+    :func:`composition`), for ``mmtla-experiment`` and ``scripts/bench_realtime.py``."""
+    ap.add_argument("--compose", nargs="?", const="path", choices=COMPOSITIONS[1:],
+                    default=None,
+                    help="several nodes in one process: 'path' (the value when none is "
+                         "given) the EKF and the controller (ekf_controller), one process "
+                         "wake-up fewer between a sample and its command; 'rig' the plant "
+                         "with them (plant_loop, as ros2_control runs the hardware and its "
+                         "controllers): no delivery between a sample and its command. "
+                         "Lockstep records the same bag either way; a kill of such a "
+                         "process stops all it holds. Default: rig with --mode "
+                         "realtime, five processes in lockstep")
+    ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
+                    help="five processes, also in real time")
 
 
 def processes(plant: str, compose: bool | str = False) -> list[tuple[str, str, tuple[str, ...]]]:
@@ -714,18 +732,7 @@ def main(argv: list[str] | None = None) -> int:
                          "loop nodes in real-time mode (the newest sample wins); the scores "
                          "then depend on timing, and the report prints the missed periods "
                          "by cause (docs/realtime.md)")
-    ap.add_argument("--compose", nargs="?", const="path", choices=COMPOSITIONS[1:],
-                    default=None,
-                    help="several nodes in one process: 'path' (the value when none is "
-                         "given) the EKF and the controller (ekf_controller), one process "
-                         "wake-up fewer between a sample and its command; 'rig' the plant "
-                         "with them (plant_loop, as ros2_control runs the hardware and its "
-                         "controllers): no delivery between a sample and its command. "
-                         "Lockstep records the same bag either way; a kill of such a "
-                         "process stops all it holds. Default: rig with --mode "
-                         "realtime, five processes in lockstep")
-    ap.add_argument("--no-compose", dest="compose", action="store_const", const="none",
-                    help="five processes, also in real time")
+    add_compose_options(ap)
     ap.add_argument("--params", metavar="FILE",
                     help="YAML of node parameters for every scheme's nodes, e.g. "
                          "'controller: {reference: {pitch: {value: 0.3}}}' (see "
