@@ -14,6 +14,10 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
 ``--oracle`` adds a row that knows the true parameter: the switching baseline's law over
 one fixed model per true value of the schedule (the exact value from the start, the new
 one within a few samples of each jump), with the scenario's controller gains.
+``--known`` adds a row whose controller is handed the true parameter at every period
+(jumps included, no identification at all), with the same gains::
+
+    python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
 """
 
 from __future__ import annotations
@@ -26,7 +30,8 @@ from typing import Any
 import numpy as np
 
 from mmtla_control.core.jump import JumpSettings
-from mmtla_control.runner import run_scheme
+from mmtla_control.core.loop import ThetaSchedule
+from mmtla_control.runner import build_parts, run_scheme
 from mmtla_control.scenario import Scenario, load_scenario, resolve_scenario
 
 #: Other jump schedules than the thesis's: (label, initial theta, [(t, value), ...]).
@@ -64,16 +69,45 @@ MORE: dict[str, list[tuple[str, list[float], list[tuple[float, list[float]]]]]] 
 }
 
 
+class KnownTheta:
+    """A switching selector that always picks the true value: the controller is handed
+    ``theta(t)`` at every period (the models are fixed at the schedule's values)."""
+
+    def __init__(self, values: list[tuple[float, ...]], scn: Scenario) -> None:
+        self.values = values
+        self.N = len(values)
+        self.schedule = ThetaSchedule(scn.theta0, scn.theta_changes)
+        self.switch_count = 0
+        self.reset()
+
+    def reset(self) -> None:
+        self.t = 0.0
+        self.current = self._index(0.0)
+
+    def _index(self, t: float) -> int:
+        return self.values.index(tuple(float(v) for v in self.schedule(t)))
+
+    def update(self, E: np.ndarray, dt: float) -> None:
+        new = self._index(self.t)
+        self.switch_count += int(new != self.current)
+        self.current = new
+        self.t += dt
+
+
 def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
-        oracle: bool = False) -> dict[str, Any]:
+        oracle: bool = False, known: bool = False) -> dict[str, Any]:
     spec = next(s for s in scn.schemes if s.name == name)
-    if oracle:
-        values = sorted({tuple(scn.theta0), *(tuple(v) for _, v in scn.theta_changes)})
-        spec = dataclasses.replace(spec, name="oracle", models={
+    values = sorted({tuple(float(x) for x in scn.theta0),
+                     *(tuple(float(x) for x in v) for _, v in scn.theta_changes)})
+    if oracle or known:
+        spec = dataclasses.replace(spec, name="known" if known else "oracle", models={
             "type": "list", "values": [list(v) for v in values]})
     if jump is not None:
         spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
-    r = run_scheme(scn, spec)
+    parts = build_parts(scn, spec)
+    if known:
+        parts.scheme.selector = KnownTheta(values, scn)  # type: ignore[assignment]
+    r = run_scheme(scn, spec, parts=parts)
     met = r.metrics[scn.outputs[0]]
     res = r.result
     e = res.x[:, 0] - res.yd[:, 0]
@@ -87,6 +121,25 @@ def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
             "rms_from": float(np.sqrt(np.mean(e[res.t >= FROM[0]] ** 2))),
             "start": first + f"u(0) {u[0]:.1f} e(0.1 s) {e[np.searchsorted(res.t, 0.1)]:.2f} "
                      f"rms[1,5) {np.sqrt(np.mean(e[early] ** 2)):.3f}"}
+
+
+def drawn(case: str, runs: int) -> list[tuple[str, list[float], list[tuple[float, list[float]]]]]:
+    """The schedules of the ``siso_jumps_aware`` campaign at ``--runs runs`` for ``case``
+    (the campaign's own draws: the same runs as ``mmtla-sim campaign siso_jumps_aware
+    --runs RUNS``), labelled by their run index."""
+    from mmtla_control.campaign.draw import draw_run
+    from mmtla_control.campaign.spec import load_spec
+
+    spec = load_spec("siso_jumps_aware", runs)
+    out = []
+    for i in range(spec.total):
+        d = draw_run(spec, i)
+        if d.cell.base != case:
+            continue
+        th = d.raw["theta"]
+        out.append((f"run {i}", list(th["initial"]),
+                    [(c["t"], list(c["value"])) for c in th.get("changes", [])]))
+    return out
 
 
 #: ``--from``: start of the window of the extra tracking-error RMS column (s).
@@ -113,6 +166,11 @@ def main(argv: list[str] | None = None) -> int:
                          "error at 0.1 s and its RMS over [1, 5) s")
     ap.add_argument("--oracle", action="store_true",
                     help="also run the baseline's law over the true values only")
+    ap.add_argument("--known", action="store_true",
+                    help="also run a controller handed the true parameter at every period")
+    ap.add_argument("--drawn", type=int, default=None, metavar="RUNS",
+                    help="the jump schedules of the first RUNS runs of the shipped "
+                         "siso_jumps_aware campaign for this case (its seed and draws)")
     a = ap.parse_args(argv)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -128,6 +186,11 @@ def main(argv: list[str] | None = None) -> int:
             cases = VARIANTS.get(base.name, [])
         if a.more:
             cases = MORE.get(base.name, [])
+        if a.drawn is not None:
+            cases = drawn(base.name, a.drawn)
+            if a.horizon is None:  # the campaign's horizon
+                from mmtla_control.campaign.spec import load_spec
+                a.horizon = load_spec("siso_jumps_aware").horizon
         for label, th0, changes in cases:
             scn = dataclasses.replace(
                 base, theta0=np.asarray(th0, dtype=float),
@@ -145,6 +208,8 @@ def main(argv: list[str] | None = None) -> int:
                 out[a.baseline] = run(scn, a.baseline)
             if a.oracle:
                 out["oracle"] = run(scn, a.baseline, oracle=True)
+            if a.known:
+                out["known"] = run(scn, a.baseline, known=True)
             out["jump"] = run(scn, "mmtla", jump)
             c = out["jump"]["counters"]
             print(f"{base.name} {label}: " + "  ".join(

@@ -168,6 +168,61 @@ def test_detector_holds_off_after_start_and_after_an_alarm():
     assert fired.count(True) == 1, "one alarm, then a hold-off"
 
 
+@pytest.mark.parametrize("settle, second", [(0.1, True), (0.0, False)])
+def test_after_a_reseeding_the_hold_off_ends_once_the_error_has_settled(settle, second):
+    # an alarm, 0.3 s of noise-level error (the weights have converged), then a second
+    # step 0.4 s after the alarm: with settle the hold-off is over and it is detected
+    # within the first hold-off's second; without, the full 1 s hold-off swallows it
+    dt = 0.002
+    det = JumpDetector(1, JumpSettings(holdoff=1.0, settle=settle))
+    rng = np.random.default_rng(3)
+    alarms = []
+    for k in range(1500):
+        t = k * dt
+        e = 0.01 * rng.standard_normal(1)
+        if 1.2 <= t < 1.25 or t >= 1.65:
+            e = e + 5.0
+        if det.update(e, dt):
+            alarms.append(t)
+    assert alarms[0] == pytest.approx(1.2, abs=0.01), alarms
+    late = [t for t in alarms[1:] if t < 2.2]
+    if second:
+        assert len(late) == 1 and 1.65 <= late[0] <= 1.7, alarms
+    else:
+        assert late == [], alarms
+
+
+def test_an_alarm_soon_after_a_cut_hold_off_gets_the_full_hold_off():
+    # alarm at 1.2 s; its hold-off is cut at about 1.35 s and a step at 1.4 s raises a
+    # second alarm 0.2 s after the first: the bank had not settled, so the hold-off after
+    # it is not cut, and a step 0.3 s later is not an alarm (no chain of early alarms)
+    dt = 0.002
+    det = JumpDetector(1, JumpSettings(holdoff=1.0, settle=0.1))
+    rng = np.random.default_rng(4)
+    alarms = []
+    for k in range(1500):
+        t = k * dt
+        e = 0.01 * rng.standard_normal(1)
+        if 1.2 <= t < 1.25 or 1.4 <= t < 1.45 or t >= 1.75:
+            e = e + 5.0
+        if det.update(e, dt):
+            alarms.append(round(t, 3))
+    assert len(alarms) == 2 and alarms[0] == pytest.approx(1.2, abs=0.01), alarms
+    assert 1.4 <= alarms[1] <= 1.42, alarms
+    assert not det.holding  # the full second hold-off ended at about 2.4 s
+
+
+def test_the_start_hold_off_is_never_cut_short():
+    # quiet errors at the start do not end the hold-off early: it learns the noise
+    det = JumpDetector(1, JumpSettings(holdoff=0.5, settle=0.05))
+    for _ in range(49):  # 0.49 s of quiet, ten times the settling time
+        assert not det.update(np.array([1e-3]), 0.01)
+        assert det.holding
+    det.update(np.array([1e-3]), 0.01)
+    assert not det.holding
+    assert any(det.update(np.array([10.0]), 0.01) for _ in range(5))
+
+
 # --- pruning and re-adding ------------------------------------------------------------------
 
 def test_unused_model_is_pruned_after_the_dwell_and_added_where_the_hull_needs_it():
@@ -223,7 +278,8 @@ def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, 
     scn = dataclasses.replace(scn, **rep)
     spec = next(s for s in scn.schemes if s.name == "mmtla")
     if jump:
-        spec = dataclasses.replace(spec, name="mmtla_jump", jump_aware={})
+        spec = dataclasses.replace(spec, name="mmtla_jump",
+                                   jump_aware=jump if isinstance(jump, dict) else {})
     r = run_scheme(scn, spec)
     return r.result, r.metrics[scn.outputs[0]]
 
@@ -236,6 +292,24 @@ def test_case_3_1_jump_detected_within_50_ms_and_counters_consistent():
     assert c["pruned"] == c["added"]
     # after the re-seeding the second level finds the new value: within 2 % of the box
     assert abs(res.theta_c[-1, 0] + 4.0) < 0.02 * 15.0, res.theta_c[-1]
+
+
+def test_case_3_1_a_second_jump_soon_after_the_first_is_detected():
+    # a drawn schedule of the siso_jumps_aware campaign (run 8): the second jump comes
+    # 0.7 s after the first detection, inside what was its hold-off; detected within
+    # 0.2 s, it costs a third less tracking error (RMS until the third jump: 2.99
+    # against 4.56 when the full hold-off swallowed it)
+    changes = [(11.90, [-3.25]), (12.62, [6.81]), (15.25, [-0.92])]
+    res, met = _run("case_3_1", changes=changes, horizon=20.0)
+    late, met_late = _run("case_3_1", changes=changes, horizon=20.0, jump={"settle": 0.0})
+    times = res.counters["detection_times"]
+    assert len(times) == 3 and 12.62 <= times[1] <= 12.82 and 15.25 <= times[2] <= 15.3, times
+    assert late.counters["detection_times"][0] == times[0]
+    assert all(t > 12.9 for t in late.counters["detection_times"][1:])
+    t, e, e_late = res.t, res.x[:, 0] - res.yd[:, 0], late.x[:, 0] - late.yd[:, 0]
+    k = (t >= 12.62) & (t < 15.25)
+    assert np.sqrt(np.mean(e[k] ** 2)) < 0.75 * np.sqrt(np.mean(e_late[k] ** 2))
+    assert met["rmse"] < met_late["rmse"]
 
 
 @pytest.mark.parametrize("name, noise", [("case_3_1", 0.05), ("case_3_2", 0.005)])

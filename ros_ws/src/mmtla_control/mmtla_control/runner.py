@@ -262,7 +262,8 @@ def _run_rig(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any,
 
 
 def run_scheme(scn: Scenario, spec: SchemeSpec, fidelity: str | None = None,
-               make_plant: Callable[[Scenario, str | None], Any] | None = None) -> SchemeRun:
+               make_plant: Callable[[Scenario, str | None], Any] | None = None,
+               parts: Parts | None = None) -> SchemeRun:
     """Run one scheme of a scenario against its simulator.
 
     Parameters
@@ -272,8 +273,11 @@ def run_scheme(scn: Scenario, spec: SchemeSpec, fidelity: str | None = None,
         one level).
     make_plant : callable, optional
         ``make_plant(scenario, fidelity)``; default: the plant's registered simulator.
+    parts : Parts, optional
+        The scheme's parts as :func:`build_parts` makes them, possibly altered (a probe's
+        own selector); default: built from ``spec``.
     """
-    parts = build_parts(scn, spec)
+    parts = parts or build_parts(scn, spec)
     make = make_plant or scn.spec.make_plant
     if scn.spec.loop == "siso":
         return _run_siso(scn, spec, parts, make(scn, None))

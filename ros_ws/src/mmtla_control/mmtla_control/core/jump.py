@@ -31,7 +31,12 @@ and weights ``w``:
    ``g <- max(0, g + dt (min(z, z_cap) - drift))``; an alarm is ``g > threshold``.
    After each seeding (the start of the run included) the detector holds off for
    ``holdoff`` seconds: the weights are converging then, and ``s`` is large by
-   design.
+   design. After a re-seeding the hold-off ends early, once ``z`` has stayed below
+   ``drift`` for ``settle`` seconds (the weights have converged): a second jump soon
+   after the first is then detected, not learned as noise by the rest of the
+   hold-off. The hold-off at the start of the run, which learns the noise from zero,
+   and one after an alarm that came within ``holdoff`` seconds of the previous
+   seeding (the bank had not settled) always last ``holdoff`` seconds.
 2. **Re-seeding** on an alarm, at ``t_r``: every model restarts at the initial
    placement (``theta_j(t_r) = theta_j(t0)``, a placement that spans the box) with
    zero state error (``xhat_j(t_r) = x(t_r)``), and the weights restart at ``w0``
@@ -126,6 +131,9 @@ class JumpSettings:
         > drift.
     holdoff : float
         Seconds without alarms after each seeding (and at the start), >= 0.
+    settle : float
+        After a re-seeding, the hold-off ends as soon as ``z`` has stayed below
+        ``drift`` for this many seconds, >= 0 (0: always the full ``holdoff``).
     noise_tau : float
         Time constant (s) of the running noise variance, > 0.
     noise_floor : float or (n,)
@@ -149,6 +157,7 @@ class JumpSettings:
     drift: float = 9.0
     z_cap: float = 100.0
     holdoff: float = 1.0
+    settle: float = 0.1
     noise_tau: float = 1.0
     noise_floor: float | tuple[float, ...] = 1e-2
     prune: bool = True
@@ -165,8 +174,11 @@ class JumpSettings:
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
                                            and v > 0):
                 bad(key, "a finite number > 0")
-        if not (math.isfinite(self.holdoff) and self.holdoff >= 0):
-            bad("holdoff", "a finite number >= 0")
+        for key in ("holdoff", "settle"):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
+                                           and v >= 0):
+                bad(key, "a finite number >= 0")
         if not (math.isfinite(self.drift) and self.drift > 1.0):
             bad("drift", "a finite number > 1 (z has mean 1 on noise)")
         if not (math.isfinite(self.z_cap) and self.z_cap > self.drift):
@@ -229,12 +241,25 @@ class JumpDetector:
         self.g = 0.0
         self.z = 0.0
         self.since = 0.0
+        self.age = 0.0
+        self.calm = 0.0
+        self.seeded = False
+        self.cut = False
         self.alarms = 0
 
     def rearm(self) -> None:
-        """After a seeding: clear the CUSUM and hold off (the noise estimate is kept)."""
+        """After a seeding: clear the CUSUM and hold off (the noise estimate is kept).
+
+        The hold-off ends early once ``z`` has stayed below ``drift`` for ``settle`` s,
+        unless this seeding comes within ``holdoff`` s of the previous one: an alarm that
+        soon says the bank had not settled, and the full hold-off then lets the noise
+        estimate take in what is left of its transient (no chain of early alarms)."""
+        self.cut = not (self.seeded and self.age < self.settings.holdoff)
         self.g = 0.0
         self.since = 0.0
+        self.age = 0.0
+        self.calm = 0.0
+        self.seeded = True
 
     @property
     def holding(self) -> bool:
@@ -252,9 +277,13 @@ class JumpDetector:
             raise FloatingPointError("non-finite identification errors")
         self.z = z
         a = min(1.0, dt / st.noise_tau)
+        self.age += dt
         if self.since < st.holdoff:
             self.since += dt
             self.var += a * (s2 - self.var)
+            self.calm = self.calm + dt if z < st.drift else 0.0
+            if self.seeded and self.cut and st.settle > 0 and self.calm >= st.settle - 1e-12:
+                self.since = st.holdoff  # the weights have converged: hold-off over
             return False
         if z < st.drift:
             self.var += a * (s2 - self.var)
@@ -343,10 +372,9 @@ class JumpAwareScheme(Scheme):
         """
         t = self.t
         self.t = t + dt
-        if self.detector.update(w @ E, dt):
+        if self.detector.update(w @ E, dt):  # an alarm re-arms the detector
             self.detections += 1
             self.detection_times.append(round(t, 9))
-            self.detector.rearm()
             self.low_time[:] = 0.0
             self.reseedings += 1
             return JumpVerdict(RESEED, np.ones(self.bank.N, dtype=bool), self.bank.theta0)

@@ -50,6 +50,8 @@ def jump_params(settings: Any) -> list[Param]:
         Param("jump_aware.z_cap", float(d["z_cap"]), "cap of z per sample", read_only=True),
         Param("jump_aware.holdoff", float(d["holdoff"]), "s without alarms after a seeding",
               read_only=True),
+        Param("jump_aware.settle", float(d["settle"]), "s of z below drift that end the "
+              "hold-off after a re-seeding (0: the full hold-off)", read_only=True),
         Param("jump_aware.noise_tau", float(d["noise_tau"]), "s, noise variance time constant",
               read_only=True),
         Param("jump_aware.noise_floor",

@@ -240,6 +240,6 @@ schemes:
     eps: 1.0e-06
     w0: [0.25, 0.25, 0.25, 0.25]
   # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
-  jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, noise_tau: 1.0,
+  jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
                noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
                prune_band: 0.02}
