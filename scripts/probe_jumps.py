@@ -123,10 +123,11 @@ def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
                      f"rms[1,5) {np.sqrt(np.mean(e[early] ** 2)):.3f}"}
 
 
-def drawn(case: str, runs: int) -> list[tuple[str, list[float], list[tuple[float, list[float]]]]]:
-    """The schedules of the ``siso_jumps_aware`` campaign at ``--runs runs`` for ``case``
-    (the campaign's own draws: the same runs as ``mmtla-sim campaign siso_jumps_aware
-    --runs RUNS``), labelled by their run index."""
+def drawn(case: str, runs: int) -> tuple[float | None, list[tuple[str, list[float],
+                                                              list[tuple[float, list[float]]]]]]:
+    """The horizon and the schedules of the ``siso_jumps_aware`` campaign at ``--runs
+    runs`` for ``case`` (the campaign's own draws: the same runs as ``mmtla-sim campaign
+    siso_jumps_aware --runs RUNS``), labelled by their run index."""
     from mmtla_control.campaign.draw import draw_run
     from mmtla_control.campaign.spec import load_spec
 
@@ -139,7 +140,7 @@ def drawn(case: str, runs: int) -> list[tuple[str, list[float], list[tuple[float
         th = d.raw["theta"]
         out.append((f"run {i}", list(th["initial"]),
                     [(c["t"], list(c["value"])) for c in th.get("changes", [])]))
-    return out
+    return spec.horizon, out
 
 
 #: ``--from``: start of the window of the extra tracking-error RMS column (s).
@@ -169,8 +170,8 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--known", action="store_true",
                     help="also run a controller handed the true parameter at every period")
     ap.add_argument("--drawn", type=int, default=None, metavar="RUNS",
-                    help="the jump schedules of the first RUNS runs of the shipped "
-                         "siso_jumps_aware campaign for this case (its seed and draws)")
+                    help="the jump schedules of the shipped siso_jumps_aware campaign "
+                         "at --runs RUNS (RUNS per case; its seed, draws and horizon)")
     a = ap.parse_args(argv)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -187,10 +188,8 @@ def main(argv: list[str] | None = None) -> int:
         if a.more:
             cases = MORE.get(base.name, [])
         if a.drawn is not None:
-            cases = drawn(base.name, a.drawn)
-            if a.horizon is None:  # the campaign's horizon
-                from mmtla_control.campaign.spec import load_spec
-                a.horizon = load_spec("siso_jumps_aware").horizon
+            horizon, cases = drawn(base.name, a.drawn)
+            a.horizon = horizon if a.horizon is None else a.horizon  # the campaign's
         for label, th0, changes in cases:
             scn = dataclasses.replace(
                 base, theta0=np.asarray(th0, dtype=float),

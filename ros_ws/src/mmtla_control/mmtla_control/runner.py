@@ -277,7 +277,8 @@ def run_scheme(scn: Scenario, spec: SchemeSpec, fidelity: str | None = None,
         The scheme's parts as :func:`build_parts` makes them, possibly altered (a probe's
         own selector); default: built from ``spec``.
     """
-    parts = parts or build_parts(scn, spec)
+    if parts is None:
+        parts = build_parts(scn, spec)
     make = make_plant or scn.spec.make_plant
     if scn.spec.loop == "siso":
         return _run_siso(scn, spec, parts, make(scn, None))

@@ -282,7 +282,7 @@ class JumpDetector:
             self.since += dt
             self.var += a * (s2 - self.var)
             self.calm = self.calm + dt if z < st.drift else 0.0
-            if self.seeded and self.cut and st.settle > 0 and self.calm >= st.settle - 1e-12:
+            if self.cut and st.settle > 0 and self.calm >= st.settle - 1e-12:
                 self.since = st.holdoff  # the weights have converged: hold-off over
             return False
         if z < st.drift:
