@@ -14,10 +14,13 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
 ``--oracle`` adds a row that knows the true parameter: the switching baseline's law over
 one fixed model per true value of the schedule (the exact value from the start, the new
 one within a few samples of each jump), with the scenario's controller gains.
-``--known`` adds a row whose controller is handed the true parameter at every period
+Where the scenario has the row ``mmtla_ls_jump`` (jump-aware MMTLA over the
+least-squares second level), it is run too (``ls_jump``), with the same ``--set``
+settings. ``--known`` adds a row whose controller is handed the true parameter at every period
 (jumps included, no identification at all), with the same gains::
 
     python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
+    python scripts/probe_jumps.py case_3_2 --drawn 100 --known --summary --forgetting 1
 """
 
 from __future__ import annotations
@@ -104,6 +107,8 @@ def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
             "type": "list", "values": [list(v) for v in values]})
     if jump is not None:
         spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
+    if name == "mmtla_ls_jump" and FORGETTING[0] is not None:
+        spec = dataclasses.replace(spec, weights={**spec.weights, "forgetting": FORGETTING[0]})
     parts = build_parts(scn, spec)
     if known:
         parts.scheme.selector = KnownTheta(values, scn)  # type: ignore[assignment]
@@ -145,6 +150,8 @@ def drawn(case: str, runs: int) -> tuple[float | None, list[tuple[str, list[floa
 
 #: ``--from``: start of the window of the extra tracking-error RMS column (s).
 FROM = [0.0]
+#: ``--forgetting``: the forgetting rate of ``mmtla_ls_jump``'s least-squares level (1/s).
+FORGETTING: list[float | None] = [None]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -172,6 +179,13 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--drawn", type=int, default=None, metavar="RUNS",
                     help="the jump schedules of the shipped siso_jumps_aware campaign "
                          "at --runs RUNS (RUNS per case; its seed, draws and horizon)")
+    ap.add_argument("--forgetting", type=float, default=None, metavar="RATE",
+                    help="the least-squares level's forgetting rate of the mmtla_ls_jump row "
+                         "(1/s; default: the scenario's)")
+    ap.add_argument("--summary", action="store_true",
+                    help="after the runs of each scenario, print how many each row wins "
+                         "against the baseline (RMSE, M_p) and, with --known, its RMSE "
+                         "over the known-theta controller's (median, p90, max)")
     a = ap.parse_args(argv)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -180,8 +194,10 @@ def main(argv: list[str] | None = None) -> int:
     jump = JumpSettings.from_mapping(js)
     if a.t_from is not None:
         FROM[0] = a.t_from
+    FORGETTING[0] = a.forgetting
     for name in a.scenarios:
         base = load_scenario(resolve_scenario(name))
+        runs: list[dict[str, Any]] = []
         cases = [("thesis", list(base.theta0), [(t, list(v)) for t, v in base.theta_changes])]
         if a.variants:
             cases = VARIANTS.get(base.name, [])
@@ -211,14 +227,39 @@ def main(argv: list[str] | None = None) -> int:
                 out["known"] = run(scn, a.baseline, known=True)
             out["jump"] = run(scn, "mmtla", jump)
             c = out["jump"]["counters"]
+            det = (f"  | det {c['detections']} at {c['detection_times']} "
+                   f"pruned {c['pruned']} added {c['added']}")
+            if any(s.name == "mmtla_ls_jump" for s in scn.schemes):
+                out["ls_jump"] = run(scn, "mmtla_ls_jump", jump)
+                c = out["ls_jump"]["counters"]
+                det += f"  | ls_jump det {c['detections']} at {c['detection_times']}"
             print(f"{base.name} {label}: " + "  ".join(
                 f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}"
                 + (f" rms(t>={a.t_from:g}) {v['rms_from']:.4f}" if a.t_from is not None else "")
                 + (f" [{v['start']}]" if a.start else "")
-                for k, v in out.items())
-                + f"  | det {c['detections']} at {c['detection_times']} "
-                  f"pruned {c['pruned']} added {c['added']}", flush=True)
+                for k, v in out.items()) + det, flush=True)
+            runs.append(out)
+        if a.summary and runs:
+            summary(base.name, runs, a.baseline)
     return 0
+
+
+def summary(case: str, runs: list[dict[str, Any]], baseline: str) -> None:
+    """Print each row's wins against ``baseline`` and its RMSE over the known-theta row's."""
+    for row in runs[0]:
+        if row == baseline or baseline not in runs[0]:
+            continue
+        r = np.array([o[row]["rmse"] for o in runs])
+        m = np.array([o[row]["mp"] for o in runs])
+        rb = np.array([o[baseline]["rmse"] for o in runs])
+        mb = np.array([o[baseline]["mp"] for o in runs])
+        line = (f"{case} {row}: beats {baseline} on RMSE in {int(np.sum(r < rb))}, on M_p in "
+                f"{int(np.sum(m < mb))} of {len(runs)}")
+        if "known" in runs[0] and row != "known":
+            q = r / np.array([o["known"]["rmse"] for o in runs])
+            line += (f"; RMSE / known-theta RMSE median {np.median(q):.3f} p90 "
+                     f"{np.quantile(q, 0.9):.3f} max {q.max():.3f}")
+        print(line, flush=True)
 
 
 if __name__ == "__main__":

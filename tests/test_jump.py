@@ -65,6 +65,25 @@ def test_reseed_and_drop_keep_models_in_the_box_and_weights_on_the_simplex(
     np.testing.assert_array_equal(sw.w[drop], 0.0)
 
 
+def test_a_re_added_model_is_not_free_in_the_least_squares_level():
+    # model 0 explains the data best; model 2 is dropped and re-added with zero error.
+    # Its rows of R keep the dropped model's history (fading at the forgetting rate), so
+    # the minimizer of w^T R w does not hand it the weight before it has shown an error
+    rng = np.random.default_rng(3)
+    sw = SecondLevelWeights(3, method="algebraic", forgetting=3.0)
+    for _ in range(200):
+        E = np.stack([0.01 * rng.standard_normal(2), 1.0 + rng.standard_normal(2),
+                      -1.0 + rng.standard_normal(2)])
+        sw.step(E, 0.002)
+    assert sw.w[0] > 0.95, sw.w
+    sw.drop([False, False, True])
+    for _ in range(5):  # the re-added model's error grows from zero
+        E = np.stack([0.01 * rng.standard_normal(2), 1.0 + rng.standard_normal(2),
+                      np.zeros(2)])
+        sw.step(E, 0.002)
+    assert sw.w[2] < 0.05 and sw.w[0] > 0.9, sw.w
+
+
 def test_full_reseed_restores_the_initial_placement_and_zero_errors():
     bank = _bank([[-2.0], [3.0]])
     bank.reset([1.0])
@@ -262,7 +281,8 @@ def test_unused_model_already_where_the_hull_needs_it_is_left_alone():
 
 # --- closed loop: the SISO jump cases -----------------------------------------------------
 
-def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, jump=True):
+def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, jump=True,
+         row=None):
     scn = load_scenario(resolve_scenario(name))
     rep = {}
     if mode is not None:
@@ -276,10 +296,13 @@ def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, 
     if seed is not None:
         rep["seed"] = seed
     scn = dataclasses.replace(scn, **rep)
-    spec = next(s for s in scn.schemes if s.name == "mmtla")
-    if jump:
-        spec = dataclasses.replace(spec, name="mmtla_jump",
-                                   jump_aware=jump if isinstance(jump, dict) else {})
+    if row is not None:  # a shipped row as it is
+        spec = next(s for s in scn.schemes if s.name == row)
+    else:
+        spec = next(s for s in scn.schemes if s.name == "mmtla")
+        if jump:
+            spec = dataclasses.replace(spec, name="mmtla_jump",
+                                       jump_aware=jump if isinstance(jump, dict) else {})
     r = run_scheme(scn, spec)
     return r.result, r.metrics[scn.outputs[0]]
 
@@ -312,11 +335,12 @@ def test_case_3_1_a_second_jump_soon_after_the_first_is_detected():
     assert met["rmse"] < met_late["rmse"]
 
 
+@pytest.mark.parametrize("row", [None, "mmtla_ls_jump"])
 @pytest.mark.parametrize("name, noise", [("case_3_1", 0.05), ("case_3_2", 0.005)])
-def test_noise_only_100_s_no_reseeding(name, noise):
+def test_noise_only_100_s_no_reseeding(name, noise, row):
     # sampled control (zoh): the noise enters the bank's errors, the controller and the
     # weights; 0.05 is 0.4 % of case 3.1's amplitude of 12, 0.005 rad 0.25 % of case 3.2's 2
-    res, _ = _run(name, changes=[], noise=noise, horizon=100.0, seed=7, mode="zoh")
+    res, _ = _run(name, changes=[], noise=noise, horizon=100.0, seed=7, mode="zoh", row=row)
     c = res.counters
     assert c["reseedings"] == 0 == c["detections"], c["detection_times"]
     assert c["pruned"] == c["added"]
@@ -333,6 +357,43 @@ def test_without_a_jump_the_scheme_is_thesis_exact_mmtla(name):
     assert met["rmse"] == met_ref["rmse"]
 
 
+@pytest.mark.parametrize("name", ["case_3_1", "case_3_2"])
+def test_without_a_jump_the_least_squares_row_is_its_second_level_alone(name):
+    # mmtla_ls_jump: the least-squares level with its forgetting rate, nothing re-seeded
+    scn = dataclasses.replace(load_scenario(resolve_scenario(name)), theta_changes=[],
+                              horizon=5.0)
+    row = next(s for s in scn.schemes if s.name == "mmtla_ls_jump")
+    plain = dataclasses.replace(row, name="ls", jump_aware=None)
+    res, ref = run_scheme(scn, row).result, run_scheme(scn, plain).result
+    assert res.counters["detections"] == 0 and res.counters["pruned"] == 0
+    np.testing.assert_array_equal(res.x, ref.x)
+    np.testing.assert_array_equal(res.theta_c, ref.theta_c)
+
+
+def test_case_3_2_least_squares_level_shortens_the_reseeding_transient():
+    # a drawn schedule of the siso_jumps_aware campaign (run 187): theta_2 needs
+    # excitation after the re-seeding; the gradient level sits on a corner of the models
+    # (theta_s = [16, -32.04] for 0.3 s, peak error 0.18 rad, M_p 9.2 %), the least-squares
+    # level weighs every sample since the re-seeding (peak under the start-up's 6.4 %)
+    changes = [(6.61453503625528, [15.530885746231274, -35.02271422671584])]
+    res_g, met_g = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_jump")
+    res_l, met_l = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")
+    scn = dataclasses.replace(load_scenario(resolve_scenario("case_3_2")), horizon=9.0,
+                              theta_changes=[(t, np.asarray(v, float)) for t, v in changes])
+    met_s = run_scheme(scn, next(s for s in scn.schemes if s.name == "cezayirli")).metrics["y"]
+    for res in (res_g, res_l):
+        assert len(res.counters["detection_times"]) == 1
+        assert 6.61 < res.counters["detection_times"][0] < 6.9
+    after = res_l.t > 6.61
+
+    def peak(res):
+        return float(np.max(np.abs(res.x[after, 0] - res.yd[after, 0])))
+
+    assert peak(res_l) < 0.7 * peak(res_g), (peak(res_l), peak(res_g))
+    assert met_l["rmse"] < 0.85 * met_g["rmse"] and met_l["rmse"] < met_s["rmse"]
+    assert met_l["mp"] < met_s["mp"] < met_g["mp"]
+
+
 # --- the scenario option ---------------------------------------------------------------------
 
 def _with_scheme(tmp_path, extra, kind="mmtla"):
@@ -346,8 +407,8 @@ def _with_scheme(tmp_path, extra, kind="mmtla"):
 
 @pytest.mark.parametrize("kind, extra, match", [
     ("switching", ["switching: {kappa: 0.001}", "jump_aware: {}"], "only for kind 'mmtla'"),
-    ("mmtla", ["jump_aware: {treshold: 1.0}"], r"schemes\[4\]\.jump_aware: unknown key"),
-    ("mmtla", ["jump_aware: {drift: 0.5}"], r"schemes\[4\]\.jump_aware\.drift"),
+    ("mmtla", ["jump_aware: {treshold: 1.0}"], r"schemes\[5\]\.jump_aware: unknown key"),
+    ("mmtla", ["jump_aware: {drift: 0.5}"], r"schemes\[5\]\.jump_aware\.drift"),
     ("mmtla", ["jump_aware: [1, 2]"], "expected a mapping"),
 ])
 def test_scenario_refuses_bad_jump_aware(tmp_path, kind, extra, match):
@@ -361,7 +422,13 @@ def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
     spec = next(s for s in scn.schemes if s.name == "mmtla_jump")
     assert isinstance(build_parts(scn, spec).scheme, JumpAwareScheme)
     assert all(not isinstance(build_parts(scn, s).scheme, JumpAwareScheme)
-               for s in scn.schemes if s.name != "mmtla_jump")
+               for s in scn.schemes if s.name not in ("mmtla_jump", "mmtla_ls_jump"))
+    ls = [s for s in scn.schemes if s.name == "mmtla_ls_jump"]
+    assert len(ls) == (name in ("case_3_1", "case_3_2"))
+    for spec in ls:  # beside it: the same detector over the least-squares level
+        scheme = build_parts(scn, spec).scheme
+        assert isinstance(scheme, JumpAwareScheme) and scheme.weights.method == "algebraic"
+        assert spec.jump_aware == next(s for s in scn.schemes if s.name == "mmtla_jump").jump_aware
 
 
 def test_rows_carry_the_counters_and_settings():

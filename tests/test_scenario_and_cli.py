@@ -65,7 +65,8 @@ def test_run_writes_rows_and_plots(tmp_path):
     assert main(["run", str(p), "--json", str(out), "--plots", str(tmp_path / "plots"),
                  "--jobs", "1"]) == 0
     rows = json.loads(out.read_text())
-    assert [r["scheme"] for r in rows] == ["mmtla", "mmtla_ls", "cezayirli", "mmtla_jump"]
+    assert [r["scheme"] for r in rows] == ["mmtla", "mmtla_ls", "cezayirli", "mmtla_jump",
+                                          "mmtla_ls_jump"]
     for r in rows:
         assert set(r) >= {"table", "case", "scheme", "output", "metrics", "thesis"}
         assert set(r["metrics"]) == set(METRIC_KEYS)

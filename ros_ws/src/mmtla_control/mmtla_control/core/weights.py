@@ -124,9 +124,16 @@ class SecondLevelWeights:
 
         The remaining weights are rescaled to sum to one (the nearest point of the
         face of the simplex that excludes the dropped models, along the rays from
-        the origin); their rows and columns of ``R`` are cleared. If every model
-        with weight is dropped, the weights restart at ``w0`` restricted to the kept
-        models (uniform over them if ``w0`` gives them nothing).
+        the origin). If every model with weight is dropped, the weights restart at
+        ``w0`` restricted to the kept models (uniform over them if ``w0`` gives them
+        nothing).
+
+        Jump-aware MMTLA re-adds each dropped model elsewhere, with zero state error.
+        The information matrix ``R`` of the algebraic method keeps the dropped
+        model's rows and columns as the re-added model's prior, fading at the
+        forgetting rate: cleared, they would make the new model free in ``w^T R w``
+        (``R_jj = 0``), and the minimizer would hand it the weight before any error
+        of it has been seen.
         """
         mask = np.asarray(which, dtype=bool).reshape(-1)
         if mask.size != self.N:
@@ -142,8 +149,6 @@ class SecondLevelWeights:
                 w = (~mask).astype(float)
                 tot = float(w.sum())
         self.w = w / tot
-        self.R[mask, :] = 0.0
-        self.R[:, mask] = 0.0
 
     def derivative(self, w: FloatArray, E: FloatArray) -> FloatArray:
         """Right-hand side of the weight law for errors ``E`` of shape (N, n)."""
