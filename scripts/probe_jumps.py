@@ -14,10 +14,11 @@ jump times and values, and prints RMSE, M_p and the jump-aware counters::
 ``--oracle`` adds a row that knows the true parameter: the switching baseline's law over
 one fixed model per true value of the schedule (the exact value from the start, the new
 one within a few samples of each jump), with the scenario's controller gains.
-Where the scenario has the row ``mmtla_ls_jump`` (jump-aware MMTLA over the
-least-squares second level), it is run too (``ls_jump``), with the same ``--set``
-settings. ``--known`` adds a row whose controller is handed the true parameter at every period
-(jumps included, no identification at all), with the same gains::
+``--known`` adds a row whose controller is handed the true parameter at every period
+(jumps included, no identification at all), with the same gains. Where the scenario has
+the row ``mmtla_ls_jump`` (jump-aware MMTLA over the least-squares second level), it runs
+too (``ls_jump``, with the same ``--set`` settings; ``--forgetting`` its rate), and
+``--summary`` counts each row's wins against the baseline::
 
     python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
     python scripts/probe_jumps.py case_3_2 --drawn 100 --known --summary --forgetting 1

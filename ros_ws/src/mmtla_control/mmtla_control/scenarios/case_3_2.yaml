@@ -65,7 +65,7 @@ schemes:
     label: "MMTLA, jump-aware, least-squares level 2 (4 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
-    # docs/jump_aware.md: the least-squares level after a re-seeding; forgetting 3 /s
+    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate, 1/s
     weights: {method: algebraic, forgetting: 3.0}
     jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
                  noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
