@@ -378,9 +378,7 @@ def test_case_3_2_least_squares_level_shortens_the_reseeding_transient():
     changes = [(6.61453503625528, [15.530885746231274, -35.02271422671584])]
     res_g, met_g = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_jump")
     res_l, met_l = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")
-    scn = dataclasses.replace(load_scenario(resolve_scenario("case_3_2")), horizon=9.0,
-                              theta_changes=[(t, np.asarray(v, float)) for t, v in changes])
-    met_s = run_scheme(scn, next(s for s in scn.schemes if s.name == "cezayirli")).metrics["y"]
+    _, met_s = _run("case_3_2", changes=changes, horizon=9.0, row="cezayirli")
     for res in (res_g, res_l):
         assert len(res.counters["detection_times"]) == 1
         assert 6.61 < res.counters["detection_times"][0] < 6.9
