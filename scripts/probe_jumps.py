@@ -17,7 +17,8 @@ one within a few samples of each jump), with the scenario's controller gains.
 ``--known`` adds a row whose controller is handed the true parameter at every period
 (jumps included, no identification at all), with the same gains. Where the scenario has
 the row ``mmtla_ls_jump`` (jump-aware MMTLA over the least-squares second level), it runs
-too (``ls_jump``, with the same ``--set`` settings; ``--forgetting`` its rate), and
+too (``ls_jump``). Each jump-aware row starts from its own scenario settings, ``--set``
+overrides them in both (``--forgetting`` sets the least-squares row's rate), and
 ``--summary`` counts each row's wins against the baseline::
 
     python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
@@ -98,16 +99,18 @@ class KnownTheta:
         self.t += dt
 
 
-def run(scn: Scenario, name: str, jump: JumpSettings | None = None,
+def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
         oracle: bool = False, known: bool = False) -> dict[str, Any]:
+    """One row of ``scn``; ``jump``: settings over the row's own ``jump_aware`` ones."""
     spec = next(s for s in scn.schemes if s.name == name)
     values = sorted({tuple(float(x) for x in scn.theta0),
                      *(tuple(float(x) for x in v) for _, v in scn.theta_changes)})
     if oracle or known:
         spec = dataclasses.replace(spec, name="known" if known else "oracle", models={
             "type": "list", "values": [list(v) for v in values]})
-    if jump is not None:
-        spec = dataclasses.replace(spec, name=name + "_jump", jump_aware=jump.as_dict())
+    if jump:
+        merged = JumpSettings.from_mapping({**(spec.jump_aware or {}), **jump}).as_dict()
+        spec = dataclasses.replace(spec, jump_aware=merged)
     if name == "mmtla_ls_jump" and FORGETTING[0] is not None:
         spec = dataclasses.replace(spec, weights={**spec.weights, "forgetting": FORGETTING[0]})
     parts = build_parts(scn, spec)
@@ -167,7 +170,7 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--horizon", type=float, default=None)
     ap.add_argument("--seed", type=int, default=None)
     ap.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                    help="a jump_aware setting")
+                    help="a jump_aware setting, over each jump-aware row's own")
     ap.add_argument("--only-jump", action="store_true", help="run only the jump-aware row")
     ap.add_argument("--baseline", default="cezayirli", help="the baseline scheme's name")
     ap.add_argument("--start", action="store_true",
@@ -192,7 +195,7 @@ def main(argv: list[str] | None = None) -> int:
     for kv in a.set:
         k, v = kv.split("=", 1)
         js[k] = v.lower() == "true" if v.lower() in ("true", "false") else float(v)
-    jump = JumpSettings.from_mapping(js)
+    JumpSettings.from_mapping(js)  # a bad --set stops here, naming the key
     if a.t_from is not None:
         FROM[0] = a.t_from
     FORGETTING[0] = a.forgetting
@@ -226,12 +229,12 @@ def main(argv: list[str] | None = None) -> int:
                 out["oracle"] = run(scn, a.baseline, oracle=True)
             if a.known:
                 out["known"] = run(scn, a.baseline, known=True)
-            out["jump"] = run(scn, "mmtla", jump)
+            out["jump"] = run(scn, "mmtla_jump", js)
             c = out["jump"]["counters"]
             det = (f"  | det {c['detections']} at {c['detection_times']} "
                    f"pruned {c['pruned']} added {c['added']}")
             if any(s.name == "mmtla_ls_jump" for s in scn.schemes):
-                out["ls_jump"] = run(scn, "mmtla_ls_jump", jump)
+                out["ls_jump"] = run(scn, "mmtla_ls_jump", js)
                 c = out["ls_jump"]["counters"]
                 det += f"  | ls_jump det {c['detections']} at {c['detection_times']}"
             print(f"{base.name} {label}: " + "  ".join(

@@ -296,8 +296,10 @@ def _run(name, *, changes=None, noise=None, horizon=None, seed=None, mode=None, 
     if seed is not None:
         rep["seed"] = seed
     scn = dataclasses.replace(scn, **rep)
-    if row is not None:  # a shipped row as it is
+    if row is not None:  # a shipped row, with ``jump`` (a mapping) over its own settings
         spec = next(s for s in scn.schemes if s.name == row)
+        if isinstance(jump, dict):
+            spec = dataclasses.replace(spec, jump_aware={**spec.jump_aware, **jump})
     else:
         spec = next(s for s in scn.schemes if s.name == "mmtla")
         if jump:
@@ -370,14 +372,46 @@ def test_without_a_jump_the_least_squares_row_is_its_second_level_alone(name):
     np.testing.assert_array_equal(res.theta_c, ref.theta_c)
 
 
+@pytest.mark.parametrize("name, noise", [("case_3_1", None), ("case_3_2", None),
+                                         ("case_3_2", 0.002)])
+def test_least_squares_row_no_false_alarm_at_its_noise_floor(name, noise):
+    # the row's floor (0.003) normalizes the detector's statistic wherever the learned
+    # noise is smaller: without noise, and with noise (0.002 rad) under the floor
+    res, _ = _run(name, changes=[], noise=noise, horizon=100.0, seed=8, mode="zoh",
+                  row="mmtla_ls_jump")
+    assert res.counters["reseedings"] == 0 == res.counters["detections"], \
+        res.counters["detection_times"]
+
+
+def test_case_3_2_lower_noise_floor_detects_sooner_and_overshoots_less():
+    # a drawn schedule of the siso_jumps_aware campaign (run 107), two jumps 0.42 s apart:
+    # at the gradient row's floor (0.01) each is detected over 0.2 s late and the second
+    # re-seeding's transient overshoots the switching baseline; at the row's 0.003 the
+    # errors count as evidence three times smaller
+    changes = [(5.5679886962031215, [7.460367932770937, -35.12774908248402]),
+               (5.991113102972747, [11.360052733697938, -36.36588681566638])]
+    fine, m_fine = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")
+    old, m_old = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump",
+                      jump={"noise_floor": 0.01})
+    _, m_sw = _run("case_3_2", changes=changes, horizon=9.0, row="cezayirli")
+    t_fine, t_old = fine.counters["detection_times"], old.counters["detection_times"]
+    assert len(t_fine) == len(t_old) == 2, (t_fine, t_old)
+    for (tj, _), a, b in zip(changes, t_fine, t_old):
+        assert tj < a < b, (tj, a, b)
+    assert m_fine["mp"] < m_sw["mp"] < m_old["mp"], (m_fine["mp"], m_sw["mp"], m_old["mp"])
+    assert m_fine["rmse"] < m_old["rmse"] < m_sw["rmse"]
+
+
 def test_case_3_2_least_squares_level_shortens_the_reseeding_transient():
     # a drawn schedule of the siso_jumps_aware campaign (run 187): theta_2 needs
     # excitation after the re-seeding; the gradient level sits on a corner of the models
     # (theta_s = [16, -32.04] for 0.3 s, peak error 0.18 rad, M_p 9.2 %), the least-squares
-    # level weighs every sample since the re-seeding (peak under the start-up's 6.4 %)
+    # level weighs every sample since the re-seeding (peak under the start-up's 6.4 %);
+    # both rows at the same noise floor, so only the second level differs
     changes = [(6.61453503625528, [15.530885746231274, -35.02271422671584])]
     res_g, met_g = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_jump")
-    res_l, met_l = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")
+    res_l, met_l = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump",
+                        jump={"noise_floor": 0.01})
     _, met_s = _run("case_3_2", changes=changes, horizon=9.0, row="cezayirli")
     for res in (res_g, res_l):
         assert len(res.counters["detection_times"]) == 1
@@ -426,7 +460,9 @@ def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
     for spec in ls:  # beside it: the same detector over the least-squares level
         scheme = build_parts(scn, spec).scheme
         assert isinstance(scheme, JumpAwareScheme) and scheme.weights.method == "algebraic"
-        assert spec.jump_aware == next(s for s in scn.schemes if s.name == "mmtla_jump").jump_aware
+        grad = next(s for s in scn.schemes if s.name == "mmtla_jump").jump_aware
+        # ... with a lower noise floor (docs/jump_aware.md), every other setting the same
+        assert spec.jump_aware == {**grad, "noise_floor": 0.003} and grad["noise_floor"] == 0.01
 
 
 def test_rows_carry_the_counters_and_settings():

@@ -50,18 +50,17 @@ schemes:
     models: {type: list, values: [[-7.0], [8.0]]}
     weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
     # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
-    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
+    jump_aware: &jump_aware {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
                  noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
                  prune_band: 0.02}
   - name: mmtla_ls_jump
     label: "MMTLA, jump-aware, least-squares level 2 (2 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[-7.0], [8.0]]}
-    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate, 1/s
+    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate (1/s)
+    # and the noise floor; mmtla_jump's detector settings otherwise
     weights: {method: algebraic, forgetting: 3.0}
-    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
-                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
-                 prune_band: 0.02}
+    jump_aware: {<<: *jump_aware, noise_floor: 0.003}
 thesis:
   cezayirli: {mp: 6.41, mu: 3.08, ts: 18.02, ess: 0.0165, tc: [22.19], tv: 367.04, ce: 8240.0, rmse: 0.2402, ise: null, iae: null}
   mmtla: {mp: 5.16, mu: 2.08, ts: 17.5, ess: 0.0165, tc: [22.19], tv: 359.5, ce: 7400.0, rmse: 0.2091, ise: null, iae: null}

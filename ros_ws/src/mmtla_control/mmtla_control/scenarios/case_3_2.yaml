@@ -58,18 +58,17 @@ schemes:
     models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
     weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
     # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
-    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
+    jump_aware: &jump_aware {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
                  noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
                  prune_band: 0.02}
   - name: mmtla_ls_jump
     label: "MMTLA, jump-aware, least-squares level 2 (4 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
-    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate, 1/s
+    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate (1/s)
+    # and the noise floor; mmtla_jump's detector settings otherwise
     weights: {method: algebraic, forgetting: 3.0}
-    jump_aware: {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
-                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
-                 prune_band: 0.02}
+    jump_aware: {<<: *jump_aware, noise_floor: 0.003}
 thesis:
   cezayirli: {mp: 57.87, mu: 21.3, ts: 27.2, ess: 0.134, tc: [32.1, 29.25], tv: 10.52, ce: 1850.0, rmse: 0.4037, ise: null, iae: null}
   mmtla: {mp: 22.17, mu: 6.3, ts: 23.9, ess: 0.093, tc: [26.7, 25.1], tv: 10.50, ce: 1770.0, rmse: 0.2916, ise: null, iae: null}
