@@ -102,7 +102,10 @@ class KnownTheta:
 def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
         oracle: bool = False, known: bool = False) -> dict[str, Any]:
     """One row of ``scn``; ``jump``: settings over the row's own ``jump_aware`` ones."""
-    spec = next(s for s in scn.schemes if s.name == name)
+    spec = next((s for s in scn.schemes if s.name == name), None)
+    if spec is None:
+        raise SystemExit(f"{scn.name}: no scheme {name!r} (it has "
+                         f"{', '.join(s.name for s in scn.schemes)})")
     values = sorted({tuple(float(x) for x in scn.theta0),
                      *(tuple(float(x) for x in v) for _, v in scn.theta_changes)})
     if oracle or known:

@@ -385,9 +385,9 @@ def test_least_squares_row_no_false_alarm_at_its_noise_floor(name, noise):
 
 def test_case_3_2_lower_noise_floor_detects_sooner_and_overshoots_less():
     # a drawn schedule of the siso_jumps_aware campaign (run 107), two jumps 0.42 s apart:
-    # at the gradient row's floor (0.01) each is detected over 0.2 s late and the second
-    # re-seeding's transient overshoots the switching baseline; at the row's 0.003 the
-    # errors count as evidence three times smaller
+    # at 0.01 (the gradient row's floor) each is detected about 0.2 s late or more and the
+    # second re-seeding's transient overshoots the switching baseline; at the row's 0.003
+    # errors about three times smaller count as evidence
     changes = [(5.5679886962031215, [7.460367932770937, -35.12774908248402]),
                (5.991113102972747, [11.360052733697938, -36.36588681566638])]
     fine, m_fine = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")

@@ -50,9 +50,9 @@ schemes:
     models: {type: list, values: [[-7.0], [8.0]]}
     weights: {method: gradient, gamma: 1000.0, normalized: true, eps: 1.0e-6}
     # docs/jump_aware.md: the detector, re-seeding and pruning, and these settings
-    jump_aware: &jump_aware {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1, noise_tau: 1.0,
-                 noise_floor: 0.01, prune: true, prune_weight: 0.001, prune_dwell: 10.0,
-                 prune_band: 0.02}
+    jump_aware: &jump_aware {threshold: 0.2, drift: 9.0, z_cap: 100.0, holdoff: 1.0, settle: 0.1,
+                             noise_tau: 1.0, noise_floor: 0.01, prune: true, prune_weight: 0.001,
+                             prune_dwell: 10.0, prune_band: 0.02}
   - name: mmtla_ls_jump
     label: "MMTLA, jump-aware, least-squares level 2 (2 adaptive models)"
     kind: mmtla
