@@ -262,6 +262,9 @@ def summary(case: str, runs: list[dict[str, Any]], baseline: str) -> None:
         mb = np.array([o[baseline]["mp"] for o in runs])
         line = (f"{case} {row}: beats {baseline} on RMSE in {int(np.sum(r < rb))}, on M_p in "
                 f"{int(np.sum(m < mb))} of {len(runs)}")
+        ties = int(np.sum(r == rb)), int(np.sum(m == mb))
+        if any(ties):  # mmtla-sim campaign counts a tie as half a win
+            line += f" (ties: RMSE {ties[0]}, M_p {ties[1]})"
         if "known" in runs[0] and row != "known":
             q = r / np.array([o["known"]["rmse"] for o in runs])
             line += (f"; RMSE / known-theta RMSE median {np.median(q):.3f} p90 "
