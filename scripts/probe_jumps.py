@@ -111,9 +111,8 @@ def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
     if oracle or known:
         spec = dataclasses.replace(spec, name="known" if known else "oracle", models={
             "type": "list", "values": [list(v) for v in values]})
-    if jump:
-        merged = JumpSettings.from_mapping({**(spec.jump_aware or {}), **jump}).as_dict()
-        spec = dataclasses.replace(spec, jump_aware=merged)
+    if jump:  # build_parts validates the merged settings
+        spec = dataclasses.replace(spec, jump_aware={**(spec.jump_aware or {}), **jump})
     if name == "mmtla_ls_jump" and FORGETTING[0] is not None:
         spec = dataclasses.replace(spec, weights={**spec.weights, "forgetting": FORGETTING[0]})
     parts = build_parts(scn, spec)
