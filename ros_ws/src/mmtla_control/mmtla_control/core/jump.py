@@ -25,7 +25,8 @@ and weights ``w``:
    level while the premise holds and grows when it is lost. With a running
    per-state noise variance ``v_i`` (exponential average of ``s_i^2`` over
    ``noise_tau`` seconds, learned during the hold-off after each seeding and
-   afterwards only from in-control samples, ``z < drift``) and a floor
+   afterwards only from in-control samples, ``z < drift``, each state's square
+   clipped at ``noise_clip`` times ``v_i + floor_i^2`` if that is set) and a floor
    ``noise_floor`` (state units), the normalized statistic
    ``z = mean_i s_i^2 / (v_i + floor_i^2)`` drives a one-sided CUSUM
    ``g <- max(0, g + dt (min(z, z_cap) - drift))``; an alarm is ``g > threshold``.
@@ -138,6 +139,18 @@ class JumpSettings:
         Time constant (s) of the running noise variance, > 0.
     noise_floor : float or (n,)
         Floor of the noise standard deviation per state (state units), > 0.
+    noise_clip : float
+        Outside a hold-off, each state's ``s_i^2`` enters the running variance clipped
+        at ``C (v_i + floor_i^2)``, ``C = noise_clip`` (a winsorized average). From
+        ``v <- v + a (min(s_i^2, C (v + f^2)) - v)``, ``a = min(1, dt / noise_tau)``:
+        ``v' <= v (1 + a (C - 1)) + a C f^2``, so an error growing under the alarm level
+        raises its own normalization ``v_i + floor_i^2`` at the rate ``(C - 1) /
+        noise_tau`` once ``v_i >> floor_i^2`` and at most ``C / noise_tau``. Unclipped,
+        the gate ``z < drift`` alone lets one state's square reach ``n drift (v_i +
+        floor_i^2)`` and still count, so only ``C < n drift`` changes anything. The
+        hold-offs learn unclipped; on Gaussian noise the clipped average settles at
+        ``0.99 sigma^2`` at ``C = 8`` (``0.90`` at 4, ``0.54`` at 2). 0 (the default):
+        unclipped. 0 or > 1.
     prune : bool
         Remove models whose weight stays low and add them back where the hull
         needs them.
@@ -160,6 +173,7 @@ class JumpSettings:
     settle: float = 0.1
     noise_tau: float = 1.0
     noise_floor: float | tuple[float, ...] = 1e-2
+    noise_clip: float = 0.0
     prune: bool = True
     prune_weight: float = 1e-3
     prune_dwell: float = 10.0
@@ -186,6 +200,10 @@ class JumpSettings:
         fl = np.asarray(self.noise_floor, dtype=float)
         if fl.ndim > 1 or not np.all(np.isfinite(fl)) or not np.all(fl > 0):
             bad("noise_floor", "a number or a list of numbers > 0")
+        c = self.noise_clip
+        if isinstance(c, bool) or not (isinstance(c, (int, float)) and math.isfinite(c)
+                                       and (c == 0 or c > 1)):
+            bad("noise_clip", "0 (unclipped) or a finite number > 1")
         if not (math.isfinite(self.prune_band) and 0.0 <= self.prune_band < 1.0):
             bad("prune_band", "a number in [0, 1)")
         if not (math.isfinite(self.prune_weight) and 0.0 <= self.prune_weight < 1.0):
@@ -233,6 +251,7 @@ class JumpDetector:
         self.settings = settings
         floor = np.broadcast_to(np.asarray(settings.noise_floor, dtype=float), (self.n,))
         self.floor2 = floor * floor
+        self.clip = float(settings.noise_clip)
         self.reset()
 
     def reset(self) -> None:
@@ -286,6 +305,8 @@ class JumpDetector:
                 self.since = st.holdoff  # the weights have converged: hold-off over
             return False
         if z < st.drift:
+            if self.clip:
+                s2 = np.minimum(s2, self.clip * (self.var + self.floor2))
             self.var += a * (s2 - self.var)
         self.g = max(0.0, self.g + dt * (min(z, st.z_cap) - st.drift))
         if self.g > st.threshold:

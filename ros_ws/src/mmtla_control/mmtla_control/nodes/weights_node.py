@@ -58,6 +58,8 @@ def jump_params(settings: Any) -> list[Param]:
               [float(v) for v in (floor if isinstance(floor, list) else [floor])],
               "floor of the noise std, one value or one per state (state units)",
               read_only=True),
+        Param("jump_aware.noise_clip", float(d["noise_clip"]), "in-control squares enter "
+              "the noise variance clipped at this times it (0: unclipped)", read_only=True),
         Param("jump_aware.prune", bool(d["prune"]), "remove unused models, re-add them "
               "where the hull needs them", read_only=True),
         Param("jump_aware.prune_weight", float(d["prune_weight"]), "weight below which a "
