@@ -19,10 +19,14 @@ one within a few samples of each jump), with the scenario's controller gains.
 the row ``mmtla_ls_jump`` (jump-aware MMTLA over the least-squares second level), it runs
 too (``ls_jump``). Each jump-aware row starts from its own scenario settings, ``--set``
 overrides them in both (``--forgetting`` sets the least-squares row's rate), and
-``--summary`` counts each row's wins against the baseline::
+``--summary`` counts each row's wins against the baseline and, over drawn schedules, the
+jumps each jump-aware row detects; ``--run N --trace T0:T1`` prints the detector's state
+(the statistic, the CUSUM, the learned noise std and the second-level error) of the
+jump-aware rows every 10 ms of a window::
 
     python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
     python scripts/probe_jumps.py case_3_2 --drawn 100 --known --summary --forgetting 1
+    python scripts/probe_jumps.py case_3_2 --drawn 100 --run 108 --only-jump --trace 11.6:12.4
 """
 
 from __future__ import annotations
@@ -99,6 +103,28 @@ class KnownTheta:
         self.t += dt
 
 
+def trace(name: str, scheme: Any, window: tuple[float, float]) -> None:
+    """Print the detector's state of the jump-aware ``scheme`` every 10 ms of ``window``
+    while it runs: time, ``z``, the CUSUM ``g``, hold-off, learned noise std and ``s = E w``
+    per state."""
+    det, every = scheme.detector, [0.0]
+    update = det.update
+
+    def traced(s: Any, dt: float) -> bool:
+        alarm = update(s, dt)
+        t = scheme.t - dt  # the time of the sample (decide() has advanced scheme.t)
+        if window[0] <= t <= window[1] and t >= every[0] - 1e-9:
+            every[0] = t + 0.01
+            std = np.array2string(np.sqrt(det.var), precision=4)
+            err = np.array2string(np.asarray(s, dtype=float).reshape(-1), precision=4)
+            print(f"  {name} t {t:.3f} z {det.z:9.3f} g {det.g:.3f} "
+                  f"{'hold ' if det.holding else ''}{'ALARM ' if alarm else ''}"
+                  f"std {std} s {err}", flush=True)
+        return alarm
+
+    det.update = traced  # type: ignore[method-assign]
+
+
 def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
         oracle: bool = False, known: bool = False) -> dict[str, Any]:
     """One row of ``scn``; ``jump``: settings over the row's own ``jump_aware`` ones."""
@@ -118,6 +144,8 @@ def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
     parts = build_parts(scn, spec)
     if known:
         parts.scheme.selector = KnownTheta(values, scn)  # type: ignore[assignment]
+    if TRACE[0] is not None and hasattr(parts.scheme, "detector"):
+        trace(name, parts.scheme, TRACE[0])
     r = run_scheme(scn, spec, parts=parts)
     met = r.metrics[scn.outputs[0]]
     res = r.result
@@ -158,6 +186,8 @@ def drawn(case: str, runs: int) -> tuple[float | None, list[tuple[str, list[floa
 FROM = [0.0]
 #: ``--forgetting``: the forgetting rate of ``mmtla_ls_jump``'s least-squares level (1/s).
 FORGETTING: list[float | None] = [None]
+#: ``--trace``: the window (s) of the detector trace, or None.
+TRACE: list[tuple[float, float] | None] = [None]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -191,8 +221,22 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--summary", action="store_true",
                     help="after the runs of each scenario, print how many each row wins "
                          "against the baseline (RMSE, M_p) and, with --known, its RMSE "
-                         "over the known-theta controller's (median, p90, max)")
+                         "over the known-theta controller's (median, p90, max); for the "
+                         "jump-aware rows, the jumps detected within 0.5 s, the delays "
+                         "and the alarms that detect no jump")
+    ap.add_argument("--run", type=int, action="append", default=None, metavar="N",
+                    help="with --drawn: only run N of the campaign (repeatable)")
+    ap.add_argument("--trace", default=None, metavar="T0:T1",
+                    help="print the jump-aware rows' detector state every 10 ms of [T0, T1] s")
     a = ap.parse_args(argv)
+    if a.run is not None and a.drawn is None:
+        ap.error("--run needs --drawn")
+    if a.trace is not None:
+        try:
+            t0, t1 = (float(v) for v in a.trace.split(":"))
+        except ValueError:
+            ap.error(f"--trace: expected T0:T1 in seconds, got {a.trace!r}")
+        TRACE[0] = (t0, t1)
     js: dict[str, Any] = {}
     for kv in a.set:
         k, v = kv.split("=", 1)
@@ -212,6 +256,9 @@ def main(argv: list[str] | None = None) -> int:
         if a.drawn is not None:
             horizon, cases = drawn(base.name, a.drawn)
             a.horizon = horizon if a.horizon is None else a.horizon  # the campaign's
+            if a.run is not None:
+                cases = [c for c in cases if int(c[0].split()[1]) in a.run]
+        jumps: list[list[float]] = []
         for label, th0, changes in cases:
             scn = dataclasses.replace(
                 base, theta0=np.asarray(th0, dtype=float),
@@ -245,14 +292,44 @@ def main(argv: list[str] | None = None) -> int:
                 + (f" [{v['start']}]" if a.start else "")
                 for k, v in out.items()) + det, flush=True)
             runs.append(out)
+            jumps.append([] if a.no_jump else [t for t, _ in changes])
         if a.summary and runs:
-            summary(base.name, runs, a.baseline)
+            summary(base.name, runs, a.baseline, jumps)
     return 0
 
 
-def summary(case: str, runs: list[dict[str, Any]], baseline: str) -> None:
-    """Print each row's wins against ``baseline`` and its RMSE over the known-theta row's."""
+def detections(times: list[list[float]], jumps: list[list[float]],
+               window: float = 0.5) -> tuple[int, int, list[float], int]:
+    """Match detection times to jumps, run by run: a detection within ``window`` s after
+    the last jump before it, not matched yet, detects that jump. Returns (detected jumps,
+    all jumps, their delays (s), alarms that detect no jump)."""
+    found, delays, other = 0, [], 0
+    for det, jmp in zip(times, jumps):
+        used: set[float] = set()
+        for t in det:
+            before = [j for j in jmp if j <= t + 1e-9]
+            if before and t - before[-1] < window and before[-1] not in used:
+                used.add(before[-1])
+                delays.append(t - before[-1])
+            else:
+                other += 1
+        found += len(used)
+    return found, sum(len(j) for j in jumps), delays, other
+
+
+def summary(case: str, runs: list[dict[str, Any]], baseline: str,
+            jumps: list[list[float]] | None = None) -> None:
+    """Print each row's wins against ``baseline``, its RMSE over the known-theta row's and
+    (jump-aware rows) the jumps it detects."""
     for row in runs[0]:
+        if jumps is not None and "detection_times" in runs[0][row]["counters"]:
+            found, total, delays, other = detections(
+                [o[row]["counters"]["detection_times"] for o in runs], jumps)
+            d = np.asarray(delays) * 1e3
+            print(f"{case} {row}: detects {found} of {total} jumps within 0.5 s"
+                  + (f" (delay median {np.median(d):.0f} ms, p90 {np.quantile(d, 0.9):.0f} ms)"
+                     if len(d) else "")
+                  + f"; {other} alarm(s) detect no jump", flush=True)
         if row == baseline or baseline not in runs[0]:
             continue
         r = np.array([o[row]["rmse"] for o in runs])
