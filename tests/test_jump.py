@@ -3,6 +3,8 @@
 from __future__ import annotations
 
 import dataclasses
+import sys
+from pathlib import Path
 
 import numpy as np
 import pytest
@@ -115,10 +117,33 @@ def test_reseed_refuses_wrong_shapes():
     ("threshold", 0.0, "threshold"), ("drift", 1.0, "drift"), ("z_cap", 5.0, "z_cap"),
     ("holdoff", -1.0, "holdoff"), ("noise_floor", 0.0, "noise_floor"),
     ("prune_weight", 1.0, "prune_weight"), ("prune_dwell", 0.0, "prune_dwell"),
-    ("prune_band", 1.0, "prune_band")])
+    ("prune_band", 1.0, "prune_band"), ("noise_clip", 1.0, "noise_clip"),
+    ("noise_clip", 0.5, "noise_clip"), ("noise_clip", -8.0, "noise_clip"),
+    ("noise_clip", float("nan"), "noise_clip"), ("noise_clip", float("inf"), "noise_clip"),
+    ("noise_clip", True, "noise_clip")])
 def test_settings_name_the_bad_key(key, value, match):
     with pytest.raises(ValueError, match=f"jump_aware.{match}"):
         JumpSettings(**{key: value})
+
+
+@pytest.mark.parametrize("clip", [0, 0.0, 8, 1.5])
+def test_noise_clip_takes_zero_or_a_number_above_one(clip):
+    s = JumpSettings.from_mapping({"noise_clip": clip})
+    assert s.noise_clip == clip and JumpDetector(2, s).clip == float(clip)
+    assert JumpSettings.from_mapping(s.as_dict()) == s
+
+
+def test_node_parameters_carry_every_setting():
+    # the second level's read-only jump_aware.<key> parameters, declared from the
+    # scenario's settings and read back into them (nodes/weights_node.py)
+    from mmtla_control.nodes.weights_node import jump_params, jump_settings
+
+    s = JumpSettings(noise_floor=(1e-3, 2e-3, 3e-3), noise_clip=8.0, settle=0.0)
+    table = jump_params(s)
+    assert {p.name for p in table} == {f"jump_aware.{k}" for k in s.as_dict()}
+    assert jump_settings({p.name: p.default for p in table}) == s
+    with pytest.raises(ValueError, match=r"parameter jump_aware\.noise_clip"):
+        jump_settings({**{p.name: p.default for p in table}, "jump_aware.noise_clip": 1.0})
 
 
 def test_settings_from_mapping_refuses_unknown_keys():
@@ -146,15 +171,19 @@ def _noise(rng, K, n, color):
     return e
 
 
+@pytest.mark.parametrize("clip", [0.0, 2.0])  # 2: the lowest clip docs/jump_aware.md measures
 @pytest.mark.parametrize("seed", range(4))
 @pytest.mark.parametrize("color", [False, True])
-def test_detector_is_silent_on_100_s_of_noise(seed, color):
+def test_detector_is_silent_on_100_s_of_noise(seed, color, clip):
     dt, K, sigma = 2e-3, 50_000, 0.05
-    det = JumpDetector(3, JumpSettings())
+    det = JumpDetector(3, JumpSettings(noise_clip=clip))
     e = sigma * _noise(np.random.default_rng(seed), K, 3, color)
     alarms = sum(det.update(e[k], dt) for k in range(K))
     assert alarms == 0, f"{alarms} false alarms on noise (seed {seed}, coloured {color})"
-    np.testing.assert_allclose(det.var, sigma**2, rtol=0.5, err_msg="noise variance estimate")
+    # clipped at C, the average settles at the fixed point of E min(x, C v) = v, x ~ chi^2_1
+    # (sigma^2 units): 0.54 at C = 2
+    expected = sigma**2 * (0.54 if clip == 2.0 else 1.0)
+    np.testing.assert_allclose(det.var, expected, rtol=0.5, err_msg="noise variance estimate")
 
 
 @pytest.mark.parametrize("seed", range(3))
@@ -176,6 +205,45 @@ def test_detector_fires_on_a_step_in_the_error_within_a_bounded_delay(seed):
             break
     assert t_alarm is not None and t_jump <= t_alarm <= t_jump + 0.07, t_alarm
     assert det.holding, "a hold-off starts at the alarm"
+
+
+@pytest.mark.parametrize("seed", range(3))
+def test_noise_clip_keeps_an_error_from_raising_its_own_threshold(seed):
+    # an error growing in one state of three (as a jump of case 3.2 shows up: only the
+    # arm's velocity error moves) at 0.5 /s on noise of 0.01: unclipped, every sample's
+    # z stays under the drift (one state may reach 3 x 9 times its variance without
+    # counting) while the variance it feeds grows with it, and nothing fires in 5 s although
+    # the error reaches 250 sigma; clipped at 8 times the variance, the variance can grow
+    # at most at 7 / noise_tau, and the error passes the drift within about 0.2 s
+    dt, t_jump = 2e-3, 5.0
+    fired = {}
+    for clip in (0.0, 8.0):
+        det = JumpDetector(3, JumpSettings(noise_floor=0.003, noise_clip=clip))
+        rng = np.random.default_rng(seed)
+        fired[clip] = None
+        for k in range(int(10.0 / dt)):
+            t = k * dt
+            e = 0.01 * rng.standard_normal(3)
+            if t >= t_jump:
+                e[1] += 0.5 * (t - t_jump)
+            if det.update(e, dt):
+                fired[clip] = t - t_jump
+                break
+    assert fired[0.0] is None, fired
+    assert fired[8.0] is not None and 0.1 < fired[8.0] < 0.3, fired
+
+
+def test_probe_matches_detections_to_the_jumps_before_them():
+    # scripts/probe_jumps.py --summary: the figures of docs/jump_aware.md's detection lines
+    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    from probe_jumps import detections
+
+    found, total, delays, other = detections(
+        [[2.01, 2.3, 5.2, 8.7], [], [1.0]], [[2.0, 5.0, 8.0], [3.0], []])
+    # 2.01 and 5.2 detect the jumps at 2 and 5; 2.3 comes after the jump at 2 was found,
+    # 8.7 too long after the one at 8, 1.0 before any jump: three alarms that detect none
+    assert (found, total, other) == (2, 4, 3)
+    np.testing.assert_allclose(delays, [0.01, 0.2])
 
 
 def test_detector_holds_off_after_start_and_after_an_alarm():
@@ -387,12 +455,13 @@ def test_case_3_2_lower_noise_floor_detects_sooner_and_overshoots_less():
     # a drawn schedule of the siso_jumps_aware campaign (run 107), two jumps 0.42 s apart:
     # at 0.01 (the gradient row's floor) each is detected about 0.2 s late or more and the
     # second re-seeding's transient overshoots the switching baseline; at the row's 0.003
-    # errors about three times smaller count as evidence
+    # errors about three times smaller count as evidence (both unclipped: the floor alone)
     changes = [(5.5679886962031215, [7.460367932770937, -35.12774908248402]),
                (5.991113102972747, [11.360052733697938, -36.36588681566638])]
-    fine, m_fine = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump")
+    fine, m_fine = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump",
+                        jump={"noise_clip": 0.0})
     old, m_old = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump",
-                      jump={"noise_floor": 0.01})
+                      jump={"noise_floor": 0.01, "noise_clip": 0.0})
     _, m_sw = _run("case_3_2", changes=changes, horizon=9.0, row="cezayirli")
     t_fine, t_old = fine.counters["detection_times"], old.counters["detection_times"]
     assert len(t_fine) == len(t_old) == 2, (t_fine, t_old)
@@ -402,16 +471,40 @@ def test_case_3_2_lower_noise_floor_detects_sooner_and_overshoots_less():
     assert m_fine["rmse"] < m_old["rmse"] < m_sw["rmse"]
 
 
+def test_case_3_2_noise_clip_detects_a_later_jump_inside_the_adapted_hull():
+    # a drawn schedule of the siso_jumps_aware campaign (run 108): the second jump lands
+    # inside the hull of the models as they have adapted after the first re-seeding. The
+    # error of the second-level model grows over 0.2 s in the arm's velocity state alone;
+    # unclipped, the noise variance it feeds grows with it (its std from 0.015 to 0.14)
+    # and the jump is never detected: the tracking error peaks at 0.30 rad. With the
+    # row's clip the second jump is detected 96 ms after it
+    changes = [(8.274860393615146, [15.72606917900116, -34.00756043581595]),
+               (11.717633881702106, [13.68121849203402, -32.256782976626404])]
+    clip, m_clip = _run("case_3_2", changes=changes, horizon=14.0, row="mmtla_ls_jump")
+    free, m_free = _run("case_3_2", changes=changes, horizon=14.0, row="mmtla_ls_jump",
+                        jump={"noise_clip": 0.0})
+    _, m_sw = _run("case_3_2", changes=changes, horizon=14.0, row="cezayirli")
+    t_clip, t_free = clip.counters["detection_times"], free.counters["detection_times"]
+    assert len(t_clip) == 2 and changes[1][0] < t_clip[1] < changes[1][0] + 0.15, t_clip
+    assert len(t_free) == 1, t_free
+    k = clip.t >= changes[1][0]
+    peak = {name: np.max(np.abs(r.x[k, 0] - r.yd[k, 0])) for name, r in (("clip", clip),
+                                                                          ("free", free))}
+    assert peak["clip"] < 0.5 * peak["free"], peak
+    assert m_clip["mp"] < m_sw["mp"] < m_free["mp"], (m_clip["mp"], m_sw["mp"], m_free["mp"])
+    assert m_clip["rmse"] < m_free["rmse"] and m_clip["rmse"] < m_sw["rmse"]
+
+
 def test_case_3_2_least_squares_level_shortens_the_reseeding_transient():
     # a drawn schedule of the siso_jumps_aware campaign (run 187): theta_2 needs
     # excitation after the re-seeding; the gradient level sits on a corner of the models
     # (theta_s = [16, -32.04] for 0.3 s, peak error 0.18 rad, M_p 9.2 %), the least-squares
     # level weighs every sample since the re-seeding (peak under the start-up's 6.4 %);
-    # both rows at the same noise floor, so only the second level differs
+    # both rows with the same detector settings, so only the second level differs
     changes = [(6.61453503625528, [15.530885746231274, -35.02271422671584])]
     res_g, met_g = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_jump")
     res_l, met_l = _run("case_3_2", changes=changes, horizon=9.0, row="mmtla_ls_jump",
-                        jump={"noise_floor": 0.01})
+                        jump={"noise_floor": 0.01, "noise_clip": 0.0})
     _, met_s = _run("case_3_2", changes=changes, horizon=9.0, row="cezayirli")
     for res in (res_g, res_l):
         assert len(res.counters["detection_times"]) == 1
@@ -461,8 +554,10 @@ def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
         scheme = build_parts(scn, spec).scheme
         assert isinstance(scheme, JumpAwareScheme) and scheme.weights.method == "algebraic"
         grad = next(s for s in scn.schemes if s.name == "mmtla_jump").jump_aware
-        # ... with a lower noise floor (docs/jump_aware.md), every other setting the same
-        assert spec.jump_aware == {**grad, "noise_floor": 0.003} and grad["noise_floor"] == 0.01
+        # ... with a lower noise floor and the noise variance clipped (docs/jump_aware.md),
+        # every other setting the same
+        assert spec.jump_aware == {**grad, "noise_floor": 0.003, "noise_clip": 8.0}
+        assert grad["noise_floor"] == 0.01 and "noise_clip" not in grad
 
 
 def test_rows_carry_the_counters_and_settings():

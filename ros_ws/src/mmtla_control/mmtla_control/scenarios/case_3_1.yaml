@@ -57,10 +57,11 @@ schemes:
     label: "MMTLA, jump-aware, least-squares level 2 (2 adaptive models)"
     kind: mmtla
     models: {type: list, values: [[-7.0], [8.0]]}
-    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate (1/s)
-    # and the noise floor; mmtla_jump's detector settings otherwise
+    # docs/jump_aware.md#over-the-least-squares-second-level: the forgetting rate (1/s),
+    # the noise floor and the clip of the noise variance; mmtla_jump's detector settings
+    # otherwise
     weights: {method: algebraic, forgetting: 3.0}
-    jump_aware: {<<: *jump_aware, noise_floor: 0.003}
+    jump_aware: {<<: *jump_aware, noise_floor: 0.003, noise_clip: 8.0}
 thesis:
   cezayirli: {mp: 6.41, mu: 3.08, ts: 18.02, ess: 0.0165, tc: [22.19], tv: 367.04, ce: 8240.0, rmse: 0.2402, ise: null, iae: null}
   mmtla: {mp: 5.16, mu: 2.08, ts: 17.5, ess: 0.0165, tc: [22.19], tv: 359.5, ce: 7400.0, rmse: 0.2091, ise: null, iae: null}
