@@ -236,6 +236,8 @@ def main(argv: list[str] | None = None) -> int:
             t0, t1 = (float(v) for v in a.trace.split(":"))
         except ValueError:
             ap.error(f"--trace: expected T0:T1 in seconds, got {a.trace!r}")
+        if not t0 <= t1:
+            ap.error(f"--trace: T0 must not exceed T1, got {a.trace!r}")
         TRACE[0] = (t0, t1)
     js: dict[str, Any] = {}
     for kv in a.set:
@@ -255,9 +257,13 @@ def main(argv: list[str] | None = None) -> int:
             cases = MORE.get(base.name, [])
         if a.drawn is not None:
             horizon, cases = drawn(base.name, a.drawn)
+            index = [int(label.split()[1]) for label, _, _ in cases]  # drawn()'s "run i"
             a.horizon = horizon if a.horizon is None else a.horizon  # the campaign's
             if a.run is not None:
-                cases = [c for c in cases if int(c[0].split()[1]) in a.run]
+                cases = [c for i, c in zip(index, cases) if i in a.run]
+                if not cases:
+                    print(f"{base.name}: no run {a.run} of the campaign is a {base.name} "
+                          "run", file=sys.stderr, flush=True)
         jumps: list[list[float]] = []
         for label, th0, changes in cases:
             scn = dataclasses.replace(
@@ -292,7 +298,7 @@ def main(argv: list[str] | None = None) -> int:
                 + (f" [{v['start']}]" if a.start else "")
                 for k, v in out.items()) + det, flush=True)
             runs.append(out)
-            jumps.append([] if a.no_jump else [t for t, _ in changes])
+            jumps.append([] if a.no_jump else [t for t, _ in changes if t < scn.horizon])
         if a.summary and runs:
             summary(base.name, runs, a.baseline, jumps)
     return 0
@@ -306,6 +312,7 @@ def detections(times: list[list[float]], jumps: list[list[float]],
     found, delays, other = 0, [], 0
     for det, jmp in zip(times, jumps):
         used: set[float] = set()
+        jmp = sorted(jmp)
         for t in det:
             before = [j for j in jmp if j <= t + 1e-9]
             if before and t - before[-1] < window and before[-1] not in used:

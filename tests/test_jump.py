@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import dataclasses
-import sys
 from pathlib import Path
 
 import numpy as np
@@ -136,6 +135,7 @@ def test_noise_clip_takes_zero_or_a_number_above_one(clip):
 def test_node_parameters_carry_every_setting():
     # the second level's read-only jump_aware.<key> parameters, declared from the
     # scenario's settings and read back into them (nodes/weights_node.py)
+    pytest.importorskip("rclpy")
     from mmtla_control.nodes.weights_node import jump_params, jump_settings
 
     s = JumpSettings(noise_floor=(1e-3, 2e-3, 3e-3), noise_clip=8.0, settle=0.0)
@@ -233,9 +233,9 @@ def test_noise_clip_keeps_an_error_from_raising_its_own_threshold(seed):
     assert fired[8.0] is not None and 0.1 < fired[8.0] < 0.3, fired
 
 
-def test_probe_matches_detections_to_the_jumps_before_them():
+def test_probe_matches_detections_to_the_jumps_before_them(monkeypatch):
     # scripts/probe_jumps.py --summary: the figures of docs/jump_aware.md's detection lines
-    sys.path.insert(0, str(Path(__file__).resolve().parents[1] / "scripts"))
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
     from probe_jumps import detections
 
     found, total, delays, other = detections(
@@ -244,6 +244,8 @@ def test_probe_matches_detections_to_the_jumps_before_them():
     # 8.7 too long after the one at 8, 1.0 before any jump: three alarms that detect none
     assert (found, total, other) == (2, 4, 3)
     np.testing.assert_allclose(delays, [0.01, 0.2])
+    # a hand-written schedule need not be sorted
+    assert detections([[2.1, 5.1]], [[5.0, 2.0]])[:2] == (2, 2)
 
 
 def test_detector_holds_off_after_start_and_after_an_alarm():

@@ -148,9 +148,9 @@ class JumpSettings:
         noise_tau`` once ``v_i >> floor_i^2`` and at most ``C / noise_tau``. Unclipped,
         the gate ``z < drift`` alone lets one state's square reach ``n drift (v_i +
         floor_i^2)`` and still count, so only ``C < n drift`` changes anything. The
-        hold-offs learn unclipped; on Gaussian noise the clipped average settles at
-        ``0.99 sigma^2`` at ``C = 8`` (``0.90`` at 4, ``0.54`` at 2). 0 (the default):
-        unclipped. 0 or > 1.
+        hold-offs learn unclipped; on Gaussian noise, without the floor and the gate, the
+        clipped average settles at ``0.99 sigma^2`` at ``C = 8`` (``0.90`` at 4, ``0.54``
+        at 2). 0 (the default): unclipped. 0 or > 1.
     prune : bool
         Remove models whose weight stays low and add them back where the hull
         needs them.
@@ -243,7 +243,7 @@ class JumpDetector:
     n : int
         Number of states of the identification error.
     settings : JumpSettings
-        Threshold, drift, cap, hold-off, noise time constant and floor.
+        Threshold, drift, cap, hold-off, noise time constant, floor and clip.
     """
 
     def __init__(self, n: int, settings: JumpSettings) -> None:
