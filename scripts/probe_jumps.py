@@ -162,11 +162,11 @@ def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
                      f"rms[1,5) {np.sqrt(np.mean(e[early] ** 2)):.3f}"}
 
 
-def drawn(case: str, runs: int) -> tuple[float | None, list[tuple[str, list[float],
-                                                              list[tuple[float, list[float]]]]]]:
+def drawn(case: str, runs: int, only: list[int] | None = None) -> tuple[
+        float | None, list[tuple[str, list[float], list[tuple[float, list[float]]]]]]:
     """The horizon and the schedules of the ``siso_jumps_aware`` campaign at ``--runs
     runs`` for ``case`` (the campaign's own draws: the same runs as ``mmtla-sim campaign
-    siso_jumps_aware --runs RUNS``), labelled by their run index."""
+    siso_jumps_aware --runs RUNS``), labelled by their run index; ``only``: these runs."""
     from mmtla_control.campaign.draw import draw_run
     from mmtla_control.campaign.spec import load_spec
 
@@ -174,7 +174,7 @@ def drawn(case: str, runs: int) -> tuple[float | None, list[tuple[str, list[floa
     out = []
     for i in range(spec.total):
         d = draw_run(spec, i)
-        if d.cell.base != case:
+        if d.cell.base != case or (only is not None and i not in only):
             continue
         th = d.raw["theta"]
         out.append((f"run {i}", list(th["initial"]),
@@ -256,14 +256,11 @@ def main(argv: list[str] | None = None) -> int:
         if a.more:
             cases = MORE.get(base.name, [])
         if a.drawn is not None:
-            horizon, cases = drawn(base.name, a.drawn)
-            index = [int(label.split()[1]) for label, _, _ in cases]  # drawn()'s "run i"
+            horizon, cases = drawn(base.name, a.drawn, a.run)
             a.horizon = horizon if a.horizon is None else a.horizon  # the campaign's
-            if a.run is not None:
-                cases = [c for i, c in zip(index, cases) if i in a.run]
-                if not cases:
-                    print(f"{base.name}: no run {a.run} of the campaign is a {base.name} "
-                          "run", file=sys.stderr, flush=True)
+            if not cases:
+                print(f"{base.name}: no run {a.run} of the campaign is a {base.name} "
+                      "run", file=sys.stderr, flush=True)
         jumps: list[list[float]] = []
         for label, th0, changes in cases:
             scn = dataclasses.replace(
@@ -325,11 +322,11 @@ def detections(times: list[list[float]], jumps: list[list[float]],
 
 
 def summary(case: str, runs: list[dict[str, Any]], baseline: str,
-            jumps: list[list[float]] | None = None) -> None:
+            jumps: list[list[float]]) -> None:
     """Print each row's wins against ``baseline``, its RMSE over the known-theta row's and
     (jump-aware rows) the jumps it detects."""
     for row in runs[0]:
-        if jumps is not None and "detection_times" in runs[0][row]["counters"]:
+        if "detection_times" in runs[0][row]["counters"]:
             found, total, delays, other = detections(
                 [o[row]["counters"]["detection_times"] for o in runs], jumps)
             d = np.asarray(delays) * 1e3

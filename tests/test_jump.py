@@ -128,7 +128,7 @@ def test_settings_name_the_bad_key(key, value, match):
 @pytest.mark.parametrize("clip", [0, 0.0, 8, 1.5])
 def test_noise_clip_takes_zero_or_a_number_above_one(clip):
     s = JumpSettings.from_mapping({"noise_clip": clip})
-    assert s.noise_clip == clip and JumpDetector(2, s).clip == float(clip)
+    assert s.noise_clip == clip and JumpDetector(2, s).settings.noise_clip == clip
     assert JumpSettings.from_mapping(s.as_dict()) == s
 
 

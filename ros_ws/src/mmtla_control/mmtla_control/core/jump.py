@@ -251,7 +251,6 @@ class JumpDetector:
         self.settings = settings
         floor = np.broadcast_to(np.asarray(settings.noise_floor, dtype=float), (self.n,))
         self.floor2 = floor * floor
-        self.clip = float(settings.noise_clip)
         self.reset()
 
     def reset(self) -> None:
@@ -305,8 +304,8 @@ class JumpDetector:
                 self.since = st.holdoff  # the weights have converged: hold-off over
             return False
         if z < st.drift:
-            if self.clip:
-                s2 = np.minimum(s2, self.clip * (self.var + self.floor2))
+            if st.noise_clip:
+                s2 = np.minimum(s2, st.noise_clip * (self.var + self.floor2))
             self.var += a * (s2 - self.var)
         self.g = max(0.0, self.g + dt * (min(z, st.z_cap) - st.drift))
         if self.g > st.threshold:
