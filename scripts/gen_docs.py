@@ -101,11 +101,13 @@ def faults_summary() -> str:
 
 
 def siso_summary() -> str:
-    """One line per case: the RMSE of every scheme, ours (thesis)."""
+    """One line per case and scheme (by its name; the labels are in docs/results.md): RMSE
+    and M_p, ours (thesis)."""
     body = []
     for case, tab in SISO_CASES.items():
         for r in (r for r in rows("tables_siso") if r["scenario"] == case):
-            body.append([f"{tab} ({r['case']})", r["label"], cell(r, "rmse"), cell(r, "mp")])
+            body.append([f"{tab} ({r['case']})", f"`{r['scheme']}`", cell(r, "rmse"),
+                         cell(r, "mp")])
     return table(["table (case)", "scheme", "RMSE", "M_p %"], body)
 
 

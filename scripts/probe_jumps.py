@@ -17,7 +17,10 @@ one within a few samples of each jump), with the scenario's controller gains.
 ``--known`` adds a row whose controller is handed the true parameter at every period
 (jumps included, no identification at all), with the same gains. Where the scenario has
 the row ``mmtla_ls_jump`` (jump-aware MMTLA over the least-squares second level), it runs
-too (``ls_jump``). Each jump-aware row starts from its own scenario settings, ``--set``
+too (``ls_jump``), and so does ``mmtla_ls_jump_window``, that row with the recovery window
+after each detection (``ls_window``; with ``--known`` also the known-theta controller with
+the same window at the true jump times, ``known_window``; ``--window SPEED:TIME`` sets
+both windows). Each jump-aware row starts from its own scenario settings, ``--set``
 overrides them in both (``--forgetting`` sets the least-squares row's rate), and
 ``--summary`` counts each row's wins against the baseline and, over drawn schedules, the
 jumps each jump-aware row detects; ``--run N --trace T0:T1`` prints the detector's state
@@ -40,6 +43,7 @@ import numpy as np
 
 from mmtla_control.core.jump import JumpSettings
 from mmtla_control.core.loop import ThetaSchedule
+from mmtla_control.core.recovery_window import RecoveryWindow, RecoveryWindowController
 from mmtla_control.runner import build_parts, run_scheme
 from mmtla_control.scenario import Scenario, load_scenario, resolve_scenario
 
@@ -86,6 +90,7 @@ class KnownTheta:
         self.values = values
         self.N = len(values)
         self.schedule = ThetaSchedule(scn.theta0, scn.theta_changes)
+        self.dt = scn.control_period
         self.switch_count = 0
         self.reset()
 
@@ -101,6 +106,12 @@ class KnownTheta:
         self.switch_count += int(new != self.current)
         self.current = new
         self.t += dt
+
+    @property
+    def detection_times(self) -> list[float]:
+        """The true jump times up to this period's sample (a recovery window opens at the
+        first sample at or after each jump, as at a detection without delay)."""
+        return [t for t, _ in self.schedule.changes if t <= self.t - self.dt + 1e-12]
 
 
 def trace(name: str, scheme: Any, window: tuple[float, float]) -> None:
@@ -126,8 +137,10 @@ def trace(name: str, scheme: Any, window: tuple[float, float]) -> None:
 
 
 def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
-        oracle: bool = False, known: bool = False) -> dict[str, Any]:
-    """One row of ``scn``; ``jump``: settings over the row's own ``jump_aware`` ones."""
+        oracle: bool = False, known: bool = False,
+        window: RecoveryWindow | None = None) -> dict[str, Any]:
+    """One row of ``scn``; ``jump``: settings over the row's own ``jump_aware`` ones;
+    ``window``: the recovery window (over the row's own, or on the known-theta row)."""
     spec = next((s for s in scn.schemes if s.name == name), None)
     if spec is None:
         raise SystemExit(f"{scn.name}: no scheme {name!r} (it has "
@@ -139,11 +152,17 @@ def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
             "type": "list", "values": [list(v) for v in values]})
     if jump:  # build_parts validates the merged settings
         spec = dataclasses.replace(spec, jump_aware={**(spec.jump_aware or {}), **jump})
-    if name == "mmtla_ls_jump" and FORGETTING[0] is not None:
+    if window is not None and not known:
+        spec = dataclasses.replace(spec, recovery_window=window)
+    if name.startswith("mmtla_ls_jump") and FORGETTING[0] is not None:
         spec = dataclasses.replace(spec, weights={**spec.weights, "forgetting": FORGETTING[0]})
     parts = build_parts(scn, spec)
     if known:
         parts.scheme.selector = KnownTheta(values, scn)  # type: ignore[assignment]
+        if window is not None:
+            parts.controller = RecoveryWindowController(parts.controller, window,
+                                                        parts.scheme.selector,
+                                                        scn.control_period)
     if TRACE[0] is not None and hasattr(parts.scheme, "detector"):
         trace(name, parts.scheme, TRACE[0])
     r = run_scheme(scn, spec, parts=parts)
@@ -226,6 +245,9 @@ def main(argv: list[str] | None = None) -> int:
                          "and the alarms that detect no jump")
     ap.add_argument("--run", type=int, action="append", default=None, metavar="N",
                     help="with --drawn: only run N of the campaign (repeatable)")
+    ap.add_argument("--window", default=None, metavar="SPEED:TIME",
+                    help="the recovery window of the ls_window row and of known_window "
+                         "(default: the scenario row's)")
     ap.add_argument("--trace", default=None, metavar="T0:T1",
                     help="print the jump-aware rows' detector state every 10 ms of [T0, T1] s")
     a = ap.parse_args(argv)
@@ -239,6 +261,13 @@ def main(argv: list[str] | None = None) -> int:
         if not t0 <= t1:
             ap.error(f"--trace: T0 must not exceed T1, got {a.trace!r}")
         TRACE[0] = (t0, t1)
+    window = None
+    if a.window is not None:
+        try:
+            k, tw = (float(v) for v in a.window.split(":"))
+            window = RecoveryWindow(k, tw)
+        except ValueError as exc:
+            ap.error(f"--window: expected SPEED:TIME, SPEED > 1 and TIME > 0 s ({exc})")
     js: dict[str, Any] = {}
     for kv in a.set:
         k, v = kv.split("=", 1)
@@ -279,8 +308,12 @@ def main(argv: list[str] | None = None) -> int:
                 out[a.baseline] = run(scn, a.baseline)
             if a.oracle:
                 out["oracle"] = run(scn, a.baseline, oracle=True)
+            win = next((s for s in scn.schemes if s.name == "mmtla_ls_jump_window"), None)
             if a.known:
                 out["known"] = run(scn, a.baseline, known=True)
+                if win is not None:
+                    out["known_window"] = run(scn, a.baseline, known=True,
+                                              window=window or win.recovery_window)
             out["jump"] = run(scn, "mmtla_jump", js)
             c = out["jump"]["counters"]
             det = (f"  | det {c['detections']} at {c['detection_times']} "
@@ -289,6 +322,8 @@ def main(argv: list[str] | None = None) -> int:
                 out["ls_jump"] = run(scn, "mmtla_ls_jump", js)
                 c = out["ls_jump"]["counters"]
                 det += f"  | ls_jump det {c['detections']} at {c['detection_times']}"
+            if win is not None:
+                out["ls_window"] = run(scn, "mmtla_ls_jump_window", js, window=window)
             print(f"{base.name} {label}: " + "  ".join(
                 f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}"
                 + (f" rms(t>={a.t_from:g}) {v['rms_from']:.4f}" if a.t_from is not None else "")
@@ -345,9 +380,12 @@ def summary(case: str, runs: list[dict[str, Any]], baseline: str,
         ties = int(np.sum(r == rb)), int(np.sum(m == mb))
         if any(ties):  # mmtla-sim campaign counts a tie as half a win
             line += f" (ties: RMSE {ties[0]}, M_p {ties[1]})"
-        if "known" in runs[0] and row != "known":
-            q = r / np.array([o["known"]["rmse"] for o in runs])
-            line += (f"; RMSE / known-theta RMSE median {np.median(q):.3f} p90 "
+        # the window row against the known-theta controller with the same window
+        ref = "known_window" if row == "ls_window" and "known_window" in runs[0] else "known"
+        if ref in runs[0] and not row.startswith("known"):
+            q = r / np.array([o[ref]["rmse"] for o in runs])
+            name = "known-theta" if ref == "known" else "known-theta-with-window"
+            line += (f"; RMSE / {name} RMSE median {np.median(q):.3f} p90 "
                      f"{np.quantile(q, 0.9):.3f} max {q.max():.3f}")
         print(line, flush=True)
 

@@ -534,8 +534,8 @@ def _with_scheme(tmp_path, extra, kind="mmtla"):
 
 @pytest.mark.parametrize("kind, extra, match", [
     ("switching", ["switching: {kappa: 0.001}", "jump_aware: {}"], "only for kind 'mmtla'"),
-    ("mmtla", ["jump_aware: {treshold: 1.0}"], r"schemes\[5\]\.jump_aware: unknown key"),
-    ("mmtla", ["jump_aware: {drift: 0.5}"], r"schemes\[5\]\.jump_aware\.drift"),
+    ("mmtla", ["jump_aware: {treshold: 1.0}"], r"schemes\[\d+\]\.jump_aware: unknown key"),
+    ("mmtla", ["jump_aware: {drift: 0.5}"], r"schemes\[\d+\]\.jump_aware\.drift"),
     ("mmtla", ["jump_aware: [1, 2]"], "expected a mapping"),
 ])
 def test_scenario_refuses_bad_jump_aware(tmp_path, kind, extra, match):
@@ -549,7 +549,8 @@ def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
     spec = next(s for s in scn.schemes if s.name == "mmtla_jump")
     assert isinstance(build_parts(scn, spec).scheme, JumpAwareScheme)
     assert all(not isinstance(build_parts(scn, s).scheme, JumpAwareScheme)
-               for s in scn.schemes if s.name not in ("mmtla_jump", "mmtla_ls_jump"))
+               for s in scn.schemes
+               if s.name not in ("mmtla_jump", "mmtla_ls_jump", "mmtla_ls_jump_window"))
     ls = [s for s in scn.schemes if s.name == "mmtla_ls_jump"]
     assert len(ls) == (name in ("case_3_1", "case_3_2"))
     for spec in ls:  # beside it: the same detector over the least-squares level

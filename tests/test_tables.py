@@ -22,7 +22,8 @@ def test_tables_print_every_scheme_beside_the_thesis(tmp_path, capsys):
         assert "mmtla" in kinds and kinds & {"switching", "single"}, case
         # the thesis has no least-squares level 2 and no jump-aware MMTLA
         assert all(r["thesis"] is not None for r in rs
-                   if r["scheme"] not in ("mmtla_ls", "mmtla_jump", "mmtla_ls_jump"))
+                   if r["scheme"] not in ("mmtla_ls", "mmtla_jump", "mmtla_ls_jump",
+                                          "mmtla_ls_jump_window"))
         for r in rs:
             for k in ("rmse", "ce", "tv", "iae", "ise", "mp"):
                 assert math.isfinite(r["metrics"][k]), (case, r["scheme"], k)

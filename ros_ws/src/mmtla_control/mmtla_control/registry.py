@@ -194,7 +194,8 @@ _SISO_SCHEMA = Schema(
     observer=_k(set(), {"A", "lambdas", "Q"}),
     ekf=None,
     scheme_kinds=("mmtla", "single", "switching"),
-    scheme_optional=frozenset({"label", "weights", "switching", "project_models"}),
+    scheme_optional=frozenset({"label", "weights", "switching", "project_models",
+                               "recovery_window"}),
 )
 
 

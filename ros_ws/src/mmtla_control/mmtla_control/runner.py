@@ -165,6 +165,11 @@ def build_parts(scn: Scenario, spec: SchemeSpec) -> Parts:
             raise ScenarioError(f"{scn.source}: ekf: {exc}") from None
     if spec.offset_free is not None:
         observer, controller = _offset_free(scn, spec, model, observer, controller)
+    if spec.recovery_window is not None:
+        from .core.recovery_window import RecoveryWindowController
+
+        controller = RecoveryWindowController(controller, spec.recovery_window, scheme,
+                                              scn.control_period)
     return Parts(model, scheme, controller, observer, scn.make_reference(),
                  plant.nominal_theta, plant.measured_states, plant.order,
                  plant.output_joints if plant.joints else ())
@@ -218,6 +223,8 @@ def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> Sche
                    scn.horizon, scn.control_period, ThetaSchedule(scn.theta0, scn.theta_changes),
                    scn.substeps, scn.noise_std, scn.seed, every,
                    continuous_control=scn.control_mode == "continuous")
+    if spec.recovery_window is not None:
+        res.counters["recovery_window_periods"] = parts.controller.periods
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
                            scn.upper - scn.lower, scn.band, step,
@@ -323,6 +330,8 @@ def _extra(scn: Scenario, r: SchemeRun, out: str) -> dict[str, Any]:
     # jump-aware rows say which settings their counters come from
     jump = ({} if r.spec.jump_aware is None else
             {"jump_aware": _clean(JumpSettings.from_mapping(r.spec.jump_aware).as_dict())})
+    if r.spec.recovery_window is not None:
+        jump["recovery_window"] = _clean(r.spec.recovery_window.as_dict())
     if isinstance(res, SimResult):
         return {**times, "N": int(r.models0.shape[0]), "kind": r.spec.kind,
                 "counters": _clean(res.counters), "hull": hull,

@@ -115,6 +115,9 @@ class SchemeSpec:
     jump_aware: dict[str, Any] | None = None
     #: the offset-free option (``core.offset_free.OffsetFreeSettings``), ``None`` without
     offset_free: Any = None
+    #: the recovery window after a detection (``core.recovery_window.RecoveryWindow``),
+    #: ``None`` without
+    recovery_window: Any = None
 
 
 @dataclass
@@ -358,9 +361,20 @@ def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
                                                   spec.disturbance_states)
         except OffsetFreeError as exc:
             raise ScenarioError(f"{src}: {where}.offset_free: {exc}") from None
+    rec = None
+    if s.get("recovery_window") is not None:
+        from .core.recovery_window import RecoveryWindow
+
+        if jump is None:
+            raise ScenarioError(f"{src}: {where}.recovery_window: needs jump_aware (the "
+                                f"window opens at a detected jump)")
+        try:
+            rec = RecoveryWindow.from_mapping(s["recovery_window"])
+        except (ValueError, TypeError) as exc:
+            raise ScenarioError(f"{src}: {where}.{exc}") from None
     return SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,
                       s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj,
-                      None if jump is None else dict(jump), off)
+                      None if jump is None else dict(jump), off, rec)
 
 
 def _thesis(d: dict[str, Any], names: list[str], outputs: tuple[str, ...],

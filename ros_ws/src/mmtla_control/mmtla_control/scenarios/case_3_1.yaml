@@ -61,7 +61,16 @@ schemes:
     # the noise floor and the clip of the noise variance; mmtla_jump's detector settings
     # otherwise
     weights: {method: algebraic, forgetting: 3.0}
-    jump_aware: {<<: *jump_aware, noise_floor: 0.003, noise_clip: 8.0}
+    jump_aware: &ls_jump {<<: *jump_aware, noise_floor: 0.003, noise_clip: 8.0}
+  - name: mmtla_ls_jump_window
+    label: "MMTLA, jump-aware, least-squares level 2, recovery window (2 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[-7.0], [8.0]]}
+    weights: {method: algebraic, forgetting: 3.0}
+    jump_aware: *ls_jump
+    # docs/jump_aware.md#the-recovery-window: for 0.5 s after each detection the
+    # tracking-error poles are 3 times the scenario's (core/recovery_window.py)
+    recovery_window: {speed: 3.0, time: 0.5}
 thesis:
   cezayirli: {mp: 6.41, mu: 3.08, ts: 18.02, ess: 0.0165, tc: [22.19], tv: 367.04, ce: 8240.0, rmse: 0.2402, ise: null, iae: null}
   mmtla: {mp: 5.16, mu: 2.08, ts: 17.5, ess: 0.0165, tc: [22.19], tv: 359.5, ce: 7400.0, rmse: 0.2091, ise: null, iae: null}

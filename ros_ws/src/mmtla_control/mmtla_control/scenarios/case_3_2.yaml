@@ -69,7 +69,16 @@ schemes:
     # the noise floor and the clip of the noise variance; mmtla_jump's detector settings
     # otherwise
     weights: {method: algebraic, forgetting: 3.0}
-    jump_aware: {<<: *jump_aware, noise_floor: 0.003, noise_clip: 8.0}
+    jump_aware: &ls_jump {<<: *jump_aware, noise_floor: 0.003, noise_clip: 8.0}
+  - name: mmtla_ls_jump_window
+    label: "MMTLA, jump-aware, least-squares level 2, recovery window (4 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
+    weights: {method: algebraic, forgetting: 3.0}
+    jump_aware: *ls_jump
+    # docs/jump_aware.md#the-recovery-window: for 0.5 s after each detection the
+    # tracking-error poles are 3 times the scenario's (core/recovery_window.py)
+    recovery_window: {speed: 3.0, time: 0.5}
 thesis:
   cezayirli: {mp: 57.87, mu: 21.3, ts: 27.2, ess: 0.134, tc: [32.1, 29.25], tv: 10.52, ce: 1850.0, rmse: 0.4037, ise: null, iae: null}
   mmtla: {mp: 22.17, mu: 6.3, ts: 23.9, ess: 0.093, tc: [26.7, 25.1], tv: 10.50, ce: 1770.0, rmse: 0.2916, ise: null, iae: null}

@@ -1,0 +1,161 @@
+"""Recovery after a detected jump: faster tracking-error dynamics for a short window.
+
+An option of jump-aware MMTLA on the single-input plants (:mod:`.jump`). Where the
+parameter enters the output's derivatives below the input's order, a jump kicks the
+tracking error at once, whatever the estimate: case 3.1 (eq. 3.84, ``y' = cos x2 + x3 +
+theta atan x1``) gives ``e'`` a step of ``-dtheta atan x1`` at the jump. Even a
+controller handed the new theta at that instant then recovers at the speed of the
+virtual input's gains (3.11), shared by every scheme: with the tracking-error poles at
+-2 the kick ``D`` leaves ``e(t) = D t exp(-2 t)``, a peak of ``D / (2 e)`` 0.5 s later.
+The detector (:class:`.jump.JumpAwareScheme`) knows when such a transient has begun;
+this option uses that.
+
+The law
+-------
+The linearizing law (3.12/3.60, 4.15/4.34) imposes on the tracking error
+``e = y_d - y`` (exact linearization, estimate exact) the dynamics ``p(d/dt) e = 0``
+with ``p(s) = s^g + c_g s^(g-1) + ... + c_1`` Hurwitz. For ``time`` seconds after each
+detection (the sample of the alarm on), the gains are those of ``p_k(s) = k^g p(s / k)``,
+``k = speed`` > 1::
+
+    c_i' = k^(g - i + 1) c_i     (i = 1 .. g)
+
+whose roots are ``k`` times those of ``p``: the error dynamics run ``k`` times faster
+(the same shape on a time axis compressed by ``k``), so the peak of a kick's response
+falls by ``k`` (``D / (2 k e)`` above) and it decays ``k`` times sooner. Afterwards the
+gains are the scenario's again. Where no jump is detected the option does nothing (the
+row is its jump-aware row to the last digit).
+
+Stability: both polynomials are Hurwitz (``p_k``'s roots are positive multiples of
+``p``'s). On a finite horizon there are finitely many detections (at most one per
+control period, and after each the detector holds off, ``holdoff``/``settle``); a
+detection within an open window restarts it, so the loop switches finitely often
+between two exponentially stable error systems. Over each interval the error stays
+bounded (the mismatch term of certainty equivalence is the thesis's, bounded on the
+re-seeded bank by Theorem 3.2), and from the end of the last window on the thesis's
+argument applies unchanged. The cost is a larger input during the window (the gain
+on ``e`` is ``k^g`` times the scenario's): the rows show it in ``tv`` and ``ce``, and the
+law's ``u_limit`` still applies.
+
+The switching baseline has no detector, so it keeps the scenario's gains throughout;
+the known-theta comparison of ``scripts/probe_jumps.py --known`` can be given the same
+window at the true jump times (``docs/jump_aware.md``), which separates what the
+faster window buys from what the estimation buys.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import asdict, dataclass, fields
+from typing import Any
+
+import numpy as np
+from numpy.typing import ArrayLike, NDArray
+
+__all__ = ["RecoveryWindow", "RecoveryWindowController", "scaled_gains"]
+
+FloatArray = NDArray[np.float64]
+
+
+@dataclass(frozen=True)
+class RecoveryWindow:
+    """Settings of the recovery window (module docstring).
+
+    Attributes
+    ----------
+    speed : float
+        Factor ``k`` > 1 on the roots of the tracking-error polynomial during the window.
+    time : float
+        Length of the window after each detection (s), > 0.
+    """
+
+    speed: float = 3.0
+    time: float = 0.5
+
+    def __post_init__(self) -> None:
+        for key, what, ok in (("speed", "a finite number > 1", lambda v: v > 1.0),
+                              ("time", "a finite number > 0 (s)", lambda v: v > 0.0)):
+            v = getattr(self, key)
+            if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
+                                           and ok(v)):
+                raise ValueError(f"recovery_window.{key}: expected {what}, got {v!r}")
+
+    @classmethod
+    def from_mapping(cls, d: dict[str, Any] | None) -> RecoveryWindow:
+        """Settings from a scheme's ``recovery_window`` mapping; unknown keys are refused."""
+        if not isinstance(d, dict):
+            raise ValueError(f"recovery_window: expected a mapping, got {type(d).__name__}")
+        known = {f.name for f in fields(cls)}
+        unknown = sorted(set(d) - known)
+        if unknown:
+            raise ValueError(f"recovery_window: unknown key {unknown[0]!r}; expected one of "
+                             f"{sorted(known)}")
+        return cls(**d)
+
+    def as_dict(self) -> dict[str, Any]:
+        """Plain mapping (for rows)."""
+        return asdict(self)
+
+
+def scaled_gains(c: ArrayLike, k: float) -> FloatArray:
+    """Gains ``[c_1 .. c_g]`` of ``k^g p(s / k)``: ``c_i k^(g - i + 1)``, roots times ``k``."""
+    cc = np.asarray(c, dtype=float).reshape(-1)
+    g = cc.size
+    return cc * float(k) ** (g - np.arange(g))
+
+
+class RecoveryWindowController:
+    """A single-input linearizing controller with the recovery window (module docstring).
+
+    Parameters
+    ----------
+    controller : LinearizingController or NonlinearLinearizingController
+        The scenario's law; its gains ``c`` are swapped for the window's during a call.
+    settings : RecoveryWindow
+        Speed factor and window length.
+    scheme : JumpAwareScheme
+        Whose ``detection_times`` open the windows; ``scheme.t`` is the end of the
+        current period once it has observed it (:meth:`JumpAwareScheme.decide`).
+    dt : float
+        Control period (s).
+    """
+
+    def __init__(self, controller: Any, settings: RecoveryWindow, scheme: Any,
+                 dt: float) -> None:
+        if not dt > 0:
+            raise ValueError("recovery_window: the control period must be > 0")
+        self.controller = controller
+        self.settings = settings
+        self.scheme = scheme
+        self.dt = float(dt)
+        self.c0 = np.asarray(controller.c, dtype=float).copy()
+        self.c_fast = scaled_gains(self.c0, settings.speed)
+        #: control periods run with the window's gains
+        self.periods = 0
+        self._counted = -1.0
+
+    @property
+    def info(self) -> Any:
+        return self.controller.info
+
+    def active(self) -> bool:
+        """Whether the current period lies within ``time`` of the last detection."""
+        times = self.scheme.detection_times
+        if not times:
+            return False
+        t = self.scheme.t - self.dt  # the period's sample time
+        return t - times[-1] < self.settings.time - 1e-9
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:
+        if not self.active():
+            return self.controller(x, theta, yd)
+        t = self.scheme.t
+        if t != self._counted:
+            self._counted = t
+            self.periods += 1
+        inner = self.controller
+        inner.c = self.c_fast
+        try:
+            return inner(x, theta, yd)
+        finally:
+            inner.c = self.c0

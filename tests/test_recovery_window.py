@@ -1,0 +1,176 @@
+"""The recovery window after a detected jump (core/recovery_window.py)."""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from pathlib import Path
+
+import numpy as np
+import pytest
+import yaml
+
+from mmtla_control.core.recovery_window import (
+    RecoveryWindow,
+    RecoveryWindowController,
+    scaled_gains,
+)
+from mmtla_control.runner import build_parts, rows_for, run_scheme
+from mmtla_control.scenario import ScenarioError, load_scenario, resolve_scenario
+
+
+@pytest.mark.parametrize("c", [[4.0, 4.0], [125.0, 75.0, 15.0], [60.0, 45.0, 30.0]])
+@pytest.mark.parametrize("k", [1.5, 3.0])
+def test_scaled_gains_multiply_the_roots(c, k):
+    # c = [c_1 .. c_g] of s^g + c_g s^(g-1) + ... + c_1 (linearizing.py)
+    # (compared as coefficients: a triple root is ill-conditioned as roots)
+    roots = np.roots([1.0, *c[::-1]])
+    np.testing.assert_allclose(np.poly(k * roots).real, [1.0, *scaled_gains(c, k)[::-1]],
+                               rtol=1e-9)
+
+
+@pytest.mark.parametrize("mapping, match", [
+    ({"speed": 1.0}, r"recovery_window\.speed: expected a finite number > 1"),
+    ({"speed": 0.5}, r"recovery_window\.speed"),
+    ({"speed": math.nan}, r"recovery_window\.speed"),
+    ({"speed": math.inf}, r"recovery_window\.speed"),
+    ({"speed": True}, r"recovery_window\.speed"),
+    ({"time": 0.0}, r"recovery_window\.time: expected a finite number > 0"),
+    ({"time": -1.0}, r"recovery_window\.time"),
+    ({"time": "1"}, r"recovery_window\.time"),
+    ({"sped": 3.0}, r"recovery_window: unknown key 'sped'"),
+])
+def test_window_settings_name_the_bad_key(mapping, match):
+    with pytest.raises(ValueError, match=match):
+        RecoveryWindow.from_mapping(mapping)
+
+
+def test_window_settings_need_a_mapping():
+    with pytest.raises(ValueError, match="expected a mapping"):
+        RecoveryWindow.from_mapping([3.0, 0.5])  # type: ignore[arg-type]
+
+
+def _scenario(name, changes, horizon, theta0=None):
+    scn = load_scenario(resolve_scenario(name))
+    rep = {"theta_changes": [(t, np.asarray(v, float)) for t, v in changes],
+           "horizon": horizon}
+    if theta0 is not None:
+        rep["theta0"] = np.asarray(theta0, float)
+    return dataclasses.replace(scn, **rep)
+
+
+def _row(scn, name):
+    return next(s for s in scn.schemes if s.name == name)
+
+
+@pytest.mark.parametrize("window", [None, RecoveryWindow(3.0, 0.5), RecoveryWindow(2.0, 1.0)])
+def test_kick_of_a_jump_decays_k_times_faster_with_theta_known(window, monkeypatch):
+    # Case 3.1 (eq. 3.84): y' = cos x2 + x3 + theta atan x1, so theta 5 -> 2 at 5 s steps
+    # e' = y_d' - y' by D = 3 atan x1(5) with the new theta handed to the controller at
+    # once (the probe's KnownTheta). With exact linearization e'' + c_2 e' + c_1 e = 0,
+    # poles at -2 k during the window: e(t) = D t exp(-2 k t), a peak of D / (2 k e) at
+    # 1 / (2 k) s (the window outlasts it).
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    from probe_jumps import KnownTheta
+
+    scn = _scenario("case_3_1", [(5.0, [2.0])], 7.0, theta0=[5.0])
+    spec = dataclasses.replace(_row(scn, "cezayirli"),
+                               models={"type": "list", "values": [[2.0], [5.0]]})
+    parts = build_parts(scn, spec)
+    parts.scheme.selector = KnownTheta([(2.0,), (5.0,)], scn)
+    if window is not None:
+        parts.controller = RecoveryWindowController(parts.controller, window,
+                                                    parts.scheme.selector, scn.control_period)
+    res = run_scheme(scn, spec, parts=parts).result
+    t, e = res.t, res.yd[:, 0] - res.x[:, 0]
+    i = int(np.searchsorted(t, 5.0))
+    k = 1.0 if window is None else window.speed
+    D = 3.0 * math.atan(res.x[i, 0])
+    after = slice(i, int(np.searchsorted(t, 6.5)))
+    j = int(np.argmax(np.abs(e[after])))
+    # e(5) (what is left of the start-up) and the 10 ms record bound the deviation
+    assert abs(e[after][j] - D / (2.0 * k * math.e)) < abs(e[i]) + 0.01 * D / k
+    assert abs(t[after][j] - 5.0 - 1.0 / (2.0 * k)) <= 0.011
+    if window is not None:
+        assert parts.controller.periods == round(window.time / scn.control_period)
+
+
+@pytest.mark.parametrize("name", ["case_3_1", "case_3_2"])
+def test_without_a_detection_the_window_row_is_its_jump_aware_row(name):
+    scn = _scenario(name, [], 5.0)
+    a = run_scheme(scn, _row(scn, "mmtla_ls_jump_window")).result
+    b = run_scheme(scn, _row(scn, "mmtla_ls_jump")).result
+    assert a.counters["detections"] == 0 and a.counters["recovery_window_periods"] == 0
+    np.testing.assert_array_equal(a.x, b.x)
+    np.testing.assert_array_equal(a.u, b.u)
+
+
+def test_window_opens_at_each_detection_and_cuts_the_kick():
+    # 5 -> 2 at 5 s near the crest of the sine (x1 ~ 12): the kick of the test above, now
+    # with the jump detected (the window opens at the alarm, some ms after the jump)
+    scn = _scenario("case_3_1", [(5.0, [2.0])], 7.0, theta0=[5.0])
+    spec = _row(scn, "mmtla_ls_jump_window")
+    parts = build_parts(scn, spec)
+    c0 = parts.controller.controller.c.copy()
+    res = run_scheme(scn, spec, parts=parts).result
+    ref = run_scheme(scn, _row(scn, "mmtla_ls_jump")).result
+    det = res.counters["detection_times"]
+    assert det == ref.counters["detection_times"] and len(det) == 1 and det[0] < 5.05
+    assert res.counters["recovery_window_periods"] == 250  # 0.5 s of 2 ms periods
+    np.testing.assert_array_equal(parts.controller.controller.c, c0)  # gains restored
+    t = res.t
+    before = t < det[0]
+    np.testing.assert_array_equal(res.x[before], ref.x[before])
+    after = (t >= 5.0) & (t < 6.5)
+    e, e_ref = (r.yd[after, 0] - r.x[after, 0] for r in (res, ref))
+    # speed 3 divides the peak by up to 3; the detection delay and the re-identification
+    # take some of it
+    assert np.max(np.abs(e)) < 0.5 * np.max(np.abs(e_ref))
+    row = rows_for(scn, [run_scheme(scn, spec)])[0]
+    assert row["extra"]["recovery_window"] == {"speed": 3.0, "time": 0.5}
+    assert row["extra"]["counters"]["recovery_window_periods"] == 250
+
+
+def _with_scheme(tmp_path, name, body):
+    src = resolve_scenario(name).read_text()
+    p = tmp_path / f"{name}_probe.yaml"
+    p.write_text(src.replace("\nthesis:", "\n" + body + "thesis:", 1))
+    return p
+
+
+_PROBE = ("  - name: probe\n    kind: mmtla\n    models: {type: list, values: [[-7.0], [8.0]]}\n")
+
+
+@pytest.mark.parametrize("extra, match", [
+    ("    recovery_window: {speed: 3.0, time: 0.5}\n", "recovery_window: needs jump_aware"),
+    ("    jump_aware: {}\n    recovery_window: {speed: 1.0}\n",
+     r"schemes\[\d+\]\.recovery_window\.speed: expected a finite number > 1"),
+    ("    jump_aware: {}\n    recovery_window: {speed: 3.0, span: 1.0}\n",
+     "recovery_window: unknown key 'span'"),
+    ("    jump_aware: {}\n    recovery_window: 3.0\n", "recovery_window: expected a mapping"),
+])
+def test_scenario_refuses_bad_recovery_window(tmp_path, extra, match):
+    with pytest.raises(ScenarioError, match=match):
+        load_scenario(_with_scheme(tmp_path, "case_3_1", _PROBE + extra))
+
+
+def test_the_rigs_refuse_the_window(tmp_path):
+    # the node suite's controller has no input for the detections: SISO rows only
+    d = yaml.safe_load(resolve_scenario("trms_faults").read_text())
+    row = dict(next(s for s in d["schemes"] if s["name"] == "mmtla_jump"))
+    row.update(name="probe", recovery_window={"speed": 3.0, "time": 0.5})
+    d["schemes"].append(row)
+    p = tmp_path / "trms_probe.yaml"
+    p.write_text(yaml.safe_dump(d))
+    with pytest.raises(ScenarioError, match="recovery_window"):
+        load_scenario(p)
+
+
+def test_shipped_window_rows_are_the_least_squares_rows_with_the_window():
+    for name in ("case_3_1", "case_3_2"):
+        scn = load_scenario(resolve_scenario(name))
+        win, ls = _row(scn, "mmtla_ls_jump_window"), _row(scn, "mmtla_ls_jump")
+        assert win.recovery_window == RecoveryWindow(3.0, 0.5)
+        assert (win.jump_aware, win.weights, win.models) == (ls.jump_aware, ls.weights,
+                                                             ls.models)
+        assert ls.recovery_window is None
