@@ -21,7 +21,8 @@ too (``ls_jump``), and so does ``mmtla_ls_jump_window``, that row with the recov
 after each detection (``ls_window``; with ``--known`` also the known-theta controller with
 the same window at the true jump times, ``known_window``; ``--window SPEED:TIME`` sets
 both windows). Each jump-aware row starts from its own scenario settings, ``--set``
-overrides them in both (``--forgetting`` sets the least-squares row's rate), and
+overrides them in every jump-aware row (``--forgetting`` sets the least-squares rows'
+rate), and
 ``--summary`` counts each row's wins against the baseline and, over drawn schedules, the
 jumps each jump-aware row detects; ``--run N --trace T0:T1`` prints the detector's state
 (the statistic, the CUSUM, the learned noise std and the second-level error) of the

@@ -45,6 +45,44 @@ def test_window_settings_name_the_bad_key(mapping, match):
         RecoveryWindow.from_mapping(mapping)
 
 
+def test_window_settings_are_floats_and_a_huge_speed_is_refused():
+    w = RecoveryWindow.from_mapping({"speed": 3, "time": 1})
+    assert w.as_dict() == {"speed": 3.0, "time": 1.0}
+    assert all(type(v) is float for v in w.as_dict().values())
+
+    class Law:
+        c, info = np.array([4.0, 4.0]), None
+
+    with pytest.raises(ValueError, match=r"recovery_window\.speed: 1e\+200 overflows"):
+        RecoveryWindowController(Law(), RecoveryWindow(1e200, 0.5), None, 0.002)
+
+
+@pytest.mark.parametrize("time, dt, periods", [(0.5, 0.002, 250), (0.3, 0.01, 30),
+                                               (0.005, 0.002, 3), (0.001, 0.002, 1)])
+def test_window_lasts_whole_periods_from_the_alarm(time, dt, periods):
+    # a detection late in a long run: the clock has accumulated 2e5 periods of rounding
+    class Law:
+        c, info = np.array([4.0, 4.0]), None
+
+        def __call__(self, x, theta, yd):
+            return float(self.c[0])
+
+    class Clock:
+        t, detection_times = 0.0, []
+
+    clock, law = Clock(), Law()
+    ctrl = RecoveryWindowController(law, RecoveryWindow(3.0, time), clock, dt)
+    fast = []
+    for k in range(200_000 + 2 * periods + 5):
+        clock.t += dt  # as JumpAwareScheme.decide() advances it
+        if k == 200_000:
+            clock.detection_times = [round(k * dt, 9)]
+        fast.append(ctrl(None, None, None) != 4.0)
+    assert ctrl.window_periods == periods == ctrl.periods
+    assert np.flatnonzero(fast).tolist() == list(range(200_000, 200_000 + periods))
+    np.testing.assert_array_equal(law.c, [4.0, 4.0])
+
+
 def test_window_settings_need_a_mapping():
     with pytest.raises(ValueError, match="expected a mapping"):
         RecoveryWindow.from_mapping([3.0, 0.5])  # type: ignore[arg-type]
@@ -162,7 +200,7 @@ def test_the_rigs_refuse_the_window(tmp_path):
     d["schemes"].append(row)
     p = tmp_path / "trms_probe.yaml"
     p.write_text(yaml.safe_dump(d))
-    with pytest.raises(ScenarioError, match="recovery_window"):
+    with pytest.raises(ScenarioError, match=r"unknown key 'recovery_window'"):
         load_scenario(p)
 
 

@@ -223,8 +223,9 @@ def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> Sche
                    scn.horizon, scn.control_period, ThetaSchedule(scn.theta0, scn.theta_changes),
                    scn.substeps, scn.noise_std, scn.seed, every,
                    continuous_control=scn.control_mode == "continuous")
-    if spec.recovery_window is not None:
-        res.counters["recovery_window_periods"] = parts.controller.periods
+    periods = getattr(parts.controller, "periods", None)  # the recovery window's
+    if spec.recovery_window is not None and periods is not None:
+        res.counters["recovery_window_periods"] = periods
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
                            scn.upper - scn.lower, scn.band, step,

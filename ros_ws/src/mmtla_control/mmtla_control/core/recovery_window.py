@@ -47,14 +47,33 @@ from __future__ import annotations
 
 import math
 from dataclasses import asdict, dataclass, fields
-from typing import Any
+from typing import Any, Protocol
 
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["RecoveryWindow", "RecoveryWindowController", "scaled_gains"]
+__all__ = ["Detections", "RecoveryWindow", "RecoveryWindowController", "SingleInputLaw",
+           "scaled_gains"]
 
 FloatArray = NDArray[np.float64]
+
+
+class SingleInputLaw(Protocol):
+    """What the window needs of a single-input linearizing law (:mod:`.linearizing`)."""
+
+    c: FloatArray
+    info: Any
+
+    def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float: ...
+
+
+class Detections(Protocol):
+    """What the window needs of a jump-aware scheme (:class:`.jump.JumpAwareScheme`):
+    ``t``, the end of the current period once the scheme has observed it, and the sample
+    times of the detections so far."""
+
+    t: float
+    detection_times: list[float]
 
 
 @dataclass(frozen=True)
@@ -66,7 +85,8 @@ class RecoveryWindow:
     speed : float
         Factor ``k`` > 1 on the roots of the tracking-error polynomial during the window.
     time : float
-        Length of the window after each detection (s), > 0.
+        Length of the window after each detection (s), > 0; it lasts ``ceil(time / dt)``
+        control periods, the period of the alarm first (at least one).
     """
 
     speed: float = 3.0
@@ -79,6 +99,7 @@ class RecoveryWindow:
             if isinstance(v, bool) or not (isinstance(v, (int, float)) and math.isfinite(v)
                                            and ok(v)):
                 raise ValueError(f"recovery_window.{key}: expected {what}, got {v!r}")
+            object.__setattr__(self, key, float(v))  # YAML's 3 is 3.0 in the rows
 
     @classmethod
     def from_mapping(cls, d: dict[str, Any] | None) -> RecoveryWindow:
@@ -114,42 +135,55 @@ class RecoveryWindowController:
     settings : RecoveryWindow
         Speed factor and window length.
     scheme : JumpAwareScheme
-        Whose ``detection_times`` open the windows; ``scheme.t`` is the end of the
-        current period once it has observed it (:meth:`JumpAwareScheme.decide`).
+        Whose ``detection_times`` open the windows (:class:`Detections`).
     dt : float
         Control period (s).
     """
 
-    def __init__(self, controller: Any, settings: RecoveryWindow, scheme: Any,
-                 dt: float) -> None:
-        if not dt > 0:
+    def __init__(self, controller: SingleInputLaw, settings: RecoveryWindow,
+                 scheme: Detections, dt: float) -> None:
+        if not (math.isfinite(dt) and dt > 0):
             raise ValueError("recovery_window: the control period must be > 0")
         self.controller = controller
         self.settings = settings
         self.scheme = scheme
         self.dt = float(dt)
         self.c0 = np.asarray(controller.c, dtype=float).copy()
-        self.c_fast = scaled_gains(self.c0, settings.speed)
-        #: control periods run with the window's gains
+        with np.errstate(over="ignore"):  # refused below, with the reason
+            self.c_fast = scaled_gains(self.c0, settings.speed)
+        if not np.all(np.isfinite(self.c_fast)):
+            raise ValueError(f"recovery_window.speed: {settings.speed} overflows the "
+                             f"window's gains ({self.c_fast.tolist()})")
+        #: length of a window in control periods
+        self.window_periods = max(1, math.ceil(settings.time / self.dt - 1e-9))
+        #: control periods run with the window's gains (this run's: restarts with the
+        #: scheme's clock)
         self.periods = 0
         self._counted = -1.0
 
     @property
     def info(self) -> Any:
+        """The wrapped law's counters (:class:`.linearizing.ControlInfo`)."""
         return self.controller.info
 
     def active(self) -> bool:
-        """Whether the current period lies within ``time`` of the last detection."""
+        """Whether the current period is one of the ``window_periods`` from the last
+        detection's (counted in whole periods, so a long run's clock rounding does not
+        move the window's end)."""
         times = self.scheme.detection_times
         if not times:
             return False
-        t = self.scheme.t - self.dt  # the period's sample time
-        return t - times[-1] < self.settings.time - 1e-9
+        elapsed = round((self.scheme.t - self.dt - times[-1]) / self.dt)
+        return 0 <= elapsed < self.window_periods
 
     def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:
+        """The law (3.12/3.60, 4.15/4.34) with the virtual input (3.11) at the window's
+        gains in a window, at the scenario's otherwise."""
         if not self.active():
             return self.controller(x, theta, yd)
         t = self.scheme.t
+        if t < self._counted:  # a new run
+            self.periods = 0
         if t != self._counted:
             self._counted = t
             self.periods += 1
