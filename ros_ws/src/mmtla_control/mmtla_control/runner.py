@@ -22,6 +22,7 @@ from .core.compiled_loop import simulate_mimo_fast
 from .core.jump import JumpAwareScheme, JumpSettings
 from .core.loop import MIMOResult, Scheme, SimResult, ThetaSchedule, simulate
 from .core.metrics import METRIC_KEYS, recovery, square_edges, tracking_metrics
+from .core.recovery_window import RecoveryWindowController
 from .core.switching import SwitchingSelector
 from .core.weights import SecondLevelWeights
 from .scenario import Scenario, ScenarioError, SchemeSpec
@@ -166,8 +167,6 @@ def build_parts(scn: Scenario, spec: SchemeSpec) -> Parts:
     if spec.offset_free is not None:
         observer, controller = _offset_free(scn, spec, model, observer, controller)
     if spec.recovery_window is not None:
-        from .core.recovery_window import RecoveryWindowController
-
         controller = RecoveryWindowController(controller, spec.recovery_window, scheme,
                                               scn.control_period)
     return Parts(model, scheme, controller, observer, scn.make_reference(),
@@ -223,9 +222,8 @@ def _run_siso(scn: Scenario, spec: SchemeSpec, parts: Parts, plant: Any) -> Sche
                    scn.horizon, scn.control_period, ThetaSchedule(scn.theta0, scn.theta_changes),
                    scn.substeps, scn.noise_std, scn.seed, every,
                    continuous_control=scn.control_mode == "continuous")
-    periods = getattr(parts.controller, "periods", None)  # the recovery window's
-    if spec.recovery_window is not None and periods is not None:
-        res.counters["recovery_window_periods"] = periods
+    if isinstance(parts.controller, RecoveryWindowController):
+        res.counters["recovery_window_periods"] = parts.controller.periods
     step = scn.reference.get("type") == "step"
     met = tracking_metrics(res.t, res.y, res.yd[:, 0], res.u, res.theta_c, res.theta_true,
                            scn.upper - scn.lower, scn.band, step,

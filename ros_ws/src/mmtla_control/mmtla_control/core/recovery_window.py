@@ -159,7 +159,8 @@ class RecoveryWindowController:
         #: control periods run with the window's gains (this run's: restarts with the
         #: scheme's clock)
         self.periods = 0
-        self._counted = -1.0
+        self._t = -math.inf  # the period decided last (scheme.t)
+        self._on = False
 
     @property
     def info(self) -> Any:
@@ -179,14 +180,15 @@ class RecoveryWindowController:
     def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:
         """The law (3.12/3.60, 4.15/4.34) with the virtual input (3.11) at the window's
         gains in a window, at the scenario's otherwise."""
-        if not self.active():
-            return self.controller(x, theta, yd)
         t = self.scheme.t
-        if t < self._counted:  # a new run
-            self.periods = 0
-        if t != self._counted:
-            self._counted = t
-            self.periods += 1
+        if t != self._t:  # the period's first call decides it (RK4 stages call again)
+            if t < self._t:  # a new run
+                self.periods = 0
+            self._t = t
+            self._on = self.active()
+            self.periods += self._on
+        if not self._on:
+            return self.controller(x, theta, yd)
         inner = self.controller
         inner.c = self.c_fast
         try:
