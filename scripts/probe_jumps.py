@@ -20,7 +20,11 @@ the row ``mmtla_ls_jump`` (jump-aware MMTLA over the least-squares second level)
 too (``ls_jump``), and so does ``mmtla_ls_jump_window``, that row with the recovery window
 after each detection (``ls_window``; with ``--known`` also the known-theta controller with
 the same window at the true jump times, ``known_window``; ``--window SPEED:TIME`` sets
-both windows). Each jump-aware row starts from its own scenario settings, ``--set``
+both windows), and where the scenario has them ``mmtla_ls_jump_window_start``, the same
+with the window also at the start (``ls_window_start``; ``known_window_start``), and the
+baseline with that start-up window, ``cezayirli_start`` (``sw_start``), which the
+start rows are also counted against. ``--rows`` keeps only the named rows (the
+baseline's always runs). Each jump-aware row starts from its own scenario settings, ``--set``
 overrides them in every jump-aware row (``--forgetting`` sets the least-squares rows'
 rate), and
 ``--summary`` counts each row's wins against the baseline and, over drawn schedules, the
@@ -31,6 +35,8 @@ jump-aware rows every 10 ms of a window::
     python scripts/probe_jumps.py case_3_1 --drawn 20 --known   # the campaign's schedules
     python scripts/probe_jumps.py case_3_2 --drawn 100 --known --summary --forgetting 1
     python scripts/probe_jumps.py case_3_2 --drawn 100 --run 108 --only-jump --trace 11.6:12.4
+    python scripts/probe_jumps.py case_3_1 --drawn 100 --known --summary \
+        --rows sw_start,ls_window_start,known_window_start
 """
 
 from __future__ import annotations
@@ -148,13 +154,15 @@ def run(scn: Scenario, name: str, jump: dict[str, Any] | None = None,
                          f"{', '.join(s.name for s in scn.schemes)})")
     values = sorted({tuple(float(x) for x in scn.theta0),
                      *(tuple(float(x) for x in v) for _, v in scn.theta_changes)})
-    if oracle or known:
+    if oracle or known:  # the baseline's law, without a window of its own
         spec = dataclasses.replace(spec, name="known" if known else "oracle", models={
-            "type": "list", "values": [list(v) for v in values]})
+            "type": "list", "values": [list(v) for v in values]}, recovery_window=None)
     if jump:  # build_parts validates the merged settings
         spec = dataclasses.replace(spec, jump_aware={**(spec.jump_aware or {}), **jump})
-    if window is not None and not known:
-        spec = dataclasses.replace(spec, recovery_window=window)
+    if window is not None and not known:  # the row's own at_start stays
+        at_start = spec.recovery_window is not None and spec.recovery_window.at_start
+        spec = dataclasses.replace(spec, recovery_window=dataclasses.replace(
+            window, at_start=at_start))
     if name.startswith("mmtla_ls_jump") and FORGETTING[0] is not None:
         spec = dataclasses.replace(spec, weights={**spec.weights, "forgetting": FORGETTING[0]})
     parts = build_parts(scn, spec)
@@ -208,6 +216,15 @@ FROM = [0.0]
 FORGETTING: list[float | None] = [None]
 #: ``--trace``: the window (s) of the detector trace, or None.
 TRACE: list[tuple[float, float] | None] = [None]
+#: --rows: the rows to run beside the baseline (None: all)
+ROWS: list[set[str] | None] = [None]
+ROW_NAMES = ("mmtla", "oracle", "known", "known_window", "known_window_start", "jump",
+             "ls_jump", "ls_window", "ls_window_start", "sw_start")
+
+
+def want(row: str) -> bool:
+    """Whether ``--rows`` keeps ``row``."""
+    return ROWS[0] is None or row in ROWS[0]
 
 
 def main(argv: list[str] | None = None) -> int:
@@ -249,11 +266,19 @@ def main(argv: list[str] | None = None) -> int:
     ap.add_argument("--window", default=None, metavar="SPEED:TIME",
                     help="the recovery window of the ls_window row and of known_window "
                          "(default: the scenario row's)")
+    ap.add_argument("--rows", default=None, metavar="ROW,ROW",
+                    help=f"run only these rows ({', '.join(ROW_NAMES)}) beside the baseline")
     ap.add_argument("--trace", default=None, metavar="T0:T1",
                     help="print the jump-aware rows' detector state every 10 ms of [T0, T1] s")
     a = ap.parse_args(argv)
     if a.run is not None and a.drawn is None:
         ap.error("--run needs --drawn")
+    if a.rows is not None:
+        ROWS[0] = {r.strip() for r in a.rows.split(",") if r.strip()}
+        unknown = sorted(ROWS[0] - set(ROW_NAMES))
+        if unknown:
+            ap.error(f"--rows: unknown row {unknown[0]!r}; expected some of "
+                     f"{', '.join(ROW_NAMES)}")
     if a.trace is not None:
         try:
             t0, t1 = (float(v) for v in a.trace.split(":"))
@@ -305,26 +330,44 @@ def main(argv: list[str] | None = None) -> int:
                 scn = dataclasses.replace(scn, seed=a.seed)
             out = {}
             if not a.only_jump:
-                out["mmtla"] = run(scn, "mmtla")
+                if want("mmtla"):
+                    out["mmtla"] = run(scn, "mmtla")
                 out[a.baseline] = run(scn, a.baseline)
-            if a.oracle:
+            have = {s.name for s in scn.schemes}
+            if a.oracle and want("oracle"):
                 out["oracle"] = run(scn, a.baseline, oracle=True)
             win = next((s for s in scn.schemes if s.name == "mmtla_ls_jump_window"), None)
+            start = next((s for s in scn.schemes if s.name == "mmtla_ls_jump_window_start"),
+                         None)
             if a.known:
-                out["known"] = run(scn, a.baseline, known=True)
-                if win is not None:
+                if want("known"):
+                    out["known"] = run(scn, a.baseline, known=True)
+                if win is not None and want("known_window"):
                     out["known_window"] = run(scn, a.baseline, known=True,
                                               window=window or win.recovery_window)
-            out["jump"] = run(scn, "mmtla_jump", js)
-            c = out["jump"]["counters"]
-            det = (f"  | det {c['detections']} at {c['detection_times']} "
-                   f"pruned {c['pruned']} added {c['added']}")
-            if any(s.name == "mmtla_ls_jump" for s in scn.schemes):
+                if start is not None and want("known_window_start"):
+                    out["known_window_start"] = run(
+                        scn, a.baseline, known=True, window=dataclasses.replace(
+                            window or start.recovery_window, at_start=True))
+            det = ""
+            if want("jump"):
+                out["jump"] = run(scn, "mmtla_jump", js)
+                c = out["jump"]["counters"]
+                det = (f"  | det {c['detections']} at {c['detection_times']} "
+                       f"pruned {c['pruned']} added {c['added']}")
+            if "mmtla_ls_jump" in have and want("ls_jump"):
                 out["ls_jump"] = run(scn, "mmtla_ls_jump", js)
                 c = out["ls_jump"]["counters"]
                 det += f"  | ls_jump det {c['detections']} at {c['detection_times']}"
-            if win is not None:
+            if win is not None and want("ls_window"):
                 out["ls_window"] = run(scn, "mmtla_ls_jump_window", js, window=window)
+            if start is not None and want("ls_window_start"):
+                out["ls_window_start"] = run(scn, "mmtla_ls_jump_window_start", js,
+                                             window=window)
+                c = out["ls_window_start"]["counters"]
+                det += f"  | ls_window_start det {c['detections']} at {c['detection_times']}"
+            if "cezayirli_start" in have and not a.only_jump and want("sw_start"):
+                out["sw_start"] = run(scn, "cezayirli_start", window=window)
             print(f"{base.name} {label}: " + "  ".join(
                 f"{k} rmse {v['rmse']:.4f} mp {v['mp']:.2f}"
                 + (f" rms(t>={a.t_from:g}) {v['rms_from']:.4f}" if a.t_from is not None else "")
@@ -381,8 +424,15 @@ def summary(case: str, runs: list[dict[str, Any]], baseline: str,
         ties = int(np.sum(r == rb)), int(np.sum(m == mb))
         if any(ties):  # mmtla-sim campaign counts a tie as half a win
             line += f" (ties: RMSE {ties[0]}, M_p {ties[1]})"
-        # the window row against the known-theta controller with the same window
-        ref = "known_window" if row == "ls_window" and "known_window" in runs[0] else "known"
+        if row.endswith("_start") and row != "sw_start" and "sw_start" in runs[0]:
+            rs = np.array([o["sw_start"]["rmse"] for o in runs])
+            ms = np.array([o["sw_start"]["mp"] for o in runs])
+            line += (f"; beats sw_start on RMSE in {int(np.sum(r < rs))}, on M_p in "
+                     f"{int(np.sum(m < ms))}")
+        # the window rows against the known-theta controller with the same window
+        ref = {"ls_window": "known_window", "ls_window_start": "known_window_start"}.get(
+            row, "known")
+        ref = ref if ref in runs[0] else "known"
         if ref in runs[0] and not row.startswith("known"):
             q = r / np.array([o[ref]["rmse"] for o in runs])
             name = "known-theta" if ref == "known" else "known-theta-with-window"

@@ -550,7 +550,8 @@ def test_shipped_siso_scenarios_have_a_jump_aware_row(name):
     assert isinstance(build_parts(scn, spec).scheme, JumpAwareScheme)
     assert all(not isinstance(build_parts(scn, s).scheme, JumpAwareScheme)
                for s in scn.schemes
-               if s.name not in ("mmtla_jump", "mmtla_ls_jump", "mmtla_ls_jump_window"))
+               if s.name not in ("mmtla_jump", "mmtla_ls_jump", "mmtla_ls_jump_window",
+                                 "mmtla_ls_jump_window_start"))
     ls = [s for s in scn.schemes if s.name == "mmtla_ls_jump"]
     assert len(ls) == (name in ("case_3_1", "case_3_2"))
     for spec in ls:  # beside it: the same detector over the least-squares level

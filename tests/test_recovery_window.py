@@ -1,4 +1,4 @@
-"""The recovery window after a detected jump (core/recovery_window.py)."""
+"""The recovery window after a detected jump and at the start (core/recovery_window.py)."""
 
 from __future__ import annotations
 
@@ -39,6 +39,8 @@ def test_scaled_gains_multiply_the_roots(c, k):
     ({"time": -1.0}, r"recovery_window\.time"),
     ({"time": "1"}, r"recovery_window\.time"),
     ({"sped": 3.0}, r"recovery_window: unknown key 'sped'"),
+    ({"at_start": "yes"}, r"recovery_window\.at_start: expected true or false, got 'yes'"),
+    ({"at_start": 1}, r"recovery_window\.at_start: expected true or false"),
 ])
 def test_window_settings_name_the_bad_key(mapping, match):
     with pytest.raises(ValueError, match=match):
@@ -47,8 +49,10 @@ def test_window_settings_name_the_bad_key(mapping, match):
 
 def test_window_settings_are_floats_and_a_huge_speed_is_refused():
     w = RecoveryWindow.from_mapping({"speed": 3, "time": 1})
-    assert w.as_dict() == {"speed": 3.0, "time": 1.0}
+    assert w.as_dict() == {"speed": 3.0, "time": 1.0}  # at_start only where it is set
     assert all(type(v) is float for v in w.as_dict().values())
+    assert RecoveryWindow.from_mapping({"at_start": True}).as_dict() == {
+        "speed": 3.0, "time": 0.5, "at_start": True}
 
     class Law:
         c, info = np.array([4.0, 4.0]), None
@@ -81,6 +85,58 @@ def test_window_lasts_whole_periods_from_the_alarm(time, dt, periods):
     assert ctrl.window_periods == periods == ctrl.periods
     assert np.flatnonzero(fast).tolist() == list(range(200_000, 200_000 + periods))
     np.testing.assert_array_equal(law.c, [4.0, 4.0])
+
+
+class _Law:
+    """A law that returns its first gain: which gains a period ran with."""
+
+    def __init__(self):
+        self.c, self.info = np.array([4.0, 4.0]), None
+
+    def __call__(self, x, theta, yd):
+        return float(self.c[0])
+
+
+def test_start_window_opens_at_the_first_period_and_again_at_each_detection():
+    class Clock:  # a jump-aware scheme's clock and detections
+        t, detection_times = 0.0, []
+
+    dt, clock, law = 0.01, Clock(), _Law()
+    ctrl = RecoveryWindowController(law, RecoveryWindow(3.0, 0.3, at_start=True), clock, dt)
+    fast = []
+    for k in range(200):
+        clock.t += dt
+        if k == 100:
+            clock.detection_times = [round(k * dt, 9)]
+        fast.append(ctrl(None, None, None) != 4.0)
+        ctrl(None, None, None)  # an RK4 stage of the same period: decided already
+    assert np.flatnonzero(fast).tolist() == list(range(30)) + list(range(100, 130))
+    assert ctrl.periods == 60
+    # a new run: the clock starts again, so does the count; a detection within the start
+    # window restarts it from the detection (the two windows merge)
+    clock.t, clock.detection_times, fast = 0.0, [], []
+    for k in range(80):
+        clock.t += dt
+        if k == 20:
+            clock.detection_times = [round(k * dt, 9)]
+        fast.append(ctrl(None, None, None) != 4.0)
+    assert np.flatnonzero(fast).tolist() == list(range(50))
+    assert ctrl.periods == 50
+
+
+def test_a_scheme_without_detections_needs_the_start_window():
+    class Clock:  # a plain scheme (switching, single model): a clock, no detections
+        t = 0.0
+
+    with pytest.raises(ValueError, match="opens only the start-up window; set at_start"):
+        RecoveryWindowController(_Law(), RecoveryWindow(3.0, 0.5), Clock(), 0.002)
+    clock = Clock()
+    ctrl = RecoveryWindowController(_Law(), RecoveryWindow(3.0, 0.5, True), clock, 0.002)
+    fast = []
+    for _ in range(1000):
+        clock.t += 0.002
+        fast.append(ctrl(None, None, None) != 4.0)
+    assert np.flatnonzero(fast).tolist() == list(range(250))
 
 
 def test_window_settings_need_a_mapping():
@@ -133,6 +189,60 @@ def test_kick_of_a_jump_decays_k_times_faster_with_theta_known(window, monkeypat
         assert parts.controller.periods == round(window.time / scn.control_period)
 
 
+@pytest.mark.parametrize("speed", [1.0, 3.0])
+def test_start_up_kick_decays_k_times_faster_with_theta_known(speed, monkeypatch):
+    # Case 3.1 starts at rest under y_d = 12 sin(pi t / 2): e(0) = 0 and e'(0) = y_d'(0) -
+    # y'(0) = 6 pi - cos 0 = D, whatever theta (atan x1(0) = 0). Theta known, poles at
+    # -2 k for the first 0.5 s: e(t) = D t exp(-2 k t), a peak of D / (2 k e) at 1 / (2 k)
+    # s (k = 1: the scenario's gains, the peak at the window's end)
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    from probe_jumps import KnownTheta
+
+    scn = _scenario("case_3_1", [], 1.5, theta0=[5.0])
+    spec = dataclasses.replace(_row(scn, "cezayirli"),
+                               models={"type": "list", "values": [[5.0]]})
+    parts = build_parts(scn, spec)
+    parts.scheme.selector = KnownTheta([(5.0,)], scn)
+    if speed > 1.0:
+        parts.controller = RecoveryWindowController(
+            parts.controller, RecoveryWindow(speed, 0.5, at_start=True), parts.scheme,
+            scn.control_period)
+    res = run_scheme(scn, spec, parts=parts).result
+    t, e = res.t, res.yd[:, 0] - res.x[:, 0]
+    D = 6.0 * math.pi - 1.0
+    w = t <= 0.5
+    # continuous control (RK4 with the law at every stage): the analytic curve to 1e-9
+    # measured; the peak between two 10 ms samples to a few 1e-4
+    np.testing.assert_allclose(e[w], D * t[w] * np.exp(-2.0 * speed * t[w]), atol=1e-7 * D)
+    j = int(np.argmax(e))
+    assert abs(e[j] - D / (2.0 * speed * math.e)) < 1e-3
+    assert abs(t[j] - 1.0 / (2.0 * speed)) <= 0.011
+    if speed > 1.0:
+        assert parts.controller.periods == 250
+
+
+def test_start_window_on_the_switching_baseline_runs_its_first_half_second_faster():
+    # the baseline with the start-up window (cezayirli_start): the scenario's law but for
+    # the first 250 periods, counted by the plain scheme's clock (core/loop.py Scheme.t)
+    scn = _scenario("case_3_1", [], 3.0)
+    spec = _row(scn, "cezayirli_start")
+    parts = build_parts(scn, spec)
+    run = run_scheme(scn, spec, parts=parts)
+    res = run.result
+    ref = run_scheme(scn, _row(scn, "cezayirli")).result
+    assert res.counters["recovery_window_periods"] == 250
+    assert parts.scheme.t == pytest.approx(3.0)
+    np.testing.assert_allclose(parts.controller.c_fast, [36.0, 12.0])  # poles -2 -> -6
+    np.testing.assert_array_equal(parts.controller.controller.c, [4.0, 4.0])  # restored
+    assert not np.array_equal(res.u[:5], ref.u[:5])
+    # the start-up kick's peak cut about 3 times (measured 0.94 against 2.96)
+    w = res.t <= 1.5
+    e, e_ref = (np.max(np.abs(r.yd[w, 0] - r.x[w, 0])) for r in (res, ref))
+    assert e < 0.4 * e_ref
+    row = rows_for(scn, [run])[0]
+    assert row["extra"]["recovery_window"] == {"speed": 3.0, "time": 0.5, "at_start": True}
+
+
 @pytest.mark.parametrize("name", ["case_3_1", "case_3_2"])
 def test_without_a_detection_the_window_row_is_its_jump_aware_row(name):
     scn = _scenario(name, [], 5.0)
@@ -180,7 +290,10 @@ _PROBE = ("  - name: probe\n    kind: mmtla\n    models: {type: list, values: [[
 
 
 @pytest.mark.parametrize("extra, match", [
-    ("    recovery_window: {speed: 3.0, time: 0.5}\n", "recovery_window: needs jump_aware"),
+    ("    recovery_window: {speed: 3.0, time: 0.5}\n",
+     r"recovery_window: needs jump_aware \(the window opens at a detected jump\) or "
+     r"at_start: true"),
+    ("    recovery_window: {at_start: 1}\n", r"recovery_window\.at_start: expected true"),
     ("    jump_aware: {}\n    recovery_window: {speed: 1.0}\n",
      r"schemes\[\d+\]\.recovery_window\.speed: expected a finite number > 1"),
     ("    jump_aware: {}\n    recovery_window: {speed: 3.0, span: 1.0}\n",
@@ -204,11 +317,28 @@ def test_the_rigs_refuse_the_window(tmp_path):
         load_scenario(p)
 
 
+def test_scenario_accepts_a_start_window_without_a_detector(tmp_path):
+    body = ("  - name: probe\n    kind: switching\n    models: {type: list, values: [[-7.0], "
+            "[8.0]]}\n    switching: {kappa: 0.001}\n"
+            "    recovery_window: {speed: 2.0, time: 0.2, at_start: true}\n")
+    scn = load_scenario(_with_scheme(tmp_path, "case_3_1", body))
+    assert _row(scn, "probe").recovery_window == RecoveryWindow(2.0, 0.2, True)
+
+
 def test_shipped_window_rows_are_the_least_squares_rows_with_the_window():
     for name in ("case_3_1", "case_3_2"):
         scn = load_scenario(resolve_scenario(name))
         win, ls = _row(scn, "mmtla_ls_jump_window"), _row(scn, "mmtla_ls_jump")
+        start = _row(scn, "mmtla_ls_jump_window_start")
         assert win.recovery_window == RecoveryWindow(3.0, 0.5)
-        assert (win.jump_aware, win.weights, win.models) == (ls.jump_aware, ls.weights,
-                                                             ls.models)
+        assert start.recovery_window == RecoveryWindow(3.0, 0.5, at_start=True)
+        for row in (win, start):
+            assert (row.jump_aware, row.weights, row.models) == (ls.jump_aware, ls.weights,
+                                                                 ls.models)
         assert ls.recovery_window is None
+        # the baseline with the same start-up window: the baseline's row otherwise
+        sw, sw_start = _row(scn, "cezayirli"), _row(scn, "cezayirli_start")
+        assert sw_start.recovery_window == start.recovery_window
+        assert (sw_start.kind, sw_start.models, sw_start.switching) == (
+            sw.kind, sw.models, sw.switching)
+        assert sw.recovery_window is None

@@ -66,7 +66,8 @@ def test_run_writes_rows_and_plots(tmp_path):
                  "--jobs", "1"]) == 0
     rows = json.loads(out.read_text())
     assert [r["scheme"] for r in rows] == ["mmtla", "mmtla_ls", "cezayirli", "mmtla_jump",
-                                          "mmtla_ls_jump", "mmtla_ls_jump_window"]
+                                          "mmtla_ls_jump", "mmtla_ls_jump_window",
+                                          "mmtla_ls_jump_window_start", "cezayirli_start"]
     for r in rows:
         assert set(r) >= {"table", "case", "scheme", "output", "metrics", "thesis"}
         assert set(r["metrics"]) == set(METRIC_KEYS)

@@ -23,7 +23,8 @@ def test_tables_print_every_scheme_beside_the_thesis(tmp_path, capsys):
         # the thesis has no least-squares level 2 and no jump-aware MMTLA
         assert all(r["thesis"] is not None for r in rs
                    if r["scheme"] not in ("mmtla_ls", "mmtla_jump", "mmtla_ls_jump",
-                                          "mmtla_ls_jump_window"))
+                                          "mmtla_ls_jump_window",
+                                          "mmtla_ls_jump_window_start", "cezayirli_start"))
         for r in rs:
             for k in ("rmse", "ce", "tv", "iae", "ise", "mp"):
                 assert math.isfinite(r["metrics"][k]), (case, r["scheme"], k)

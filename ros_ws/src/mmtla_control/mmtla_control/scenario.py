@@ -115,7 +115,8 @@ class SchemeSpec:
     jump_aware: dict[str, Any] | None = None
     #: the offset-free option (``core.offset_free.OffsetFreeSettings``), ``None`` without
     offset_free: Any = None
-    #: the recovery window after a detection (``core.recovery_window.RecoveryWindow``),
+    #: the recovery window after a detection and/or at the start-up
+    #: (``core.recovery_window.RecoveryWindow``),
     #: ``None`` without
     recovery_window: Any = None
 
@@ -365,13 +366,14 @@ def _scheme(s: Any, i: int, spec: PlantSpec, src: str) -> SchemeSpec:
     if s.get("recovery_window") is not None:
         from .core.recovery_window import RecoveryWindow
 
-        if jump is None:
-            raise ScenarioError(f"{src}: {where}.recovery_window: needs jump_aware (the "
-                                f"window opens at a detected jump)")
         try:
             rec = RecoveryWindow.from_mapping(s["recovery_window"])
         except (ValueError, TypeError) as exc:
             raise ScenarioError(f"{src}: {where}.{exc}") from None
+        if jump is None and not rec.at_start:
+            raise ScenarioError(f"{src}: {where}.recovery_window: needs jump_aware (the "
+                                f"window opens at a detected jump) or at_start: true "
+                                f"(a window at the start-up only)")
     return SchemeSpec(str(s["name"]), s["kind"], str(s.get("label", s["name"])), m,
                       s.get("weights", {}) or {}, s.get("switching", {}) or {}, proj,
                       None if jump is None else dict(jump), off, rec)

@@ -80,12 +80,16 @@ class Scheme:
         self.name = name
         self.label = label or name
         self.frozen_steps = 0
+        #: the end of the current period once observed (s): the clock of a start-up
+        #: recovery window (:mod:`.recovery_window`)
+        self.t = 0.0
         self.bank = bank
         self.weights = weights
         self.selector = selector
 
     def reset(self, x0: ArrayLike) -> None:
         self.frozen_steps = 0
+        self.t = 0.0
         self.bank.reset(x0)
         if self.weights is not None:
             self.weights.reset()
@@ -94,6 +98,7 @@ class Scheme:
 
     def observe(self, x: FloatArray, dt: float) -> FloatArray:
         """Errors at the new measurement; the selector decides here."""
+        self.t += dt
         E = self.bank.errors(x)
         if self.selector is not None:
             self.selector.update(E, dt)

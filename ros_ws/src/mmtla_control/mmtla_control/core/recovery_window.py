@@ -1,6 +1,8 @@
-"""Recovery after a detected jump: faster tracking-error dynamics for a short window.
+"""Recovery after a detected jump (and from the start-up): faster tracking-error dynamics
+for a short window.
 
-An option of jump-aware MMTLA on the single-input plants (:mod:`.jump`). Where the
+An option of the single-input plants' schemes: after detections, of jump-aware MMTLA
+(:mod:`.jump`); at the start, of any scheme (below). Where the
 parameter enters the output's derivatives below the input's order, a jump kicks the
 tracking error at once, whatever the estimate: case 3.1 (eq. 3.84, ``y' = cos x2 + x3 +
 theta atan x1``) gives ``e'`` a step of ``-dtheta atan x1`` at the jump. Even a
@@ -23,8 +25,9 @@ detection (the sample of the alarm on), the gains are those of ``p_k(s) = k^g p(
 whose roots are ``k`` times those of ``p``: the error dynamics run ``k`` times faster
 (the same shape on a time axis compressed by ``k``), so the peak of a kick's response
 falls by ``k`` (``D / (2 k e)`` above) and it decays ``k`` times sooner. Afterwards the
-gains are the scenario's again. Where no jump is detected the option does nothing (the
-row is its jump-aware row to the last digit).
+gains are the scenario's again. Where no jump is detected the option does nothing but
+the start-up window below, and without ``at_start`` nothing at all (the row is its
+jump-aware row to the last digit).
 
 Stability: both polynomials are Hurwitz (``p_k``'s roots are positive multiples of
 ``p``'s). On a finite horizon there are finitely many detections (at most one per
@@ -37,7 +40,20 @@ argument applies unchanged. The cost is a larger input during the window (the ga
 on ``e`` is ``k^g`` times the scenario's): the rows show it in ``tv`` and ``ce``, and the
 law's ``u_limit`` still applies.
 
-The switching baseline has no detector, so it keeps the scenario's gains throughout;
+The start-up (``at_start``)
+---------------------------
+The start of a run is an event of the same kind, known without a detector: the plant
+starts at rest while the reference already moves, so the tracking error starts with a
+kick no estimate avoids (case 3.1: ``e'(0) = y_d'(0) - y'(0) = 6 pi - cos 0 = 17.85``
+whatever theta; with theta known and the scenario's gains ``e(t) = 17.85 t exp(-2 t)``),
+and the bank starts across
+the box, as right after a re-seed. With ``at_start`` a window also opens at the run's
+first period (``ceil(time / dt)`` periods from ``t = 0``), by the same law and the
+same stability argument (one more switch). It needs no detector, so any single-input
+scheme can have it: the switching baseline with the same start-up window is the row
+that says what the window buys and what the estimation buys (``docs/jump_aware.md``).
+
+The switching baseline has no detector, so it keeps the scenario's gains after a jump;
 the known-theta comparison of ``scripts/probe_jumps.py --known`` can be given the same
 window at the true jump times (``docs/jump_aware.md``), which separates what the
 faster window buys from what the estimation buys.
@@ -52,7 +68,7 @@ from typing import Any, Protocol
 import numpy as np
 from numpy.typing import ArrayLike, NDArray
 
-__all__ = ["Detections", "RecoveryWindow", "RecoveryWindowController", "SingleInputLaw",
+__all__ = ["Clock", "Detections", "RecoveryWindow", "RecoveryWindowController", "SingleInputLaw",
            "scaled_gains"]
 
 FloatArray = NDArray[np.float64]
@@ -67,12 +83,18 @@ class SingleInputLaw(Protocol):
     def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float: ...
 
 
-class Detections(Protocol):
-    """What the window needs of a jump-aware scheme (:class:`.jump.JumpAwareScheme`):
-    ``t``, the end of the current period once the scheme has observed it, and the sample
-    times of the detections so far."""
+class Clock(Protocol):
+    """What a start-up window needs of a scheme (:class:`.loop.Scheme`): ``t``, the end
+    of the current period once the scheme has observed it (s)."""
 
     t: float
+
+
+class Detections(Clock, Protocol):
+    """What the window after detections needs of a jump-aware scheme
+    (:class:`.jump.JumpAwareScheme`): its clock and the sample times of the detections
+    so far."""
+
     detection_times: list[float]
 
 
@@ -86,13 +108,21 @@ class RecoveryWindow:
         Factor ``k`` > 1 on the roots of the tracking-error polynomial during the window.
     time : float
         Length of the window after each detection (s), > 0; it lasts ``ceil(time / dt)``
-        control periods, the period of the alarm first (at least one).
+        control periods, the period of the alarm first (at least one), or from the
+        run's first period with ``at_start``.
+    at_start : bool
+        Also open a window at the run's first period (module docstring, "The
+        start-up"); the only window of a scheme without a detector.
     """
 
     speed: float = 3.0
     time: float = 0.5
+    at_start: bool = False
 
     def __post_init__(self) -> None:
+        if not isinstance(self.at_start, bool):
+            raise ValueError(f"recovery_window.at_start: expected true or false, got "
+                             f"{self.at_start!r}")
         for key, what, ok in (("speed", "a finite number > 1", lambda v: v > 1.0),
                               ("time", "a finite number > 0 (s)", lambda v: v > 0.0)):
             v = getattr(self, key)
@@ -114,8 +144,12 @@ class RecoveryWindow:
         return cls(**d)
 
     def as_dict(self) -> dict[str, Any]:
-        """Plain mapping (for rows)."""
-        return asdict(self)
+        """Plain mapping (for rows); ``at_start`` only where it is set, so a row without
+        it reads as it did before the option existed."""
+        d = asdict(self)
+        if not self.at_start:
+            del d["at_start"]
+        return d
 
 
 def scaled_gains(c: ArrayLike, k: float) -> FloatArray:
@@ -134,14 +168,16 @@ class RecoveryWindowController:
         The scenario's law; its gains ``c`` are swapped for the window's during a call.
     settings : RecoveryWindow
         Speed factor and window length.
-    scheme : JumpAwareScheme
-        Whose ``detection_times`` open the windows (:class:`Detections`).
+    scheme : JumpAwareScheme or Scheme
+        Its clock ``t`` and, if it has them, its ``detection_times`` (a jump-aware
+        scheme, :class:`Detections`) open the windows; a scheme without detections
+        (:class:`Clock`) has only the start-up window, so it needs ``at_start``.
     dt : float
         Control period (s).
     """
 
     def __init__(self, controller: SingleInputLaw, settings: RecoveryWindow,
-                 scheme: Detections, dt: float) -> None:
+                 scheme: Detections | Clock, dt: float) -> None:
         if not (math.isfinite(dt) and dt > 0):
             raise ValueError("recovery_window: the control period must be > 0")
         self.controller = controller
@@ -154,6 +190,9 @@ class RecoveryWindowController:
         if not np.all(np.isfinite(self.c_fast)):
             raise ValueError(f"recovery_window.speed: {settings.speed} overflows the "
                              f"window's gains ({self.c_fast.tolist()})")
+        if not settings.at_start and not hasattr(scheme, "detection_times"):
+            raise ValueError("recovery_window: a scheme without a jump detector opens "
+                             "only the start-up window; set at_start: true")
         #: length of a window in control periods
         self.window_periods = max(1, math.ceil(settings.time / self.dt - 1e-9))
         #: control periods run with the window's gains (this run's: restarts with the
@@ -169,12 +208,17 @@ class RecoveryWindowController:
 
     def active(self) -> bool:
         """Whether the current period is one of the ``window_periods`` from the last
-        detection's (counted in whole periods, so a long run's clock rounding does not
-        move the window's end)."""
-        times = self.scheme.detection_times
-        if not times:
+        opening's: the last detection's or, with ``at_start``, the run's first period
+        (counted in whole periods, so a long run's clock rounding does not move the
+        window's end)."""
+        times: list[float] = getattr(self.scheme, "detection_times", [])
+        if times:
+            opened = times[-1]
+        elif self.settings.at_start:
+            opened = 0.0
+        else:
             return False
-        elapsed = round((self.scheme.t - self.dt - times[-1]) / self.dt)
+        elapsed = round((self.scheme.t - self.dt - opened) / self.dt)
         return 0 <= elapsed < self.window_periods
 
     def __call__(self, x: FloatArray, theta: FloatArray, yd: FloatArray) -> float:

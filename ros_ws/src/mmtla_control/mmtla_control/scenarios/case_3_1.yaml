@@ -42,8 +42,8 @@ schemes:
   - name: cezayirli
     label: "Cezayirli et al. (6 fixed models, switching)"
     kind: switching
-    models: {type: list, values: [[-7.0], [-4.0], [-1.0], [2.0], [5.0], [8.0]]}
-    switching: {index: instantaneous, kappa: 0.001}
+    models: &switch_models {type: list, values: [[-7.0], [-4.0], [-1.0], [2.0], [5.0], [8.0]]}
+    switching: &switch {index: instantaneous, kappa: 0.001}
   - name: mmtla_jump
     label: "MMTLA, jump-aware (2 adaptive models, re-seeded on a detected jump)"
     kind: mmtla
@@ -70,7 +70,23 @@ schemes:
     jump_aware: *ls_jump
     # docs/jump_aware.md#the-recovery-window: for 0.5 s after each detection the
     # tracking-error poles are 3 times the scenario's (core/recovery_window.py)
-    recovery_window: {speed: 3.0, time: 0.5}
+    recovery_window: &window {speed: 3.0, time: 0.5}
+  - name: mmtla_ls_jump_window_start
+    label: "MMTLA, jump-aware, least-squares level 2, recovery window also at the start (2 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[-7.0], [8.0]]}
+    weights: {method: algebraic, forgetting: 3.0}
+    jump_aware: *ls_jump
+    # docs/jump_aware.md#the-start-up-window: the same window at t = 0 as well
+    recovery_window: {<<: *window, at_start: true}
+  - name: cezayirli_start
+    label: "Cezayirli et al. (6 fixed models, switching), start-up window"
+    kind: switching
+    models: *switch_models
+    switching: *switch
+    # the baseline with the same start-up window (it has no detector, so no other
+    # window): beside mmtla_ls_jump_window_start, what the estimation buys
+    recovery_window: {<<: *window, at_start: true}
 thesis:
   cezayirli: {mp: 6.41, mu: 3.08, ts: 18.02, ess: 0.0165, tc: [22.19], tv: 367.04, ce: 8240.0, rmse: 0.2402, ise: null, iae: null}
   mmtla: {mp: 5.16, mu: 2.08, ts: 17.5, ess: 0.0165, tc: [22.19], tv: 359.5, ce: 7400.0, rmse: 0.2091, ise: null, iae: null}

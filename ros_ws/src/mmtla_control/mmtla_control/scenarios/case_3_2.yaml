@@ -43,7 +43,7 @@ schemes:
   - name: cezayirli
     label: "Cezayirli et al. (24 fixed models, switching)"
     kind: switching
-    models:
+    models: &switch_models
       type: list
       values: [[11.5, -34.5], [11.5, -36.0], [11.5, -34.0], [11.5, -32.0],
                [7.0, -34.5], [7.0, -36.0], [7.0, -34.0], [7.0, -32.0],
@@ -51,7 +51,7 @@ schemes:
                [11.0, -34.5], [11.0, -36.0], [11.0, -34.0], [11.0, -32.0],
                [13.0, -34.5], [13.0, -36.0], [13.0, -34.0], [13.0, -32.0],
                [16.0, -34.5], [16.0, -36.0], [16.0, -34.0], [16.0, -32.0]]
-    switching: {index: instantaneous, kappa: 0.001}
+    switching: &switch {index: instantaneous, kappa: 0.001}
   - name: mmtla_jump
     label: "MMTLA, jump-aware (4 adaptive models, re-seeded on a detected jump)"
     kind: mmtla
@@ -78,7 +78,23 @@ schemes:
     jump_aware: *ls_jump
     # docs/jump_aware.md#the-recovery-window: for 0.5 s after each detection the
     # tracking-error poles are 3 times the scenario's (core/recovery_window.py)
-    recovery_window: {speed: 3.0, time: 0.5}
+    recovery_window: &window {speed: 3.0, time: 0.5}
+  - name: mmtla_ls_jump_window_start
+    label: "MMTLA, jump-aware, least-squares level 2, recovery window also at the start (4 adaptive models)"
+    kind: mmtla
+    models: {type: list, values: [[7.0, -37.0], [7.0, -32.0], [16.0, -37.0], [16.0, -32.0]]}
+    weights: {method: algebraic, forgetting: 3.0}
+    jump_aware: *ls_jump
+    # docs/jump_aware.md#the-start-up-window: the same window at t = 0 as well
+    recovery_window: {<<: *window, at_start: true}
+  - name: cezayirli_start
+    label: "Cezayirli et al. (24 fixed models, switching), start-up window"
+    kind: switching
+    models: *switch_models
+    switching: *switch
+    # the baseline with the same start-up window (it has no detector, so no other
+    # window): beside mmtla_ls_jump_window_start, what the estimation buys
+    recovery_window: {<<: *window, at_start: true}
 thesis:
   cezayirli: {mp: 57.87, mu: 21.3, ts: 27.2, ess: 0.134, tc: [32.1, 29.25], tv: 10.52, ce: 1850.0, rmse: 0.4037, ise: null, iae: null}
   mmtla: {mp: 22.17, mu: 6.3, ts: 23.9, ess: 0.093, tc: [26.7, 25.1], tv: 10.50, ce: 1770.0, rmse: 0.2916, ise: null, iae: null}
