@@ -333,12 +333,11 @@ def main(argv: list[str] | None = None) -> int:
                 if want("mmtla"):
                     out["mmtla"] = run(scn, "mmtla")
                 out[a.baseline] = run(scn, a.baseline)
-            have = {s.name for s in scn.schemes}
+            have = {s.name: s for s in scn.schemes}
             if a.oracle and want("oracle"):
                 out["oracle"] = run(scn, a.baseline, oracle=True)
-            win = next((s for s in scn.schemes if s.name == "mmtla_ls_jump_window"), None)
-            start = next((s for s in scn.schemes if s.name == "mmtla_ls_jump_window_start"),
-                         None)
+            win = have.get("mmtla_ls_jump_window")
+            start = have.get("mmtla_ls_jump_window_start")
             if a.known:
                 if want("known"):
                     out["known"] = run(scn, a.baseline, known=True)

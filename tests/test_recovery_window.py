@@ -47,6 +47,16 @@ def test_window_settings_name_the_bad_key(mapping, match):
         RecoveryWindow.from_mapping(mapping)
 
 
+class _Law:
+    """A law that returns its first gain: which gains a period ran with."""
+
+    def __init__(self):
+        self.c, self.info = np.array([4.0, 4.0]), None
+
+    def __call__(self, x, theta, yd):
+        return float(self.c[0])
+
+
 def test_window_settings_are_floats_and_a_huge_speed_is_refused():
     w = RecoveryWindow.from_mapping({"speed": 3, "time": 1})
     assert w.as_dict() == {"speed": 3.0, "time": 1.0}  # at_start only where it is set
@@ -54,27 +64,18 @@ def test_window_settings_are_floats_and_a_huge_speed_is_refused():
     assert RecoveryWindow.from_mapping({"at_start": True}).as_dict() == {
         "speed": 3.0, "time": 0.5, "at_start": True}
 
-    class Law:
-        c, info = np.array([4.0, 4.0]), None
-
     with pytest.raises(ValueError, match=r"recovery_window\.speed: 1e\+200 overflows"):
-        RecoveryWindowController(Law(), RecoveryWindow(1e200, 0.5), None, 0.002)
+        RecoveryWindowController(_Law(), RecoveryWindow(1e200, 0.5), None, 0.002)
 
 
 @pytest.mark.parametrize("time, dt, periods", [(0.5, 0.002, 250), (0.3, 0.01, 30),
                                                (0.005, 0.002, 3), (0.001, 0.002, 1)])
 def test_window_lasts_whole_periods_from_the_alarm(time, dt, periods):
     # a detection late in a long run: the clock has accumulated 2e5 periods of rounding
-    class Law:
-        c, info = np.array([4.0, 4.0]), None
-
-        def __call__(self, x, theta, yd):
-            return float(self.c[0])
-
     class Clock:
         t, detection_times = 0.0, []
 
-    clock, law = Clock(), Law()
+    clock, law = Clock(), _Law()
     ctrl = RecoveryWindowController(law, RecoveryWindow(3.0, time), clock, dt)
     fast = []
     for k in range(200_000 + 2 * periods + 5):
@@ -85,16 +86,6 @@ def test_window_lasts_whole_periods_from_the_alarm(time, dt, periods):
     assert ctrl.window_periods == periods == ctrl.periods
     assert np.flatnonzero(fast).tolist() == list(range(200_000, 200_000 + periods))
     np.testing.assert_array_equal(law.c, [4.0, 4.0])
-
-
-class _Law:
-    """A law that returns its first gain: which gains a period ran with."""
-
-    def __init__(self):
-        self.c, self.info = np.array([4.0, 4.0]), None
-
-    def __call__(self, x, theta, yd):
-        return float(self.c[0])
 
 
 def test_start_window_opens_at_the_first_period_and_again_at_each_detection():
@@ -157,6 +148,19 @@ def _row(scn, name):
     return next(s for s in scn.schemes if s.name == name)
 
 
+def _known_theta(scn, values, monkeypatch):
+    """The baseline's law handed the true parameter at every period (the probe's
+    KnownTheta over fixed models at ``values``): (spec, parts)."""
+    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
+    from probe_jumps import KnownTheta
+
+    spec = dataclasses.replace(_row(scn, "cezayirli"),
+                               models={"type": "list", "values": [list(v) for v in values]})
+    parts = build_parts(scn, spec)
+    parts.scheme.selector = KnownTheta(values, scn)
+    return spec, parts
+
+
 @pytest.mark.parametrize("window", [None, RecoveryWindow(3.0, 0.5), RecoveryWindow(2.0, 1.0)])
 def test_kick_of_a_jump_decays_k_times_faster_with_theta_known(window, monkeypatch):
     # Case 3.1 (eq. 3.84): y' = cos x2 + x3 + theta atan x1, so theta 5 -> 2 at 5 s steps
@@ -164,14 +168,8 @@ def test_kick_of_a_jump_decays_k_times_faster_with_theta_known(window, monkeypat
     # once (the probe's KnownTheta). With exact linearization e'' + c_2 e' + c_1 e = 0,
     # poles at -2 k during the window: e(t) = D t exp(-2 k t), a peak of D / (2 k e) at
     # 1 / (2 k) s (the window outlasts it).
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
-    from probe_jumps import KnownTheta
-
     scn = _scenario("case_3_1", [(5.0, [2.0])], 7.0, theta0=[5.0])
-    spec = dataclasses.replace(_row(scn, "cezayirli"),
-                               models={"type": "list", "values": [[2.0], [5.0]]})
-    parts = build_parts(scn, spec)
-    parts.scheme.selector = KnownTheta([(2.0,), (5.0,)], scn)
+    spec, parts = _known_theta(scn, [(2.0,), (5.0,)], monkeypatch)
     if window is not None:
         parts.controller = RecoveryWindowController(parts.controller, window,
                                                     parts.scheme.selector, scn.control_period)
@@ -195,14 +193,8 @@ def test_start_up_kick_decays_k_times_faster_with_theta_known(speed, monkeypatch
     # y'(0) = 6 pi - cos 0 = D, whatever theta (atan x1(0) = 0). Theta known, poles at
     # -2 k for the first 0.5 s: e(t) = D t exp(-2 k t), a peak of D / (2 k e) at 1 / (2 k)
     # s (k = 1: the scenario's gains, the peak at the window's end)
-    monkeypatch.syspath_prepend(str(Path(__file__).resolve().parents[1] / "scripts"))
-    from probe_jumps import KnownTheta
-
     scn = _scenario("case_3_1", [], 1.5, theta0=[5.0])
-    spec = dataclasses.replace(_row(scn, "cezayirli"),
-                               models={"type": "list", "values": [[5.0]]})
-    parts = build_parts(scn, spec)
-    parts.scheme.selector = KnownTheta([(5.0,)], scn)
+    spec, parts = _known_theta(scn, [(5.0,)], monkeypatch)
     if speed > 1.0:
         parts.controller = RecoveryWindowController(
             parts.controller, RecoveryWindow(speed, 0.5, at_start=True), parts.scheme,
